@@ -1,0 +1,289 @@
+"""Scenario files (TOML) loaded into frozen dataclasses, with a doc and a valid range for every field.
+
+A scenario has four sections, `[world]`, `[model]`, `[learning]` and `[run]`. Every field has a
+default (the paper's setting or our reconstruction of it, see MODEL.md), so a file only needs the
+fields it changes. Errors name the file, the field and what is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from common.errors import ScenarioError
+
+BUILTIN_PACKAGE = "prl.scenarios"
+DEFAULT_SCENARIO = "paper"
+
+
+def _f(default: Any, doc: str, lo: float | None = None, hi: float | None = None,
+       choices: tuple[str, ...] | None = None, lo_open: bool = False) -> Any:
+    """A dataclass field with its documentation and valid range kept in metadata."""
+    meta = {"doc": doc, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open}
+    if isinstance(default, (list, tuple)):
+        return field(default=tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The simulated arena, UAVs, targets and sensors (what Player/Stage simulated in the paper)."""
+
+    arena_side: float = _f(2.0, "side of the square arena, arena units", 0.0, lo_open=True)
+    n_uavs: int = _f(3, "number of UAVs (ids 1..n_uavs)", 1, 10_000)
+    uav_radius: float = _f(0.05, "UAV radius, arena units (drawing only: UAVs fly over everything)", 0.0)
+    uav_values: tuple[float, ...] = _f((), "potential charge of each UAV for x2/s2; empty = 1 for every UAV", 0.0)
+    target_values: tuple[float, ...] = _f((3.0, 3.0, 3.0, 1.0, 1.0, 1.0),
+                                          "value of each target (blue = 3, red = 1); its length is the target count", 0.0)
+    target_radius: float = _f(0.025, "target radius, arena units (drawing only)", 0.0)
+    target_speed_per_s: float = _f(0.02 / 1.2, "wandering speed of a target, arena units per simulated second", 0.0)
+    target_turn_sd_rad: float = _f(0.5, "standard deviation of a wandering target's heading change per cycle, rad", 0.0)
+    flee_distance: float = _f(0.3, "a target flees from the nearest UAV closer than this, arena units (reconstructed)", 0.0)
+    flee_speed_per_s: float = _f(0.06 / 1.2, "fleeing speed of a target, arena units per simulated second", 0.0)
+    camera_fov_deg: float = _f(60.0, "full opening angle of the pan camera, degrees", 0.0, 360.0, lo_open=True)
+    camera_range: float = _f(math.inf, "camera range, arena units; inf = unlimited", 0.0, lo_open=True)
+    step_s: float = _f(1.2, "simulated seconds per decision cycle", 0.0, lo_open=True)
+    substeps: int = _f(4, "integration substeps per cycle", 1, 1000)
+    rerandomize_s: float = _f(60.0, "all UAVs and targets are re-placed at random every this many simulated seconds", 0.0, lo_open=True)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.target_values)
+
+    @property
+    def charges(self) -> tuple[float, ...]:
+        """Potential charge of every UAV, by index (UAV id - 1)."""
+        return self.uav_values or (1.0,) * self.n_uavs
+
+    @property
+    def rerandomize_cycles(self) -> int:
+        return max(1, round(self.rerandomize_s / self.step_s))
+
+    @property
+    def half_fov_rad(self) -> float:
+        return math.radians(self.camera_fov_deg) / 2.0
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The reconstructed parts of the method: candidate moves, potentials, reward and fuzzy labels."""
+
+    move_step: float = _f(0.1, "radius of the circle of the 8 candidate locations, arena units (reconstructed)", 0.0, lo_open=True)
+    d_floor: float = _f(0.05, "distances below this count as this in potentials and reward (reconstructed)", 0.0, lo_open=True)
+    reward_exponent: float = _f(1.0, "exponent p of the distance in the reward (reconstructed; 2 is the alternative)", 0.0)
+    calibration_file: str = _f("paper.calibration.json",
+                               "label breakpoints from `prl calibrate`; relative to the scenario file, then to the built-ins")
+    calibration_low_pct: float = _f(10.0, "percentile of a state variable that becomes its LOW breakpoint a", 0.0, 100.0)
+    calibration_high_pct: float = _f(90.0, "percentile of a state variable that becomes its HIGH breakpoint b", 0.0, 100.0)
+    calibration_runs: int = _f(16, "random-policy runs that `prl calibrate` collects state variables from", 1, 10_000)
+    calibration_steps: int = _f(500, "cycles per calibration run", 1, 1_000_000)
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """TD(lambda) fuzzy Q-learning of both rule bases (the paper's stated parameters)."""
+
+    alpha: float = _f(0.75, "learning rate of both policies", 0.0, 1.0)
+    gamma: float = _f(0.9, "discount factor", 0.0, 1.0)
+    td_lambda: float = _f(0.0, "trace decay lambda of TD(lambda)", 0.0, 1.0)
+    epsilon_start: float = _f(1.0, "initial exploration probability", 0.0, 1.0)
+    epsilon_decay: float = _f(0.998, "exploration probability is multiplied by this every cycle", 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """How long a run lasts, its seed and how the distributed runtime keeps time."""
+
+    seed: int = _f(0, "seed of every random generator of the run", 0, 2**63 - 1)
+    train_steps: int = _f(1500, "training cycles", 0, 100_000_000)
+    test_steps: int = _f(500, "greedy test cycles after training (learning off, fresh placements)", 0, 100_000_000)
+    clock: str = _f("async", "distributed clock: lockstep (deterministic) or async (scaled real time)",
+                    choices=("lockstep", "async"))
+    time_scale: float = _f(30.0, "async: simulated seconds per wall-clock second", 0.0, lo_open=True)
+
+
+SECTIONS: dict[str, type] = {
+    "world": WorldConfig, "model": ModelConfig, "learning": LearningConfig, "run": RunConfig,
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario: where it came from and its four sections."""
+
+    name: str
+    source: str
+    world: WorldConfig
+    model: ModelConfig
+    learning: LearningConfig
+    run: RunConfig
+    text: str = ""
+
+    def replace(self, **overrides: Any) -> Scenario:
+        """A copy with `section.field` overrides applied and validated (e.g. `run.seed=3`)."""
+        return apply_overrides(self, overrides)
+
+    @property
+    def directory(self) -> Path | None:
+        path = Path(self.source)
+        return path.parent if path.is_file() else None
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios that ship inside the package."""
+    files = resources.files(BUILTIN_PACKAGE).iterdir()
+    return sorted(p.name[:-5] for p in files if p.name.endswith(".toml"))
+
+
+def builtin_text(name: str) -> str:
+    """The TOML text of a built-in scenario."""
+    if name not in builtin_names():
+        raise ScenarioError(f"{name}: no such built-in scenario (have: {', '.join(builtin_names())})")
+    return resources.files(BUILTIN_PACKAGE).joinpath(f"{name}.toml").read_text()
+
+
+def builtin_path(filename: str) -> Path | None:
+    """Path of a data file shipped beside the built-in scenarios, if it exists."""
+    entry = resources.files(BUILTIN_PACKAGE).joinpath(filename)
+    return Path(str(entry)) if entry.is_file() else None
+
+
+def load_scenario(spec: str | None = None, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load a scenario from a file path or a built-in name (default: the paper's) and apply overrides."""
+    spec = spec or DEFAULT_SCENARIO
+    path = Path(spec)
+    if path.suffix == ".toml" or path.exists() or "/" in spec:
+        if not path.is_file():
+            raise ScenarioError(f"{spec}: scenario file not found")
+        text, name, source = path.read_text(), path.stem, str(path)
+    else:
+        text, name, source = builtin_text(spec), spec, f"{spec} (built-in)"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    scenario = _build(data, name, source, text)
+    return apply_overrides(scenario, overrides or {})
+
+
+def parse_override(assignment: str) -> tuple[str, Any]:
+    """Parse a `--set section.field=value` assignment; the value is read as TOML, else as a string."""
+    key, sep, raw = assignment.partition("=")
+    if not sep or not key.strip():
+        raise ScenarioError(f"--set {assignment}: expected field=value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip(), value
+
+
+def apply_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
+    """Apply `section.field` (or a unique bare `field`) overrides, validating each."""
+    sections = {name: dataclasses.asdict(getattr(scenario, name)) for name in SECTIONS}
+    for key, value in overrides.items():
+        section, name = _resolve_key(key, scenario.source)
+        sections[section][name] = value
+    return _build(sections, scenario.name, scenario.source, scenario.text, origin="--set")
+
+
+def _resolve_key(key: str, source: str) -> tuple[str, str]:
+    if "." in key:
+        section, _, name = key.partition(".")
+        if section in SECTIONS and name in _field_names(SECTIONS[section]):
+            return section, name
+        raise ScenarioError(f"{source}: --set {key}: unknown field")
+    owners = [s for s, cls in SECTIONS.items() if key in _field_names(cls)]
+    if len(owners) != 1:
+        raise ScenarioError(f"{source}: --set {key}: unknown field" if not owners
+                            else f"{source}: --set {key}: ambiguous, use one of {[f'{o}.{key}' for o in owners]}")
+    return owners[0], key
+
+
+def _field_names(cls: type) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def _build(data: dict[str, Any], name: str, source: str, text: str, origin: str = "") -> Scenario:
+    where = f"{source}{' ' + origin if origin else ''}"
+    unknown = set(data) - set(SECTIONS)
+    if unknown:
+        raise ScenarioError(f"{where}: unknown section [{sorted(unknown)[0]}] (known: {', '.join(SECTIONS)})")
+    built = {}
+    for section, cls in SECTIONS.items():
+        values = data.get(section, {})
+        if not isinstance(values, dict):
+            raise ScenarioError(f"{where}: {section}: must be a table [{section}]")
+        built[section] = _build_section(cls, values, section, where)
+    scenario = Scenario(name=name, source=source, text=text, **built)
+    _check_consistency(scenario, where)
+    return scenario
+
+
+def _build_section(cls: type, values: dict[str, Any], section: str, where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    for key in values:
+        if key not in known:
+            raise ScenarioError(f"{where}: {section}.{key}: unknown field (known: {', '.join(known)})")
+    kwargs = {}
+    for key, value in values.items():
+        kwargs[key] = _check_value(value, hints[key], known[key].metadata, f"{where}: {section}.{key}")
+    return cls(**kwargs)
+
+
+def _check_value(value: Any, hint: Any, meta: dict[str, Any], label: str) -> Any:
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{label}: must be a list of numbers, got {value!r}")
+        return tuple(_check_value(v, float, meta, f"{label}[{i}]") for i, v in enumerate(value))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{label}: must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{label}: must be an integer, got {value!r}")
+    elif hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{label}: must be a number, got {value!r}")
+        value = float(value)
+        if math.isnan(value):
+            raise ScenarioError(f"{label}: must be a number, got nan")
+    elif hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{label}: must be a string, got {value!r}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise ScenarioError(f"{label}: must be one of {', '.join(meta['choices'])}, got {value!r}")
+        return value
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
+        raise ScenarioError(f"{label}: must be {'>' if meta['lo_open'] else '>='} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ScenarioError(f"{label}: must be <= {hi}, got {value!r}")
+    return value
+
+
+def _check_consistency(s: Scenario, where: str) -> None:
+    if s.world.n_targets < 1:
+        raise ScenarioError(f"{where}: world.target_values: needs at least one target")
+    if s.world.uav_values and len(s.world.uav_values) != s.world.n_uavs:
+        raise ScenarioError(f"{where}: world.uav_values: has {len(s.world.uav_values)} entries, "
+                            f"world.n_uavs is {s.world.n_uavs}")
+    if s.model.calibration_low_pct >= s.model.calibration_high_pct:
+        raise ScenarioError(f"{where}: model.calibration_low_pct: must be below model.calibration_high_pct")
+
+
+def field_docs() -> list[tuple[str, str, Any]]:
+    """(section.field, doc, default) for every scenario field, for docs and `prl scenario fields`."""
+    rows = []
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            rows.append((f"{section}.{f.name}", f.metadata["doc"], f.default))
+    return rows

@@ -1,0 +1,1 @@
+"""Benchmarks (`prl bench ...`): figures printed as tables, measured as ratios in the same run."""

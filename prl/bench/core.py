@@ -1,0 +1,47 @@
+"""`prl bench core`: in-process UAV-decisions per second (one decision = one UAV's move + align + learn).
+
+Measures the per-UAV path (one run, the shape an agent node computes) and the batched path (many
+runs side by side) in the same process, and prints both and their ratio.
+"""
+
+from __future__ import annotations
+
+import time
+
+from rich.console import Console
+from rich.table import Table
+
+from agent.labels import load_labels
+from common.config import Scenario
+from prl.runner import Team
+
+
+def decisions_per_second(scenario: Scenario, runs: int, seconds: float) -> float:
+    """Cycles of `runs` runs for about `seconds`; returns UAV-decisions per second."""
+    labels = load_labels(scenario)
+    team = Team(scenario, labels, list(range(runs)), [scenario.learning.td_lambda] * runs)
+    team.cycle()  # warm up
+    cycles, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        for _ in range(10):
+            team.cycle()
+        cycles += 10
+    return cycles * runs * scenario.world.n_uavs / elapsed
+
+
+def bench_core(scenario: Scenario, seconds: float = 2.0, batch: int = 64) -> dict[str, float]:
+    """Measure and print the figures; returns them keyed by name with units."""
+    single = decisions_per_second(scenario, 1, seconds)
+    batched = decisions_per_second(scenario, batch, seconds)
+    figures = {f"{scenario.name}_single_run_decisions_per_s": single,
+               f"{scenario.name}_batch{batch}_decisions_per_s": batched,
+               "batched_over_single_ratio": batched / single}
+    table = Table(title=f"prl bench core: {scenario.name} ({scenario.world.n_uavs} UAVs, "
+                        f"{scenario.world.n_targets} targets), one core")
+    table.add_column("path")
+    table.add_column("UAV-decisions/s", justify="right")
+    table.add_row("one run (agent-node shape)", f"{single:,.0f}")
+    table.add_row(f"{batch} runs batched", f"{batched:,.0f}")
+    table.add_row("ratio batched / one run", f"{batched / single:.1f}x")
+    Console().print(table)
+    return figures

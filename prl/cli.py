@@ -1,0 +1,177 @@
+"""The `prl` command line. Every command that runs a scenario takes an optional SCENARIO (a file path
+or a built-in name; default: the paper's) and `--set section.field=value` overrides.
+
+Exit status: 0 on success, 2 on bad input (scenario, calibration, checkpoint, arguments), 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from common.config import Scenario, builtin_names, builtin_text, field_docs, load_scenario, parse_override
+from common.errors import PrlError
+
+EXIT_BAD_INPUT = 2
+
+
+def _scenario_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
+                        help="scenario file or built-in name (default: paper)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a scenario field, e.g. --set world.flee_distance=0.4 (repeatable)")
+
+
+def _load(args: argparse.Namespace, **extra: Any) -> Scenario:
+    overrides = dict(parse_override(a) for a in args.overrides)
+    overrides.update({k: v for k, v in extra.items() if v is not None})
+    return load_scenario(args.scenario, overrides)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    for name in builtin_names():
+        s = load_scenario(name)
+        print(f"{name:12s} {s.world.n_uavs} UAVs, {s.world.n_targets} targets, clock {s.run.clock}, "
+              f"{s.run.train_steps} training cycles")
+    return 0
+
+
+def cmd_scenario_show(args: argparse.Namespace) -> int:
+    sys.stdout.write(builtin_text(args.name) if args.name in builtin_names() else Path(args.name).read_text())
+    return 0
+
+
+def cmd_scenario_fields(args: argparse.Namespace) -> int:
+    for key, doc, default in field_docs():
+        print(f"{key:32s} {str(list(default) if isinstance(default, tuple) else default):>24s}  {doc}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from prl.console import progress_bar
+    from prl.train import run_train
+
+    scenario = _load(args, **{"run.seed": args.seed, "learning.td_lambda": args.lam, "run.train_steps": args.steps})
+    r = scenario.run
+    out = Path(args.out or f"logs/train/{scenario.name}-seed{r.seed}-lambda{scenario.learning.td_lambda:g}")
+    with progress_bar(r.train_steps + r.test_steps, f"train {scenario.name} seed {r.seed}") as advance:
+        summary = run_train(scenario, out, advance)
+    print(f"average reward: training {summary['avg_reward_train']:.4f}, test {summary['avg_reward_test']:.4f}")
+    print(f"wrote {out}/ (summary.json, metrics.csv, checkpoints/, plots)")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from agent.labels import INPUTS
+    from prl.calibrate import calibrate, save_calibration
+    from prl.console import progress_bar
+
+    scenario = _load(args)
+    m = scenario.model
+    with progress_bar(m.calibration_steps, f"calibrate {scenario.name} ({m.calibration_runs} random-policy runs)") as adv:
+        result = calibrate(scenario, adv)
+    out = Path(args.out or f"{scenario.name}.calibration.json")
+    save_calibration(result, scenario, out)
+    for policy, names in INPUTS.items():
+        labels = getattr(result.labels, policy)
+        print(f"{policy} policy ({result.samples[policy]} samples)")
+        for i, name in enumerate(names):
+            print(f"  {name}: LOW below a = {labels.a[i]:.6g}, HIGH above b = {labels.b[i]:.6g}")
+        print("  cumulative firing share: " + ", ".join(
+            f"q{r + 1} {100 * s:.1f}%" for r, s in enumerate(result.firing_share[policy])))
+    print(f"wrote {out} (point model.calibration_file at it to use it)")
+    return 0
+
+
+def cmd_table1(args: argparse.Namespace) -> int:
+    from prl.console import progress_bar
+    from prl.experiments.table1 import timed_table1, total_work
+
+    scenario = _load(args)
+    jobs = args.jobs or os.cpu_count() or 1
+    out = Path(args.out or f"logs/table1/{scenario.name}")
+    reported = [0]
+    with progress_bar(total_work(scenario, args.runs, args.steps, jobs), "table1 (run-cycles)") as advance:
+        def on_progress(done: int, total: int) -> None:
+            advance(done - reported[0])
+            reported[0] = done
+        _, elapsed = timed_table1(scenario, args.runs, args.steps, jobs, out, on_progress)
+    print((out / "table1.md").read_text())
+    print(f"{args.runs} runs x 4 columns in {elapsed:.1f} s on {jobs} processes; wrote {out}/")
+    return 0
+
+
+def cmd_bench_core(args: argparse.Namespace) -> int:
+    from prl.bench.core import bench_core
+
+    figures = bench_core(_load(args), seconds=args.seconds, batch=args.batch)
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(fn=cmd_scenarios)
+    scen = sub.add_parser("scenario", help="show a scenario or the fields of the format")
+    scen_sub = scen.add_subparsers(dest="scenario_command", required=True)
+    show = scen_sub.add_parser("show", help="print a scenario as TOML (start a custom file from it)")
+    show.add_argument("name", help="built-in name or file")
+    show.set_defaults(fn=cmd_scenario_show)
+    scen_sub.add_parser("fields", help="every scenario field with its default and doc").set_defaults(
+        fn=cmd_scenario_fields)
+
+    train = sub.add_parser("train", help="one training run, then a greedy test, in-process")
+    _scenario_args(train)
+    train.add_argument("--seed", type=int, help="run.seed")
+    train.add_argument("--lambda", dest="lam", type=float, help="learning.td_lambda")
+    train.add_argument("--steps", type=int, help="run.train_steps")
+    train.add_argument("--out", help="output folder (default logs/train/SCENARIO-seedN-lambdaL)")
+    train.set_defaults(fn=cmd_train)
+
+    cal = sub.add_parser("calibrate", help="derive the fuzzy labels from random-policy rollouts")
+    _scenario_args(cal)
+    cal.add_argument("--out", help="calibration file to write (default SCENARIO.calibration.json)")
+    cal.set_defaults(fn=cmd_calibrate)
+
+    exp = sub.add_parser("experiment", help="the paper's experiments")
+    exp_sub = exp.add_subparsers(dest="experiment", required=True)
+    t1 = exp_sub.add_parser("table1", help="Table 1: before/after learning for lambda 0, 0.5, 0.9")
+    _scenario_args(t1)
+    t1.add_argument("--runs", type=int, default=30, help="runs per column (default 30)")
+    t1.add_argument("--steps", type=int, default=1500, help="training cycles per run (default 1500)")
+    t1.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
+    t1.set_defaults(fn=cmd_table1)
+
+    bench = sub.add_parser("bench", help="benchmarks")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    core = bench_sub.add_parser("core", help="in-process UAV-decisions per second")
+    _scenario_args(core)
+    core.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
+    core.add_argument("--batch", type=int, default=64, help="runs computed side by side in the batched measurement")
+    core.add_argument("--json", action="store_true", help="also print the figures as JSON")
+    core.set_defaults(fn=cmd_bench_core)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except PrlError as exc:
+        print(f"prl: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("prl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

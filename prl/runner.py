@@ -1,0 +1,144 @@
+"""In-process runner: the world and the agents called directly, with no network.
+
+A `Team` runs B independent runs of one scenario side by side (one world per run, one policy pair
+per UAV), passing each UAV exactly what the distributed runtime carries: its own sensor
+observation per phase and its peers' beacons (tracked sets). It is the reference the distributed
+modes are checked against, and the fast path for experiments.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.policy import PolicyLabels, PolicyPair
+from common.config import Scenario
+from common.observation import ALIGN, MOVE
+from common.rng import make_rng
+from world.dynamics import World
+from world.sensors import ground_truth, observe
+
+ProgressFn = Callable[[int], None]
+
+
+@dataclass
+class Snapshot:
+    """One run's arena at the end of a cycle, for the Figure 2 plot."""
+
+    uav_pos: np.ndarray       # (N, 2)
+    target_pos: np.ndarray    # (T, 2)
+    target_values: np.ndarray  # (T,)
+    aim: np.ndarray           # (N,) target index each camera is aligned with
+    tracked: np.ndarray       # (N, T)
+    step: int
+
+
+@dataclass
+class Trace:
+    """Per-cycle metrics of B runs of N UAVs."""
+
+    reward: np.ndarray      # (steps, B, N)
+    epsilon: np.ndarray     # (steps, B, N)
+    q_motion: np.ndarray    # (steps, B, N, 4) after the cycle's updates
+    q_sensor: np.ndarray    # (steps, B, N, 4)
+    td_motion: np.ndarray   # (steps, B, N)
+    td_sensor: np.ndarray   # (steps, B, N)
+    truth_reward: np.ndarray  # (steps, B, N) the world's ground-truth reward
+
+    @classmethod
+    def empty(cls, steps: int, runs: int, uavs: int) -> Trace:
+        z = lambda *extra: np.zeros((steps, runs, uavs, *extra))  # noqa: E731
+        return cls(z(), z(), z(4), z(4), z(), z(), z())
+
+
+class Team:
+    """B runs of a scenario: a batched world and the policy pairs of all its UAVs."""
+
+    def __init__(self, scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int],
+                 lams: Sequence[float], test: bool = False):
+        self.scenario = scenario
+        self.runs, self.uavs = len(seeds), scenario.world.n_uavs
+        world_role, agent_role = ("test-world", "test-agent") if test else ("world", "agent")
+        self.world = World(scenario.world, scenario.model.move_step, [make_rng(s, world_role) for s in seeds])
+        agent_rngs = [make_rng(s, agent_role, k) for s in seeds for k in range(1, self.uavs + 1)]
+        self.agents = PolicyPair(scenario, labels, np.repeat(np.asarray(lams, dtype=float), self.uavs), agent_rngs)
+        self.agents.learning = not test
+        self.truth_reward = np.zeros((self.runs, self.uavs))
+
+    def cycle(self) -> np.ndarray:
+        """One decision cycle of every UAV of every run; returns the rewards (B, N)."""
+        b, n = self.runs, self.uavs
+        self.world.begin_cycle()
+        destinations = self.agents.decide_move(observe(self.world, MOVE))
+        self.world.move(destinations.reshape(b, n, 2))
+        aims = self.agents.decide_align(observe(self.world, ALIGN))
+        beacons = self.agents.tracked.reshape(b, n, -1)
+        peer_tracked = np.repeat(beacons, n, axis=0)                     # what every UAV hears
+        peer_heard = np.tile(~np.eye(n, dtype=bool), (b, 1))
+        rewards = self.agents.receive_reward(peer_tracked, peer_heard)
+        _, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
+        return rewards.reshape(b, n)
+
+    def set_q(self, q_motion: np.ndarray, q_sensor: np.ndarray) -> None:
+        """Load q-values (B*N, 4) into both rule bases, e.g. a trained policy for testing."""
+        self.agents.motion.q = np.array(q_motion, dtype=float)
+        self.agents.sensor.q = np.array(q_sensor, dtype=float)
+
+    def snapshot(self, run: int = 0) -> Snapshot:
+        n, s = self.uavs, self.world.state
+        sl = slice(run * n, (run + 1) * n)
+        return Snapshot(s.uav_pos[run].copy(), s.target_pos[run].copy(), self.world.target_values.copy(),
+                        self.agents.aim[sl].copy(), self.agents.tracked[sl].copy(), s.step)
+
+    def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50) -> Trace:
+        """Run `steps` cycles, recording every cycle's metrics."""
+        trace = Trace.empty(steps, self.runs, self.uavs)
+        shape = (self.runs, self.uavs)
+        a = self.agents
+        for t in range(steps):
+            trace.reward[t] = self.cycle()
+            trace.truth_reward[t] = self.truth_reward
+            trace.epsilon[t] = a.epsilon.reshape(shape)
+            trace.q_motion[t] = a.motion.q.reshape(*shape, 4)
+            trace.q_sensor[t] = a.sensor.q.reshape(*shape, 4)
+            trace.td_motion[t] = a.motion.last_delta.reshape(shape)
+            trace.td_sensor[t] = a.sensor.last_delta.reshape(shape)
+            if progress and (t + 1) % every == 0:
+                progress(every)
+        if progress and steps % every:
+            progress(steps % every)
+        return trace
+
+
+@dataclass
+class Outcome:
+    """Training and greedy-test results of B runs."""
+
+    train: Trace
+    test_reward: np.ndarray   # (test_steps, B, N)
+    q_motion: np.ndarray      # (B*N, 4) final
+    q_sensor: np.ndarray
+    epsilon: np.ndarray       # (B*N,) final
+    snapshot: Snapshot        # run 0 at the end of training
+
+
+def train_and_test(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], lams: Sequence[float],
+                   train_steps: int, test_steps: int, progress: ProgressFn | None = None) -> Outcome:
+    """Train B runs for `train_steps` cycles, then test each final policy greedily on fresh placements."""
+    team = Team(scenario, labels, seeds, lams)
+    trace = team.run(train_steps, progress)
+    snapshot = team.snapshot(0)
+    test_reward = evaluate(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q, test_steps, progress)
+    return Outcome(trace, test_reward, team.agents.motion.q.copy(), team.agents.sensor.q.copy(),
+                   team.agents.epsilon.copy(), snapshot)
+
+
+def evaluate(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_motion: np.ndarray | None,
+             q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None) -> np.ndarray:
+    """Greedy test (learning off, epsilon 0, fresh placements) of given q-values, or all-zero ones: (steps, B, N)."""
+    team = Team(scenario, labels, seeds, [0.0] * len(seeds), test=True)
+    if q_motion is not None and q_sensor is not None:
+        team.set_q(q_motion, q_sensor)
+    return team.run(steps, progress).reward

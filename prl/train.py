@@ -1,0 +1,95 @@
+"""`prl train`: one training run and its greedy test, written to an output folder.
+
+Writes summary.json (the contract shared with the distributed runtime), metrics.csv (one row per
+cycle), a checkpoint per UAV and the plots (reward curve, Figures 2-4).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.checkpoint import Checkpoint, checkpoint_name, save_checkpoint
+from agent.labels import load_labels
+from common.config import Scenario
+from prl import plots
+from prl.runner import Outcome, ProgressFn, train_and_test
+
+
+def summary_dict(seed: int, lam: float, train_steps: int, avg_train: float, avg_test: float,
+                 q_motion: np.ndarray, q_sensor: np.ndarray, **extra: Any) -> dict[str, Any]:
+    """The summary.json contract: floats at full precision, q-values keyed by UAV id ("1", "2", ...)."""
+    return {
+        "seed": int(seed), "lambda": float(lam), "train_steps": int(train_steps),
+        "avg_reward_train": float(avg_train), "avg_reward_test": float(avg_test),
+        "q": {str(k + 1): {"sensor": [float(x) for x in q_sensor[k]], "motion": [float(x) for x in q_motion[k]]}
+              for k in range(len(q_motion))},
+        **extra,
+    }
+
+
+def run_train(scenario: Scenario, out: Path, progress: ProgressFn | None = None) -> dict[str, Any]:
+    """Train and test one run of `scenario` and write everything into `out`; returns the summary."""
+    r, lc = scenario.run, scenario.learning
+    labels = load_labels(scenario)
+    outcome = train_and_test(scenario, labels, [r.seed], [lc.td_lambda], r.train_steps, r.test_steps, progress)
+    out.mkdir(parents=True, exist_ok=True)
+    avg_train = float(outcome.train.reward.mean()) if r.train_steps else float("nan")
+    avg_test = float(outcome.test_reward.mean()) if r.test_steps else float("nan")
+    summary = summary_dict(r.seed, lc.td_lambda, r.train_steps, avg_train, avg_test,
+                           outcome.q_motion, outcome.q_sensor, scenario=scenario.name, runner="in-process",
+                           test_steps=r.test_steps)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    _write_checkpoints(scenario, outcome, out / "checkpoints")
+    _write_metrics(outcome, out / "metrics.csv")
+    _write_plots(scenario, outcome, out)
+    return summary
+
+
+def _write_checkpoints(scenario: Scenario, outcome: Outcome, folder: Path) -> None:
+    r = scenario.run
+    for k in range(scenario.world.n_uavs):
+        ckpt = Checkpoint(uav=k + 1, scenario=scenario.name, seed=r.seed, td_lambda=scenario.learning.td_lambda,
+                          step=r.train_steps, epsilon=float(outcome.epsilon[k]),
+                          q_motion=tuple(outcome.q_motion[k]), q_sensor=tuple(outcome.q_sensor[k]))
+        save_checkpoint(ckpt, folder / checkpoint_name(k + 1))
+
+
+def _write_metrics(outcome: Outcome, path: Path) -> None:
+    tr = outcome.train
+    n = tr.reward.shape[2]
+    header = ["phase", "step", "reward_mean"] + [f"reward_uav{k + 1}" for k in range(n)]
+    header += [f"epsilon_uav{k + 1}" for k in range(n)]
+    for policy in ("sensor", "motion"):
+        header += [f"{policy}_q{r + 1}_uav{k + 1}" for k in range(n) for r in range(4)]
+        header += [f"{policy}_td_uav{k + 1}" for k in range(n)]
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for t in range(tr.reward.shape[0]):
+            row: list[Any] = ["train", t, tr.reward[t, 0].mean(), *tr.reward[t, 0], *tr.epsilon[t, 0]]
+            for q, td in ((tr.q_sensor, tr.td_sensor), (tr.q_motion, tr.td_motion)):
+                row += [*q[t, 0].ravel(), *td[t, 0]]
+            writer.writerow([repr(float(x)) if isinstance(x, (float, np.floating)) else x for x in row])
+        blank = [""] * (len(header) - 3 - n)
+        for t in range(outcome.test_reward.shape[0]):
+            writer.writerow(["test", t, repr(float(outcome.test_reward[t, 0].mean())),
+                             *(repr(float(x)) for x in outcome.test_reward[t, 0]), *blank])
+
+
+def _write_plots(scenario: Scenario, outcome: Outcome, out: Path) -> None:
+    tr, snap = outcome.train, outcome.snapshot
+    lam = scenario.learning.td_lambda
+    if tr.reward.shape[0]:
+        plots.plot_learning_curves({f"training, lambda = {lam:g}": tr.reward.mean(axis=2)}, out / "reward.png",
+                                   f"{scenario.name}: reward during training (seed {scenario.run.seed})")
+        plots.plot_q_values(tr.q_sensor[:, 0, 0], out / "fig3_sensor_q.png",
+                            f"Sensor-allocation q-values, UAV 1 (lambda = {lam:g})")
+        plots.plot_q_values(tr.q_motion[:, 0, 0], out / "fig4_motion_q.png",
+                            f"Motion q-values, UAV 1 (lambda = {lam:g})")
+    plots.plot_arena(scenario, snap.uav_pos, snap.target_pos, snap.target_values, snap.aim, snap.tracked,
+                     out / "fig2_arena.png", f"{scenario.name}: arena at cycle {snap.step}")
