@@ -1,7 +1,8 @@
 """TD(lambda) Q-learning of the consequents q1..q4 of one rule base, batched over A UAVs.
 
     delta = r + gamma * max_a' Q(s', a') - Q(s, a)
-    e     <- gamma * lambda * e + phi(s, a)      (accumulating traces)
+    e     <- gamma * lambda * e + phi(s, a)      (accumulating traces, MODEL.md)
+    e     <- max(gamma * lambda * e, phi(s, a))  (replacing traces, the scenario option)
     q     <- q + alpha * delta * e
 Traces are reset when the world re-randomises (a new episode).
 """
@@ -20,6 +21,7 @@ class TDLambda:
     """q-values, traces and the last decision's features of one rule base for A UAVs."""
 
     size: int
+    replacing: bool = False                   # replacing instead of accumulating traces
     q: np.ndarray = field(init=False)
     trace: np.ndarray = field(init=False)
     last_phi: np.ndarray = field(init=False)
@@ -44,7 +46,8 @@ class TDLambda:
         """Apply the TD(lambda) update for the pending decision of every UAV that has one; returns delta."""
         delta = reward + gamma * next_max - rule_output(self.last_phi, self.q)
         delta = np.where(self.pending, delta, 0.0)
-        trace = gamma * lam[:, None] * self.trace + self.last_phi
+        decayed = gamma * lam[:, None] * self.trace
+        trace = np.maximum(decayed, self.last_phi) if self.replacing else decayed + self.last_phi
         self.trace = np.where(self.pending[:, None], trace, self.trace)
         self.q = self.q + alpha * delta[:, None] * self.trace
         self.last_delta = delta

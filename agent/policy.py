@@ -64,8 +64,9 @@ class PolicyPair:
         self.lam = np.asarray(lam, dtype=float)
         self.rngs = rngs
         size = len(rngs)
-        self.motion = TDLambda(size)
-        self.sensor = TDLambda(size)
+        replacing = scenario.learning.traces == "replacing"
+        self.motion = TDLambda(size, replacing)
+        self.sensor = TDLambda(size, replacing)
         self.epsilon = np.full(size, scenario.learning.epsilon_start)
         self.learning = True
         self.charges = np.asarray(scenario.world.charges, dtype=float)

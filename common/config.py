@@ -92,6 +92,8 @@ class LearningConfig:
     alpha: float = _f(0.75, "learning rate of both policies", 0.0, 1.0)
     gamma: float = _f(0.9, "discount factor", 0.0, 1.0)
     td_lambda: float = _f(0.0, "trace decay lambda of TD(lambda)", 0.0, 1.0)
+    traces: str = _f("accumulating", "eligibility traces: accumulating (MODEL.md) or replacing (bounded; our deviation)",
+                     choices=("accumulating", "replacing"))
     epsilon_start: float = _f(1.0, "initial exploration probability", 0.0, 1.0)
     epsilon_decay: float = _f(0.998, "exploration probability is multiplied by this every cycle", 0.0, 1.0)
 

@@ -33,9 +33,11 @@ def progress_bar(total: int, description: str) -> Iterator[Advance]:
     state = {"done": 0, "last": time.monotonic()}
 
     def advance(amount: int) -> None:
+        before = state["done"]
         state["done"] += amount
         now = time.monotonic()
-        if now - state["last"] >= PLAIN_INTERVAL_S or state["done"] >= total:
+        finished = state["done"] >= total > before
+        if finished or (now - state["last"] >= PLAIN_INTERVAL_S and state["done"] < total):
             state["last"] = now
             print(f"{description}: {state['done']}/{total} ({100 * state['done'] / max(total, 1):.0f}%)",
                   file=sys.stderr, flush=True)

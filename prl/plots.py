@@ -30,14 +30,16 @@ def plot_arena(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, 
     w = scenario.world
     side = w.arena_side
     fig, ax = plt.subplots(figsize=(6, 6))
-    ax.add_patch(Rectangle((0, 0), side, side, fill=False, lw=2, color="black"))
+    arena = Rectangle((0, 0), side, side, fill=False, lw=2, color="black")
+    ax.add_patch(arena)
     cone_len = min(w.camera_range, side * 1.5)
     for k, pos in enumerate(uav_pos):
         colour = UAV_COLOURS(k % 10)
         aim_vec = target_pos[aim[k]] - pos
         heading = np.degrees(np.arctan2(aim_vec[1], aim_vec[0]))
         half = w.camera_fov_deg / 2
-        ax.add_patch(Wedge(pos, cone_len, heading - half, heading + half, alpha=0.12, color=colour))
+        cone = ax.add_patch(Wedge(pos, cone_len, heading - half, heading + half, alpha=0.12, color=colour))
+        cone.set_clip_path(arena)
         for n in np.flatnonzero(tracked[k]):
             ax.plot(*zip(pos, target_pos[n]), color=colour, lw=1.2, alpha=0.8)
         ax.add_patch(Circle(pos, w.uav_radius, color=colour, zorder=3))

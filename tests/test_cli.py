@@ -1,0 +1,78 @@
+"""Subprocess smoke tests of the real `prl` command: the files each command writes, and bad input."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+PRL = [shutil.which("prl", path=str(BIN))] if shutil.which("prl", path=str(BIN)) else [sys.executable, "-m", "prl.cli"]
+
+
+def prl(*args, cwd=None, check=True):
+    result = subprocess.run([*PRL, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    if check and result.returncode != 0:
+        pytest.fail(f"prl {' '.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+def test_train_writes_summary_metrics_checkpoints_and_plots(tmp_path):
+    out = tmp_path / "train"
+    prl("train", "--seed", "4", "--lambda", "0.5", "--steps", "120", "--set", "run.test_steps=40", "--out", str(out))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed"] == 4 and summary["lambda"] == 0.5 and summary["train_steps"] == 120
+    assert summary["avg_reward_train"] > 0 and summary["avg_reward_test"] > 0
+    assert set(summary["q"]) == {"1", "2", "3"} and all(len(v["sensor"]) == len(v["motion"]) == 4
+                                                        for v in summary["q"].values())
+    lines = (out / "metrics.csv").read_text().splitlines()
+    assert len(lines) == 1 + 120 + 40
+    ckpt = json.loads((out / "checkpoints" / "uav-2.ckpt.json").read_text())
+    assert ckpt["q_motion"] == summary["q"]["2"]["motion"] and ckpt["step"] == 120
+    for png in ("reward.png", "fig2_arena.png", "fig3_sensor_q.png", "fig4_motion_q.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_calibrate_writes_labels_and_firing_shares(tmp_path):
+    out = tmp_path / "cal.json"
+    result = prl("calibrate", "--set", "model.calibration_steps=60", "--set", "model.calibration_runs=4",
+                 "--out", str(out))
+    data = json.loads(out.read_text())
+    assert set(data["labels"]) == {"motion", "sensor"}
+    assert all(abs(sum(v) - 1) < 1e-9 for v in data["firing_share"].values())
+    assert "cumulative firing share" in result.stdout
+
+
+def test_tiny_table1(tmp_path):
+    out = tmp_path / "t1"
+    prl("experiment", "table1", "--runs", "2", "--steps", "100", "--jobs", "2", "--set", "run.test_steps=50",
+        "--out", str(out))
+    table = json.loads((out / "table1.json").read_text())
+    assert table["runs"] == 2 and table["steps"] == 100 and len(table["before"]) == 2
+    assert set(table["after"]) == {"0", "0.5", "0.9"} and all(len(v) == 2 for v in table["after"].values())
+    assert table["paper"] == {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
+    assert "after learning, λ = 0.9" in (out / "table1.md").read_text()
+    assert len((out / "table1.csv").read_text().splitlines()) == 5
+    for png in ("fig2_arena.png", "fig3_sensor_q_lambda0.png", "fig4_motion_q_lambda0.9.png", "learning_curve.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[learning]\nalpha = 'fast'\n")
+    result = prl("train", str(bad), check=False)
+    assert result.returncode == 2
+    assert f"{bad}: learning.alpha: must be a number" in result.stderr
+    assert "Traceback" not in result.stderr
+    missing = prl("calibrate", str(tmp_path / "missing.toml"), check=False)
+    assert missing.returncode == 2 and "not found" in missing.stderr
+    override = prl("train", "--set", "world.n_uavs=0", check=False)
+    assert override.returncode == 2 and "world.n_uavs: must be >= 1" in override.stderr
+
+
+def test_scenario_listing_and_show():
+    assert "paper" in prl("scenarios").stdout
+    shown = prl("scenario", "show", "paper").stdout
+    assert "[learning]" in shown and "alpha = 0.75" in shown
