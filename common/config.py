@@ -107,7 +107,12 @@ class RunConfig:
     test_steps: int = _f(500, "greedy test cycles after training (learning off, fresh placements)", 0, 100_000_000)
     clock: str = _f("async", "distributed clock: lockstep (deterministic) or async (scaled real time)",
                     choices=("lockstep", "async"))
-    time_scale: float = _f(30.0, "async: simulated seconds per wall-clock second", 0.0, lo_open=True)
+    time_scale: float = _f(40.0, "async: simulated seconds per wall-clock second", 0.0, lo_open=True)
+    lockstep_timeout_s: float = _f(5.0, "lockstep: wall seconds to wait for a live agent's command or beacon "
+                                   "before treating it as silent", 0.0, lo_open=True)
+    start_timeout_s: float = _f(30.0, "wall seconds the world waits for all agents before it starts without "
+                                "the missing ones", 0.0)
+    checkpoint_every: int = _f(100, "an agent saves its checkpoint every this many cycles (and on exit)", 1, 10**9)
 
 
 SECTIONS: dict[str, type] = {

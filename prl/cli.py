@@ -14,7 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from common.config import Scenario, builtin_names, builtin_text, field_docs, load_scenario, parse_override
-from common.errors import PrlError
+from common.errors import PrlError, ScenarioError
+
+DEFAULT_RUN = "default"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 EXIT_BAD_INPUT = 2
 
@@ -30,6 +33,66 @@ def _load(args: argparse.Namespace, **extra: Any) -> Scenario:
     overrides = dict(parse_override(a) for a in args.overrides)
     overrides.update({k: v for k, v in extra.items() if v is not None})
     return load_scenario(args.scenario, overrides)
+
+
+def _mission_args(parser: argparse.ArgumentParser, clock: bool = True) -> None:
+    parser.add_argument("--seed", type=int, help="run.seed")
+    parser.add_argument("--lambda", dest="lam", type=float, help="learning.td_lambda")
+    parser.add_argument("--steps", type=int, help="run.train_steps")
+    if clock:
+        parser.add_argument("--clock", choices=("lockstep", "async"), help="run.clock")
+
+
+def _load_mission(args: argparse.Namespace) -> Scenario:
+    return _load(args, **{"run.seed": args.seed, "learning.td_lambda": args.lam, "run.train_steps": args.steps,
+                          "run.clock": getattr(args, "clock", None)})
+
+
+def _node_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run", default=DEFAULT_RUN, help=f"run id shared by every node (default {DEFAULT_RUN})")
+    parser.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+
+
+def _node_main(name: str, body: Any) -> int:
+    from common.bus import check_endpoint  # noqa: F401  (imports zenoh only for node commands)
+    from prl.lifecycle import setup_logging, stop_on_signals
+
+    log = setup_logging(name)
+    return body(stop_on_signals(), log)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from common.bus import check_endpoint
+    from prl import router
+
+    listen = [check_endpoint(e) for e in (args.listen or [DEFAULT_ENDPOINT])]
+    connect = [check_endpoint(e) for e in args.connect]
+    return _node_main("router", lambda stop, log: router.main(listen, connect, stop, log))
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from common.bus import check_endpoint
+    from common.keys import check_run
+    from world import node
+
+    scenario = _load_mission(args)
+    run, connect = check_run(args.run), check_endpoint(args.connect)
+    out = Path(args.out) if args.out else None
+    return _node_main("world", lambda stop, log: node.main(scenario, run, connect, out, stop, log))
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agent import node
+    from common.bus import check_endpoint
+    from common.keys import check_run
+
+    scenario = _load_mission(args)
+    if not 1 <= args.uav <= scenario.world.n_uavs:
+        raise ScenarioError(f"--uav {args.uav}: the scenario has UAVs 1..{scenario.world.n_uavs}")
+    run, connect = check_run(args.run), check_endpoint(args.connect)
+    ckpt = Path(args.checkpoint) if args.checkpoint else None
+    return _node_main(f"agent-{args.uav}", lambda stop, log: node.main(
+        scenario, run, args.uav, connect, ckpt, stop, log, args.decision_delay))
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -149,6 +212,28 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
     t1.set_defaults(fn=cmd_table1)
+
+    router = sub.add_parser("router", help="a zenoh router in this process (what `prl up` starts)")
+    router.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    router.add_argument("--connect", action="append", default=[], help="another machine's router to link to")
+    router.set_defaults(fn=cmd_router)
+
+    world = sub.add_parser("world", help="the world node: physics, targets, every UAV's sensors")
+    _scenario_args(world)
+    _mission_args(world)
+    _node_args(world)
+    world.add_argument("--out", help="folder for world-result.json (average rewards) at the end")
+    world.set_defaults(fn=cmd_world)
+
+    agent = sub.add_parser("agent", help="one UAV's agent node")
+    _scenario_args(agent)
+    _mission_args(agent)
+    _node_args(agent)
+    agent.add_argument("--uav", type=int, required=True, help="UAV id, 1..n_uavs")
+    agent.add_argument("--checkpoint", help="checkpoint file: resumed from when it exists, saved periodically and on exit")
+    agent.add_argument("--decision-delay", type=float, default=0.0, help="seconds to wait before each decision "
+                       "(simulates a slow UAV)")
+    agent.set_defaults(fn=cmd_agent)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

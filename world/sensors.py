@@ -29,12 +29,18 @@ def observe(world: World, phase: str) -> Observation:
     )
 
 
-def ground_truth(world: World, scenario: Scenario, aims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tracked sets (B, N, T) and rewards (B, N) when UAV k of run b aims at target aims[b, k]."""
+def ground_truth(world: World, scenario: Scenario, aims: np.ndarray,
+                 active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Tracked sets (B, N, T) and rewards (B, N) when UAV k of run b aims at target aims[b, k].
+
+    UAVs where `active` (B, N) is False (no aim this cycle) track nothing and get no reward.
+    """
     s, w, m = world.state, scenario.world, scenario.model
     aim_pos = np.take_along_axis(s.target_pos, aims[..., None].repeat(2, axis=-1), axis=1)  # (B, N, 2)
     targets = s.target_pos[:, None, :, :]                                                    # (B, 1, T, 2)
     tracked = fov_sets(s.uav_pos, aim_pos[..., None, :], targets, w.half_fov_rad, w.camera_range)[..., 0, :]
+    if active is not None:
+        tracked = tracked & active[..., None]
     multiplicity = np.broadcast_to(tracked.sum(axis=1, keepdims=True), tracked.shape)
     rewards = reward(tracked, distances(s.uav_pos, targets), world.target_values, multiplicity,
                      m.d_floor, m.reward_exponent)

@@ -1,0 +1,246 @@
+"""The agent node (`prl agent --uav K`): one UAV's brain as a process, on any machine that reaches a router.
+
+Publishes:  prl/{run}/uav/{k}/cmd (Command), prl/{run}/uav/{k}/beacon (Beacon),
+            prl/{run}/uav/{k}/learning (Learning, every cycle), prl/{run}/stats/agent/{k} (NodeStats)
+Subscribes: prl/{run}/uav/{k}/sensors (Sensors), prl/{run}/uav/*/beacon (peers' Beacons),
+            prl/{run}/world/status (Status), liveliness prl/{run}/alive/agent/*
+Liveliness: prl/{run}/alive/agent/{k}
+
+It decides from its own sensor messages and its peers' beacons only, computes its own reward, and
+saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from agent.labels import load_labels
+from agent.policy import PolicyPair
+from common import keys
+from common.bus import Node, Received, load_config, open_session
+from common.config import Scenario
+from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
+from common.observation import ALIGN, MOVE, Observation
+from common.rng import make_rng
+
+STATS_INTERVAL_S = 1.0
+ASYNC_BEACON_MAX_AGE = 2  # cycles: an older peer beacon no longer counts towards M_n
+
+
+def observation(msg: Sensors, phase: str) -> Observation:
+    """The Observation (A = 1) that a sensor message carries."""
+    return Observation(phase=phase, step=msg.step, episode=np.array([msg.episode]), own_pos=msg.own_pos[None],
+                       uav_pos=msg.uav_pos[None], uav_seen=msg.uav_seen[None], target_pos=msg.target_pos[None],
+                       target_values=msg.target_values[None])
+
+
+class AgentNode:
+    """UAV k's policy pair driven by messages."""
+
+    def __init__(self, scenario: Scenario, node: Node, k: int, checkpoint: Path | None, stop: threading.Event,
+                 log: Any, decision_delay_s: float = 0.0):
+        self.scenario, self.node, self.k, self.stop, self.log = scenario, node, k, stop, log
+        self.n = scenario.world.n_uavs
+        self.checkpoint_path = checkpoint
+        self.decision_delay_s = decision_delay_s
+        self.labels = load_labels(scenario)
+        self.pair = PolicyPair(scenario, self.labels, np.array([scenario.learning.td_lambda]),
+                               [make_rng(scenario.run.seed, "agent", k)])
+        self.mode = "train"
+        self.cycles = 0
+        self.last_step = -1
+        self.peers_alive: set[int] = set()
+        self.beacons: dict[int, Beacon] = {}
+        self.done = False
+        self.reward = 0.0
+        self.deferred: deque[Received] = deque()
+        self._moved_at: int | None = None
+        self._last_stats = 0.0
+        self._stats_window = (time.monotonic(), 0)
+        if checkpoint is not None and checkpoint.is_file():
+            self._resume(load_checkpoint(checkpoint))
+        run = node.run
+        node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
+        node.subscribe(keys.sensors(run, k), Sensors)
+        node.subscribe(keys.all_uavs(run, "beacon"), Beacon)
+        node.subscribe(keys.world_status(run), Status)
+
+    def _resume(self, ckpt: Checkpoint) -> None:
+        p = self.pair
+        p.motion.q, p.sensor.q = np.array([ckpt.q_motion]), np.array([ckpt.q_sensor])
+        p.motion.trace, p.sensor.trace = np.array([ckpt.trace_motion]), np.array([ckpt.trace_sensor])
+        p.epsilon = np.array([ckpt.epsilon])
+        self.cycles = ckpt.step
+        self.log.info("resumed from %s at cycle %d (epsilon %.4f)", self.checkpoint_path, ckpt.step, ckpt.epsilon)
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        parsed = keys.parse_alive(key)
+        if parsed and parsed[2].isdigit() and int(parsed[2]) != self.k:
+            (self.peers_alive.add if alive else self.peers_alive.discard)(int(parsed[2]))
+
+    # -- the loop -----------------------------------------------------------------------------------
+    def run(self) -> None:
+        lockstep = self.scenario.run.clock == "lockstep"
+        while not self.stop.is_set() and not self.done:
+            item = self.deferred.popleft() if self.deferred else self.node.next(0.1)
+            if item is not None:
+                self._dispatch(item, lockstep)
+            self._housekeeping()
+        self.save()
+
+    def _dispatch(self, item: Received, lockstep: bool) -> None:
+        msg = item.message
+        if isinstance(msg, Beacon):
+            self._store_beacon(item)
+        elif isinstance(msg, Status):
+            if msg.state == "done":
+                self.log.info("mission done at cycle %d", msg.step)
+                self.done = True
+        elif isinstance(msg, Sensors):
+            self._enter_mode(msg.mode)
+            if lockstep:
+                self._lockstep_sensors(msg)
+            else:
+                self._async_sensors(msg)
+
+    def _store_beacon(self, item: Received) -> None:
+        k = keys.parse_uav(item.key)[1]
+        if k != self.k and 1 <= k <= self.n:
+            self.beacons[k] = item.message
+
+    def _enter_mode(self, mode: str) -> None:
+        """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
+        if mode == self.mode:
+            return
+        self.save()
+        self.mode = mode
+        q_motion, q_sensor = self.pair.motion.q, self.pair.sensor.q
+        self.pair = PolicyPair(self.scenario, self.labels, np.array([0.0]),
+                               [make_rng(self.scenario.run.seed, "test-agent", self.k)])
+        self.pair.motion.q, self.pair.sensor.q = q_motion.copy(), q_sensor.copy()
+        self.pair.learning = False
+        self.log.info("test phase: learning off, greedy")
+
+    # -- lockstep: move, align, wait for the peers' beacons, reward ---------------------------------
+    def _lockstep_sensors(self, msg: Sensors) -> None:
+        if msg.phase == MOVE:
+            self._decide_move(msg)
+            return
+        self._decide_align(msg)
+        self._await_beacons(msg.step)
+        self._finish_cycle(msg, [k for k, b in self.beacons.items() if b.step == msg.step])
+
+    def _await_beacons(self, step: int) -> None:
+        """Wait for this cycle's beacon from every live peer (or the timeout); keep other messages for later."""
+        deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
+        while not self.stop.is_set():
+            missing = {k for k in self.peers_alive if k not in self.beacons or self.beacons[k].step < step}
+            if not missing:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.log.warning("cycle %d: no beacon from peers %s; computing the reward without them", step,
+                                 sorted(missing))
+                return
+            item = self.node.next(min(remaining, 0.1))
+            if item is None:
+                continue
+            if isinstance(item.message, Beacon):
+                self._store_beacon(item)
+            else:
+                self.deferred.append(item)
+
+    # -- async: each sensor message closes the previous cycle (align + reward) and starts a new one -
+    def _async_sensors(self, msg: Sensors) -> None:
+        latest = msg
+        while True:  # skip to the newest sensor message, keep everything else
+            item = self.node.next(0.0)
+            if item is None:
+                break
+            if isinstance(item.message, Sensors):
+                latest = item.message
+            elif isinstance(item.message, Beacon):
+                self._store_beacon(item)
+            else:
+                self.deferred.append(item)
+        if latest.step <= self.last_step:
+            return
+        if self.decision_delay_s and self.stop.wait(self.decision_delay_s):
+            return
+        if self._moved_at is not None:
+            self._decide_align(latest)
+            heard = [k for k, b in self.beacons.items()
+                     if k in self.peers_alive and b.step >= latest.step - ASYNC_BEACON_MAX_AGE]
+            self._finish_cycle(latest, heard)
+        self._decide_move(latest)
+
+    # -- the three steps of a cycle ------------------------------------------------------------------
+    def _decide_move(self, msg: Sensors) -> None:
+        destination = self.pair.decide_move(observation(msg, MOVE))[0]
+        self.node.publish(keys.cmd(self.node.run, self.k), Command, msg.step, msg.sim_time, phase=MOVE,
+                          destination=destination, aim=-1)
+        self._moved_at = msg.step
+        self.last_step = msg.step
+
+    def _decide_align(self, msg: Sensors) -> None:
+        aim = int(self.pair.decide_align(observation(msg, ALIGN))[0])
+        run, p = self.node.run, self.pair
+        self.node.publish(keys.cmd(run, self.k), Command, msg.step, msg.sim_time, phase=ALIGN,
+                          destination=msg.own_pos, aim=aim)
+        self.node.publish(keys.beacon(run, self.k), Beacon, msg.step, msg.sim_time, pos=msg.own_pos, aim=aim,
+                          tracked=p.tracked[0])
+        self.last_step = msg.step
+
+    def _finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
+        peer_tracked = np.zeros((1, self.n, self.scenario.world.n_targets), dtype=bool)
+        peer_heard = np.zeros((1, self.n), dtype=bool)
+        for k in heard_peers:
+            peer_tracked[0, k - 1] = self.beacons[k].tracked
+            peer_heard[0, k - 1] = True
+        reward = float(self.pair.receive_reward(peer_tracked, peer_heard)[0])
+        p = self.pair
+        self.node.publish(keys.learning(self.node.run, self.k), Learning, msg.step, msg.sim_time, mode=self.mode,
+                          reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],
+                          td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))
+        self.cycles += self.mode == "train"
+        self.reward = reward
+        if self.mode == "train" and self.cycles % self.scenario.run.checkpoint_every == 0:
+            self.save()
+
+    # -- checkpoints and stats ------------------------------------------------------------------------
+    def save(self) -> None:
+        if self.checkpoint_path is None or self.mode != "train":
+            return
+        p, s = self.pair, self.scenario
+        save_checkpoint(Checkpoint(uav=self.k, scenario=s.name, seed=s.run.seed, td_lambda=s.learning.td_lambda,
+                                   step=self.cycles, epsilon=float(p.epsilon[0]), q_motion=tuple(p.motion.q[0]),
+                                   q_sensor=tuple(p.sensor.q[0]), trace_motion=tuple(p.motion.trace[0]),
+                                   trace_sensor=tuple(p.sensor.trace[0])), self.checkpoint_path)
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        if now - self._last_stats >= STATS_INTERVAL_S:
+            start, steps = self._stats_window
+            step = max(self.last_step, 0)
+            self.node.publish_stats(self.mode, step, step * self.scenario.world.step_s,
+                                    (step - steps) / max(now - start, 1e-9), self.reward)
+            self._stats_window = (now, step)
+            self._last_stats = now
+
+
+def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
+         log: Any, decision_delay_s: float = 0.0) -> int:
+    session = open_session(load_config("client", connect=[connect]), f"agent {k}", stop)
+    node = Node(session, run, "agent", k, Limits.of(scenario))
+    try:
+        AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s).run()
+    finally:
+        node.close()
+    return 0

@@ -1,0 +1,190 @@
+"""The zenoh edge shared by the node.py files (the only place besides nodes, recorder and supervisor
+that imports zenoh; the model never does): configs from deploy/zenoh/, sessions, publishers with headers and
+sequence numbers, validated subscriptions that drop and count bad input, liveliness and stats.
+
+Configs come only from the json5 files in deploy/zenoh (shipped as `prl.zenoh_configs`) plus endpoint
+overrides; multicast scouting and gossip stay off and clients listen nowhere. Received messages are
+decoded on zenoh's callback threads and handed to the node's own thread through a queue, which the
+node reads with deadlines, so no zenoh call ever blocks shutdown.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import resources
+from typing import Any
+
+import zenoh
+
+from common import keys
+from common.errors import PrlError
+from common.messages import Limits, Message, MessageError, NodeStats
+
+log = logging.getLogger("prl.bus")
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})$")
+BAD_INPUT_LOG_INTERVAL_S = 5.0
+CONNECT_ATTEMPTS = 30
+
+
+class EndpointError(PrlError):
+    """An endpoint that is not `proto/host:port`."""
+
+
+class ConnectError(PrlError):
+    """The router could not be reached."""
+
+
+def check_endpoint(endpoint: str) -> str:
+    m = _ENDPOINT.match(endpoint)
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise EndpointError(f"endpoint {endpoint!r}: expected proto/host:port, e.g. {DEFAULT_ENDPOINT}")
+    return endpoint
+
+
+def load_config(role: str, listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
+    """The deploy/zenoh/{role}.json5 config with explicit listen/connect endpoints applied."""
+    text = resources.files("prl.zenoh_configs").joinpath(f"{role}.json5").read_text()
+    config = zenoh.Config.from_json5(text)
+    if listen is not None:
+        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    if connect is not None:
+        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+    return config
+
+
+def open_session(config: zenoh.Config, what: str, stop: threading.Event, attempts: int = CONNECT_ATTEMPTS) -> Any:
+    """Open a session, retrying with a clear message while the router is unreachable."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            log.warning("%s: cannot reach the router (%s); retrying (%d/%d)", what, str(exc)[:120], attempt, attempts)
+            if stop.wait(min(0.2 * attempt, 2.0)):
+                break
+    raise ConnectError(f"{what}: could not reach the zenoh router after {attempts} attempts")
+
+
+@dataclass
+class Received:
+    """A decoded, validated message and the key it came on."""
+
+    key: str
+    message: Any
+
+
+class Node:
+    """One node's zenoh session: publish with headers, subscribe with validation, liveliness, stats."""
+
+    def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits):
+        self.session = session
+        self.run = keys.check_run(run)
+        self.role, self.ident = role, ident
+        self.sender = f"{role}-{ident}" if role != "world" else "world"
+        self.limits = limits
+        self.inbox: queue.Queue[Received] = queue.Queue()
+        self.msgs_in = 0
+        self.msgs_out = 0
+        self.dropped = 0
+        self.sent: dict[str, int] = {}
+        self._publishers: dict[str, Any] = {}
+        self._declared: list[Any] = []
+        self._last_bad_log: dict[str, float] = {}
+        self._lock = threading.Lock()
+        self.started = time.time()
+        self._declared.append(session.liveliness().declare_token(keys.alive(run, role, ident)))
+
+    # -- publishing ------------------------------------------------------------------------------
+    def publish(self, key: str, cls: type[Message], step: int, sim_time: float, **fields: Any) -> Message:
+        """Build a message with this node's header and the key's next sequence number, and put it."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                                 reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[key] = pub
+            self._declared.append(pub)
+        seq = self.sent.get(key, 0)
+        msg = cls(run=self.run, sender=self.sender, step=step, seq=seq, sim_time=sim_time,
+                  wall_time=time.time(), **fields)
+        pub.put(msg.encode())
+        self.sent[key] = seq + 1
+        self.msgs_out += 1
+        return msg
+
+    # -- subscribing -----------------------------------------------------------------------------
+    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True) -> None:
+        """Deliver valid `cls` messages on `key_expr` to the inbox; drop, count and log the rest."""
+        def on_sample(sample: Any) -> None:
+            key = str(sample.key_expr)
+            try:
+                msg = cls.decode(sample.payload.to_bytes(), self.limits)
+                if msg.run != self.run:
+                    raise MessageError(f"run {msg.run!r} is not this run")
+                expected = keys.sender_of(key)
+                if check_sender and expected is not None and msg.sender != expected:
+                    raise MessageError(f"sender {msg.sender!r} may not publish on this key")
+            except MessageError as exc:
+                self._bad_input(key, str(exc))
+                return
+            with self._lock:
+                self.msgs_in += 1
+            self.inbox.put(Received(key, msg))
+
+        self._declared.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""
+        def on_sample(sample: Any) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+        self._declared.append(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+
+    def declare_queryable(self, key: str, reply: Callable[[], bytes]) -> None:
+        def on_query(query: Any) -> None:
+            with query:
+                query.reply(key, reply())
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    def _bad_input(self, key: str, reason: str) -> None:
+        with self._lock:
+            self.dropped += 1
+            now = time.monotonic()
+            short = key[:MAX_LOG_KEY]
+            if now - self._last_bad_log.get(short, -1e9) >= BAD_INPUT_LOG_INTERVAL_S:
+                self._last_bad_log[short] = now
+                log.warning("%s: dropped a bad message on %s: %s (%d dropped so far)", self.sender, short,
+                            reason[:200], self.dropped)
+
+    def next(self, timeout_s: float) -> Received | None:
+        """The next received message, or None after `timeout_s`."""
+        try:
+            return self.inbox.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return None
+
+    # -- stats and shutdown ----------------------------------------------------------------------
+    def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float) -> None:
+        self.publish(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, role=self.role,
+                     state=state, msgs_in=self.msgs_in, msgs_out=self.msgs_out, dropped=self.dropped,
+                     steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,
+                     sent=dict(self.sent))
+
+    def close(self) -> None:
+        """Undeclare everything, then close the session (the order that never hangs)."""
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        self._declared.clear()
+        self.session.close()
+
+
+MAX_LOG_KEY = 120

@@ -1,0 +1,241 @@
+"""The world node (`prl world`): the simulator as a process — physics, targets and every UAV's sensors.
+
+Publishes:  prl/{run}/uav/{k}/sensors (Sensors, per phase in lockstep, per tick in async)
+            prl/{run}/world/state (WorldState, every cycle), prl/{run}/world/status (Status),
+            prl/{run}/stats/world/0 (NodeStats, about once a second)
+Subscribes: prl/{run}/uav/*/cmd (Command), liveliness prl/{run}/alive/agent/*
+Queryable:  prl/{run}/world/info (the scenario as JSON, for late joiners and the recorder)
+Liveliness: prl/{run}/alive/world/0
+
+Clock `lockstep`: each phase waits for every live agent's command (silent ones are held still after
+`run.lockstep_timeout_s`); deterministic and equal to the in-process runner. Clock `async`: the world
+ticks every step_s / time_scale wall seconds and applies the latest command of each UAV.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import keys
+from common.bus import Node, Received, load_config, open_session
+from common.config import Scenario
+from common.messages import Command, Limits, Sensors, Status, WorldState
+from common.observation import ALIGN, MOVE
+from common.rng import make_rng
+from world.dynamics import World
+from world.sensors import ground_truth
+
+STATS_INTERVAL_S = 1.0
+STATUS_INTERVAL_S = 1.0
+
+
+class WorldNode:
+    """Runs the mission: train_steps cycles of training, then test_steps greedy cycles on a fresh world."""
+
+    def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: object, out: Path | None):
+        self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
+        self.n = scenario.world.n_uavs
+        self.live: set[int] = set()
+        self.world = self._new_world("world")
+        self.mode = "train"
+        self.aims = np.full(self.n, -1, dtype=np.int64)
+        self.reward_sums = {"train": 0.0, "test": 0.0}
+        self.reward_counts = {"train": 0, "test": 0}
+        self._last_stats = self._last_status = 0.0
+        self._stats_window = (time.monotonic(), 0)
+        self.step = 0
+        node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
+        node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
+        node.declare_queryable(keys.world_info(node.run), self._info)
+
+    def _new_world(self, role: str) -> World:
+        return World(self.scenario.world, self.scenario.model.move_step, [make_rng(self.scenario.run.seed, role)])
+
+    def _info(self) -> bytes:
+        s = self.scenario
+        return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "seed": s.run.seed,
+                           "clock": s.run.clock, "n_uavs": self.n, "n_targets": s.world.n_targets}).encode()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        parsed = keys.parse_alive(key)
+        if not parsed or not parsed[2].isdigit() or not 1 <= int(parsed[2]) <= self.n:
+            return
+        k = int(parsed[2])
+        if alive and k not in self.live:
+            self.log.info("agent %d is alive", k)
+            self.live.add(k)
+        elif not alive and k in self.live:
+            self.log.warning("agent %d lost (liveliness token gone)", k)
+            self.live.discard(k)
+
+    # -- the mission --------------------------------------------------------------------------------
+    def run(self) -> bool:
+        """Run to the end of the test phase; False if stopped early."""
+        r = self.scenario.run
+        if not self._wait_for_agents():
+            return False
+        total = r.train_steps + r.test_steps
+        runner = self._lockstep_cycle if r.clock == "lockstep" else self._async_cycle
+        next_tick = time.monotonic()
+        for t in range(total):
+            if self.stop.is_set():
+                return False
+            if t == r.train_steps:
+                self.world, self.mode = self._new_world("test-world"), "test"
+                self.aims[:] = -1
+            self.step = t
+            next_tick = runner(t, next_tick)
+            self._housekeeping("running")
+        self._publish_status("done")
+        self._write_result()
+        return True
+
+    def _wait_for_agents(self) -> bool:
+        deadline = time.monotonic() + self.scenario.run.start_timeout_s
+        while len(self.live) < self.n and time.monotonic() < deadline:
+            if self.stop.wait(0.05):
+                return False
+            self._housekeeping("waiting")
+        if len(self.live) < self.n:
+            missing = sorted(set(range(1, self.n + 1)) - self.live)
+            self.log.warning("starting without agents %s (not alive after %.0f s)", missing,
+                             self.scenario.run.start_timeout_s)
+        self._publish_status("running")
+        return True
+
+    def _lockstep_cycle(self, t: int, next_tick: float) -> float:
+        self.world.begin_cycle()
+        expected = set(self.live)
+        self._publish_sensors(t, MOVE)
+        moves = self._gather(t, MOVE, expected)
+        pos = self.world.state.uav_pos[0]
+        destinations = np.array([moves[k].destination if k in moves else pos[k - 1] for k in range(1, self.n + 1)])
+        active = np.array([k in moves for k in range(1, self.n + 1)])
+        self.world.move(destinations[None], active[None])
+        self._publish_sensors(t, ALIGN)
+        aligns = self._gather(t, ALIGN, expected)
+        self.aims[:] = [aligns[k].aim if k in aligns else -1 for k in range(1, self.n + 1)]
+        self._publish_state(t)
+        return next_tick
+
+    def _async_cycle(self, t: int, next_tick: float) -> float:
+        """One tick: sense, collect commands for the tick's duration, apply the latest ones."""
+        period = self.scenario.world.step_s / self.scenario.run.time_scale
+        if self.world.begin_cycle() or t == 0 or t == self.scenario.run.train_steps:
+            self._epoch = t  # commands decided before a re-placement are stale
+            self._latest_dest: dict[int, np.ndarray] = {}
+            self.aims[:] = -1
+        self._publish_sensors(t, MOVE)
+        next_tick += period
+        while (remaining := next_tick - time.monotonic()) > 0 and not self.stop.is_set():
+            got = self.node.next(min(remaining, 0.05))
+            if got is not None:
+                self._apply_async(got)
+        pos = self.world.state.uav_pos[0]
+        destinations = np.array([self._latest_dest.get(k, pos[k - 1]) for k in range(1, self.n + 1)])
+        self.world.move(destinations[None])
+        self._publish_state(t)
+        if next_tick < time.monotonic() - period:
+            next_tick = time.monotonic()  # fell behind: do not try to catch up in a burst
+        return next_tick
+
+    def _apply_async(self, got: Received) -> None:
+        cmd = got.message
+        k = keys.parse_uav(got.key)[1]
+        if not 1 <= k <= self.n or cmd.step < self._epoch:
+            return
+        if cmd.phase == MOVE:
+            self._latest_dest[k] = cmd.destination
+        elif cmd.aim >= 0:
+            self.aims[k - 1] = cmd.aim
+
+    def _gather(self, t: int, phase: str, expected: set[int]) -> dict[int, Command]:
+        """Commands of cycle t and `phase` from every expected agent that is still alive, with a timeout."""
+        got: dict[int, Command] = {}
+        deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
+        while not self.stop.is_set():
+            waiting = (expected & self.live) - set(got)
+            if not waiting:
+                break
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.log.warning("cycle %d %s: no command from agents %s after %.1f s; holding them still",
+                                 t, phase, sorted(waiting), self.scenario.run.lockstep_timeout_s)
+                break
+            item = self.node.next(min(remaining, 0.1))
+            if item is None:
+                continue
+            k = keys.parse_uav(item.key)[1]
+            cmd = item.message
+            if cmd.step == t and cmd.phase == phase and 1 <= k <= self.n:
+                got[k] = cmd
+        return got
+
+    # -- publishing -----------------------------------------------------------------------------
+    def _sim_time(self, t: int) -> float:
+        return t * self.scenario.world.step_s
+
+    def _publish_sensors(self, t: int, phase: str) -> None:
+        s = self.world.state
+        seen = ~np.eye(self.n, dtype=bool)
+        for k in range(1, self.n + 1):
+            self.node.publish(keys.sensors(self.node.run, k), Sensors, t, self._sim_time(t), phase=phase,
+                              mode=self.mode, episode=int(s.episode[0]), own_pos=s.uav_pos[0, k - 1],
+                              uav_pos=s.uav_pos[0], uav_seen=seen[k - 1], target_pos=s.target_pos[0],
+                              target_values=self.world.target_values)
+
+    def _publish_state(self, t: int) -> None:
+        active = self.aims >= 0
+        tracked, rewards = ground_truth(self.world, self.scenario, np.maximum(self.aims, 0)[None], active[None])
+        s = self.world.state
+        self.reward_sums[self.mode] += float(rewards.sum())
+        self.reward_counts[self.mode] += self.n
+        live = np.array([k in self.live for k in range(1, self.n + 1)])
+        self.node.publish(keys.world_state(self.node.run), WorldState, t, self._sim_time(t), mode=self.mode,
+                          episode=int(s.episode[0]), uav_pos=s.uav_pos[0], target_pos=s.target_pos[0],
+                          target_values=self.world.target_values, aims=self.aims.copy(), tracked=tracked[0],
+                          rewards=rewards[0], live=live)
+
+    def _publish_status(self, state: str) -> None:
+        r = self.scenario.run
+        self.node.publish(keys.world_status(self.node.run), Status, self.step, self._sim_time(self.step),
+                          state=state, clock=r.clock, train_steps=r.train_steps, test_steps=r.test_steps)
+        self._last_status = time.monotonic()
+
+    def _housekeeping(self, state: str) -> None:
+        now = time.monotonic()
+        if now - self._last_status >= STATUS_INTERVAL_S:
+            self._publish_status(state)
+        if now - self._last_stats >= STATS_INTERVAL_S:
+            start, steps = self._stats_window
+            rate = (self.step - steps) / max(now - start, 1e-9)
+            self._stats_window = (now, self.step)
+            mode = self.mode
+            reward = self.reward_sums[mode] / max(self.reward_counts[mode], 1)
+            self.node.publish_stats(state, self.step, self._sim_time(self.step), rate, reward)
+            self._last_stats = now
+
+    def _write_result(self) -> None:
+        if self.out is None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        avg = {m: self.reward_sums[m] / self.reward_counts[m] if self.reward_counts[m] else float("nan")
+               for m in self.reward_sums}
+        (self.out / "world-result.json").write_text(json.dumps(
+            {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1}) + "\n")
+
+
+def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object) -> int:
+    """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
+    session = open_session(load_config("client", connect=[connect]), "world", stop)
+    node = Node(session, run, "world", 0, Limits.of(scenario))
+    try:
+        WorldNode(scenario, node, stop, log, out).run()
+    finally:
+        node.close()
+    return 0
