@@ -95,6 +95,38 @@ def cmd_agent(args: argparse.Namespace) -> int:
         scenario, run, args.uav, connect, ckpt, stop, log, args.decision_delay))
 
 
+def _agent_list(text: str, n: int) -> list[int]:
+    try:
+        ids = sorted({int(x) for x in text.split(",") if x.strip()})
+    except ValueError:
+        raise ScenarioError(f"--agents {text}: expected UAV ids like 1,2") from None
+    bad = [k for k in ids if not 1 <= k <= n]
+    if bad:
+        raise ScenarioError(f"--agents {text}: the scenario has UAVs 1..{n}")
+    return ids
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from common.bus import check_endpoint
+    from common.keys import check_run
+    from prl.supervisor import Supervisor, UpOptions, default_run_id
+
+    scenario = _load_mission(args)
+    overrides = list(args.overrides)
+    for key, value in (("run.seed", args.seed), ("learning.td_lambda", args.lam), ("run.train_steps", args.steps),
+                       ("run.clock", json.dumps(args.clock) if args.clock else None)):
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    run = check_run(args.run or default_run_id(scenario))
+    agents = [] if args.no_agents else _agent_list(args.agents, scenario.world.n_uavs) if args.agents \
+        else list(range(1, scenario.world.n_uavs + 1))
+    options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=Path(args.out or f"logs/runs/{run}"),
+                        run=run, listen=check_endpoint(args.listen) if args.listen else None,
+                        connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
+                        start_world=not args.no_world)
+    return Supervisor(scenario, options).run()
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     for name in builtin_names():
         s = load_scenario(name)
@@ -212,6 +244,18 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
     t1.set_defaults(fn=cmd_table1)
+
+    up = sub.add_parser("up", help="run the whole mission: router, world, one agent process per UAV")
+    _scenario_args(up)
+    _mission_args(up)
+    up.add_argument("--out", help="output folder (default logs/runs/RUN)")
+    up.add_argument("--run", help="run id (default SCENARIO-UTCTIME)")
+    up.add_argument("--listen", help="endpoint for the router it starts (default a free tcp/127.0.0.1 port)")
+    up.add_argument("--connect", help="use this running router instead of starting one")
+    up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
+    up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
+    up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
+    up.set_defaults(fn=cmd_up)
 
     router = sub.add_parser("router", help="a zenoh router in this process (what `prl up` starts)")
     router.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
