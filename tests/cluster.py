@@ -1,0 +1,92 @@
+"""Test helpers for multi-process runs on loopback: free ports, processes reaped by PID even on failure,
+and a zenoh client session of the test's own (from the shipped client config, 127.0.0.1 only)."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from common.bus import load_config
+
+PRL = [sys.executable, "-m", "prl.cli"]
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class Cluster:
+    """Processes started by one test; `close` ends every one of them by PID."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.endpoint = free_endpoint()
+
+    def start(self, name: str, *args: str) -> subprocess.Popen:
+        log = open(self.folder / f"{name}.log", "wb")
+        proc = subprocess.Popen([*PRL, *args], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.procs.append((name, proc))
+        return proc
+
+    def router(self) -> subprocess.Popen:
+        proc = self.start("router", "router", "--listen", self.endpoint)
+        self.wait_for_log("router", "READY", 15)
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.folder / f"{name}.log").read_text(errors="replace")
+
+    def wait_for_log(self, name: str, text: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.log(name):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"{name}: {text!r} not in its log after {timeout_s} s:\n{self.log(name)[-3000:]}")
+
+    def wait(self, proc: subprocess.Popen, timeout_s: float) -> int:
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            name = next(n for n, p in self.procs if p is proc)
+            raise AssertionError(f"{name} still running after {timeout_s} s:\n{self.log(name)[-3000:]}") from None
+
+    def close(self) -> None:
+        for _, proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for _, proc in reversed(self.procs):
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
+@contextmanager
+def cluster(folder: Path):
+    c = Cluster(folder)
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+@contextmanager
+def client_session(endpoint: str):
+    """A zenoh client session of the test process itself."""
+    import zenoh
+
+    session = zenoh.open(load_config("client", connect=[endpoint]))
+    try:
+        yield session
+    finally:
+        session.close()

@@ -1,0 +1,161 @@
+"""The distributed runtime on loopback: a router, the world and one process per agent.
+
+Lockstep equals the in-process runner bit for bit; each agent's own reward equals the world's ground
+truth; async learns with a slowed agent; a flood of bad messages leaves every node running."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from common import keys
+from common.messages import Command, Learning, Limits, MessageError, NodeStats, WorldState
+from prl.runner import Team, evaluate
+from cluster import client_session, cluster
+
+RUN = "t1"
+
+
+def collect(session, key_expr, cls, limits, into, lock):
+    def on_sample(sample):
+        try:
+            msg = cls.decode(sample.payload.to_bytes(), limits)
+        except MessageError:
+            return
+        with lock:
+            into.append((str(sample.key_expr), msg))
+    return session.declare_subscriber(key_expr, on_sample)
+
+
+def mission_args(c, *extra):
+    return ["--run", RUN, "--connect", c.endpoint, *extra]
+
+
+def start_team(c, tmp_path, scenario_args, agent_extra=None):
+    agent_extra = agent_extra or {}
+    world = c.start("world", "world", *mission_args(c, *scenario_args, "--out", str(tmp_path / "out")))
+    agents = {k: c.start(f"agent-{k}", "agent", *mission_args(c, *scenario_args, "--uav", str(k), "--checkpoint",
+                                                                str(tmp_path / f"uav-{k}.json"), *agent_extra.get(k, [])))
+              for k in (1, 2, 3)}
+    return world, agents
+
+
+def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
+    steps, test_steps, seed, lam = 300, 30, 3, 0.5
+    scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
+                                "run.seed": seed, "learning.td_lambda": lam})
+    args = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps),
+            "--seed", str(seed), "--lambda", str(lam)]
+    states, learning, lock = [], [], threading.Lock()
+    with cluster(tmp_path) as c:
+        c.router()
+        with client_session(c.endpoint) as session:
+            subs = [collect(session, keys.world_state(RUN), WorldState, Limits.of(scenario), states, lock),
+                    collect(session, keys.all_uavs(RUN, "learning"), Learning, Limits.of(scenario), learning, lock)]
+            time.sleep(0.3)
+            world, agents = start_team(c, tmp_path, args)
+            assert c.wait(world, 120) == 0
+            for proc in agents.values():
+                assert c.wait(proc, 30) == 0
+            time.sleep(0.3)
+            for sub in subs:
+                sub.undeclare()
+
+    team = Team(scenario, labels, [seed], [lam])
+    ref_pos, ref_reward = [], []
+    for _ in range(steps):
+        ref_reward.append(team.cycle()[0].copy())
+        ref_pos.append(team.world.state.uav_pos[0].copy())
+    ref_test = evaluate(scenario, labels, [seed], team.agents.motion.q, team.agents.sensor.q, test_steps)
+
+    by_step = {m.step: m for _, m in states}
+    assert sorted(by_step) == list(range(steps + test_steps)), "one world state per cycle"
+    for t in range(steps):
+        assert np.array_equal(by_step[t].uav_pos, ref_pos[t]), f"positions differ at cycle {t}"
+        assert np.array_equal(by_step[t].rewards, ref_reward[t]), f"ground-truth reward differs at cycle {t}"
+    for i in range(test_steps):
+        assert np.array_equal(by_step[steps + i].rewards, ref_test[i, 0]), f"test reward differs at test cycle {i}"
+    agent_rewards = {(keys.parse_uav(key)[1], m.step): m.reward for key, m in learning}
+    assert len(agent_rewards) == 3 * (steps + test_steps)
+    for (k, t), r in agent_rewards.items():
+        assert r == by_step[t].rewards[k - 1], f"agent {k}'s own reward differs from the world's at cycle {t}"
+    for k in (1, 2, 3):
+        ckpt = json.loads((tmp_path / f"uav-{k}.json").read_text())
+        assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist()
+        assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist()
+        assert ckpt["step"] == steps
+
+
+def test_async_team_learns_with_a_slowed_agent(tmp_path, paper, labels):
+    steps, test_steps = 900, 200
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=100", "--set", f"run.test_steps={test_steps}",
+            "--steps", str(steps), "--seed", "2"]
+    with cluster(tmp_path) as c:
+        c.router()
+        world, agents = start_team(c, tmp_path, args, {3: ["--decision-delay", "0.03"]})
+        assert c.wait(world, 120) == 0
+        for proc in agents.values():
+            assert c.wait(proc, 30) == 0
+    result = json.loads((tmp_path / "out" / "world-result.json").read_text())
+    before = evaluate(paper, labels, list(range(10)), None, None, 200).mean()
+    slow = json.loads((tmp_path / "uav-3.json").read_text())["step"]
+    fast = json.loads((tmp_path / "uav-1.json").read_text())["step"]
+    assert slow < 0.8 * fast, f"agent 3 was not slowed: {slow} cycles against {fast}"
+    assert result["avg_reward_test"] > 1.4 * before, (result, before)
+
+
+def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels):
+    steps, test_steps, seed = 150, 10, 4
+    scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
+                                "run.seed": seed})
+    args = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps),
+            "--seed", str(seed)]
+    good = Command(run=RUN, sender="agent-1", step=0, seq=0, sim_time=0.0, wall_time=0.0, phase="move",
+                   destination=np.array([1.0, 1.0]), aim=-1).to_dict()
+    hostile = [os.urandom(40), b"", msgpack.packb([1, 2, 3]), msgpack.packb({**good, "v": 99}),
+               msgpack.packb({**good, "run": "other-run"}), msgpack.packb({**good, "sender": "agent-9"}),
+               msgpack.packb({**good, "destination": [5.0, -1.0]}), msgpack.packb({**good, "step": "x"}),
+               b"\x00" * (2 << 20)]
+    stats, lock = [], threading.Lock()
+    with cluster(tmp_path) as c:
+        c.router()
+        with client_session(c.endpoint) as session:
+            sub = collect(session, keys.all_stats(RUN), NodeStats, Limits.of(scenario), stats, lock)
+            world, agents = start_team(c, tmp_path, args)
+            targets = [keys.world_status(RUN)] + [keys.uav(RUN, k, topic) for k in (1, 2, 3)
+                                                  for topic in ("sensors", "cmd", "beacon")]
+            sent, deadline = 0, time.monotonic() + 20
+            while world.poll() is None and time.monotonic() < deadline and sent < 20_000:
+                for key in targets:
+                    session.put(key, hostile[sent % len(hostile)])
+                    sent += 1
+            assert c.wait(world, 120) == 0
+            for proc in agents.values():
+                assert c.wait(proc, 30) == 0
+            time.sleep(1.2)
+            sub.undeclare()
+    assert sent > 500
+    dropped = {}
+    for _, m in stats:
+        dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
+    assert dropped.get("world", 0) > 0 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (1, 2, 3)), dropped
+    team = Team(scenario, labels, [seed], [0.0])
+    for _ in range(steps):
+        team.cycle()
+    for k in (1, 2, 3):   # the noise changed nothing
+        assert json.loads((tmp_path / f"uav-{k}.json").read_text())["q_motion"] == team.agents.motion.q[k - 1].tolist()
+
+
+@pytest.mark.parametrize("endpoint", ["tcp/nohost", "udp/1.2.3.4", "tcp/127.0.0.1:99999"])
+def test_wrong_endpoint_exits_2(tmp_path, endpoint):
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-m", "prl.cli", "agent", "--uav", "1", "--connect", endpoint],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "expected proto/host:port" in result.stderr

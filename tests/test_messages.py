@@ -1,0 +1,133 @@
+"""Message contracts: round trips for every type (hypothesis), strict rejection, JSON schemas, keys."""
+
+import math
+
+import jsonschema
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common import keys
+from common.messages import (MESSAGE_TYPES, Beacon, Command, Learning, Limits, MessageError, NodeStats, Sensors,
+                             Status, WorldState)
+
+LIMITS = Limits(n_uavs=3, n_targets=6, arena_side=2.0)
+N, T = 3, 6
+
+coord = st.floats(0.0, 2.0, allow_nan=False)
+finite = st.floats(-1e12, 1e12, allow_nan=False)
+nonneg = st.floats(0.0, 1e12, allow_nan=False)
+
+
+def arr(elements, shape, dtype=float):
+    return st.lists(elements, min_size=int(np.prod(shape)), max_size=int(np.prod(shape))).map(
+        lambda xs: np.array(xs, dtype=dtype).reshape(shape))
+
+
+header = dict(run=st.just("r1"), sender=st.sampled_from(["world", "agent-2"]), step=st.integers(0, 2**40),
+              seq=st.integers(0, 2**40), sim_time=nonneg, wall_time=nonneg)
+
+STRATEGIES = {
+    Sensors: st.builds(Sensors, **header, phase=st.sampled_from(["move", "align"]), mode=st.sampled_from(["train", "test"]),
+                       episode=st.integers(0, 10**6), own_pos=arr(coord, (2,)), uav_pos=arr(coord, (N, 2)),
+                       uav_seen=arr(st.booleans(), (N,), bool), target_pos=arr(coord, (T, 2)),
+                       target_values=arr(nonneg, (T,))),
+    Command: st.builds(Command, **header, phase=st.sampled_from(["move", "align"]), destination=arr(coord, (2,)),
+                       aim=st.integers(-1, T - 1)),
+    Beacon: st.builds(Beacon, **header, pos=arr(coord, (2,)), aim=st.integers(0, T - 1),
+                      tracked=arr(st.booleans(), (T,), bool)),
+    Learning: st.builds(Learning, **header, mode=st.sampled_from(["train", "test"]), reward=nonneg,
+                        epsilon=st.floats(0, 1), q_sensor=arr(finite, (4,)), q_motion=arr(finite, (4,)),
+                        td_sensor=finite, td_motion=finite),
+    WorldState: st.builds(WorldState, **header, mode=st.just("train"), episode=st.integers(0, 100),
+                          uav_pos=arr(coord, (N, 2)), target_pos=arr(coord, (T, 2)), target_values=arr(nonneg, (T,)),
+                          aims=arr(st.integers(-1, T - 1), (N,), np.int64), tracked=arr(st.booleans(), (N, T), bool),
+                          rewards=arr(nonneg, (N,)), live=arr(st.booleans(), (N,), bool)),
+    Status: st.builds(Status, **header, state=st.sampled_from(["waiting", "running", "done"]),
+                      clock=st.sampled_from(["lockstep", "async"]), train_steps=st.integers(0, 10**6),
+                      test_steps=st.integers(0, 10**6)),
+    NodeStats: st.builds(NodeStats, **header, role=st.just("agent"), state=st.just("train"),
+                         msgs_in=st.integers(0, 10**9), msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9),
+                         steps_per_s=nonneg, reward=finite,
+                         sent=st.dictionaries(st.text(min_size=1, max_size=30), st.integers(0, 10**9), max_size=5)),
+}
+any_message = st.one_of(*STRATEGIES.values())
+
+
+def test_every_type_has_a_strategy():
+    assert set(STRATEGIES) == set(MESSAGE_TYPES)
+
+
+@settings(max_examples=300, deadline=None)
+@given(any_message)
+def test_round_trip_is_exact_and_validates_against_its_schema(msg):
+    back = type(msg).decode(msg.encode(), LIMITS)
+    assert back.to_dict() == msg.to_dict()
+    jsonschema.validate(msg.to_dict(), type(msg).json_schema())
+
+
+@settings(max_examples=200, deadline=None)
+@given(any_message, st.data())
+def test_truncated_payloads_are_rejected(msg, data):
+    payload = msg.encode()
+    cut = data.draw(st.integers(0, len(payload) - 1))
+    with pytest.raises(MessageError):
+        type(msg).decode(payload[:cut], LIMITS)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_never_raise_anything_but_message_error(blob):
+    for cls in MESSAGE_TYPES:
+        try:
+            cls.decode(blob, LIMITS)
+        except MessageError:
+            pass
+
+
+def valid_command(**changes):
+    base = Command(run="r1", sender="agent-1", step=3, seq=0, sim_time=3.6, wall_time=1.0, phase="move",
+                   destination=np.array([1.0, 1.0]), aim=-1).to_dict()
+    base.update(changes)
+    return msgpack.packb(base)
+
+
+@pytest.mark.parametrize("changes,message", [
+    ({"v": 2}, "Command.v"),
+    ({"destination": [1.0, 2.5]}, "out of range"),
+    ({"destination": [1.0]}, "length 2"),
+    ({"destination": [1.0, math.nan]}, "finite"),
+    ({"aim": 6}, "out of range"),
+    ({"aim": 1.5}, "integer"),
+    ({"phase": "jump"}, "one of move, align"),
+    ({"step": -1}, "out of range"),
+    ({"step": True}, "integer"),
+    ({"extra": 1}, "unknown field"),
+    ({"run": 7}, "string"),
+])
+def test_wrong_messages_are_rejected_with_a_reason(changes, message):
+    with pytest.raises(MessageError, match=message):
+        Command.decode(valid_command(**changes), LIMITS)
+
+
+def test_missing_field_and_oversized_payloads():
+    data = msgpack.unpackb(valid_command())
+    del data["aim"]
+    with pytest.raises(MessageError, match="missing field 'aim'"):
+        Command.decode(msgpack.packb(data), LIMITS)
+    with pytest.raises(MessageError, match="byte limit"):
+        Command.decode(b"\x00" * (2 << 20), LIMITS)
+
+
+def test_keys_are_built_parsed_and_owned():
+    assert keys.cmd("r1", 2) == "prl/r1/uav/2/cmd"
+    assert keys.parse_uav("prl/r1/uav/2/beacon") == ("r1", 2, "beacon")
+    assert keys.parse_uav("prl/r1/uav/x/beacon") is None
+    assert keys.sender_of(keys.sensors("r1", 3)) == "world"
+    assert keys.sender_of(keys.cmd("r1", 3)) == "agent-3"
+    assert keys.sender_of(keys.stats("r1", "agent", 3)) == "agent-3"
+    assert keys.everything("r1") == "prl/r1/**"
+    with pytest.raises(keys.KeyExpressionError):
+        keys.check_run("bad/run*")

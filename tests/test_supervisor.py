@@ -1,0 +1,98 @@
+"""`prl up` as a user runs it: every process starts, steps advance, Ctrl-C stops everything with exit 0,
+and an agent killed with SIGKILL is restarted, resumes from its checkpoint and the mission completes."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+PRL = [sys.executable, "-m", "prl.cli"]
+
+
+def start_up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
+    err = tmp_path / "up.err"
+    proc = subprocess.Popen([*PRL, "up", "--out", str(tmp_path / "out"), *args], stdout=open(tmp_path / "up.out", "wb"),
+                            stderr=open(err, "wb"), stdin=subprocess.DEVNULL)
+    return proc, err
+
+
+def wait_until(condition, timeout_s: float, what: str, proc: subprocess.Popen, err: Path) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        if proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    raise AssertionError(f"{what} not reached (up exit {proc.poll()}):\n{err.read_text()[-4000:]}")
+
+
+def checkpoint_step(path: Path) -> int:
+    try:
+        return json.loads(path.read_text())["step"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
+def pids(err: Path, name: str) -> list[int]:
+    return [int(p) for p in re.findall(rf"{name} \w+ pid=(\d+)", err.read_text())]
+
+
+def reap(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(10)
+
+
+def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):
+    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "100000", "--set", "run.time_scale=100",
+                         "--set", "run.checkpoint_every=20")
+    ckpts = tmp_path / "out" / "checkpoints"
+    try:
+        wait_until(lambda: all(checkpoint_step(ckpts / f"uav-{k}.ckpt.json") >= 20 for k in (1, 2, 3)), 60,
+                   "three agents past cycle 20", proc, err)
+        wait_until(lambda: all(pids(err, n) for n in ("router", "world", "agent-1", "agent-2", "agent-3")), 20,
+                   "a status line with every process", proc, err)
+        children = {n: pids(err, n)[-1] for n in ("router", "world", "agent-1", "agent-2", "agent-3")}
+        stopped_at = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(20) == 0, err.read_text()[-3000:]
+        assert time.monotonic() - stopped_at < 15
+    finally:
+        reap(proc)
+    for name, pid in children.items():
+        try:
+            os.kill(pid, 0)
+            raise AssertionError(f"{name} (pid {pid}) still running after prl up exited")
+        except ProcessLookupError:
+            pass
+    for name in ("router", "world", "agent-1", "agent-2", "agent-3"):
+        assert (tmp_path / "out" / "logs" / f"{name}.log").is_file()
+    assert all(checkpoint_step(ckpts / f"uav-{k}.ckpt.json") >= 20 for k in (1, 2, 3))
+
+
+def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
+    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "600", "--set", "run.time_scale=60",
+                         "--set", "run.test_steps=30", "--set", "run.checkpoint_every=10")
+    ckpt = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
+    try:
+        wait_until(lambda: checkpoint_step(ckpt) >= 30 and pids(err, "agent-2"), 60, "agent 2 past cycle 30",
+                   proc, err)
+        q_before = json.loads(ckpt.read_text())["q_motion"]
+        os.kill(pids(err, "agent-2")[-1], signal.SIGKILL)
+        assert proc.wait(90) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    log = (tmp_path / "out" / "logs" / "agent-2.log").read_text()
+    resumed = re.search(r"resumed from .* at cycle (\d+)", log)
+    assert resumed and int(resumed.group(1)) >= 30, log[-2000:]
+    assert "restarting agent-2" in err.read_text()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["train_steps"] == 600 and set(summary["q"]) == {"1", "2", "3"}
+    assert any(q != 0 for q in summary["q"]["2"]["motion"]) and any(q != 0 for q in q_before)
