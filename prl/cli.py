@@ -209,6 +209,15 @@ def cmd_bench_core(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_lockstep(args: argparse.Namespace) -> int:
+    from prl.bench.distributed import bench_distributed
+
+    figures = bench_distributed(args.cycles, args.scenario)
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -287,6 +296,11 @@ def build_parser() -> argparse.ArgumentParser:
     core.add_argument("--batch", type=int, default=64, help="runs computed side by side in the batched measurement")
     core.add_argument("--json", action="store_true", help="also print the figures as JSON")
     core.set_defaults(fn=cmd_bench_core)
+    lock = bench_sub.add_parser("lockstep", help="bare router round trip, then lockstep cycles/s with 3 agents")
+    lock.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO")
+    lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
+    lock.add_argument("--json", action="store_true")
+    lock.set_defaults(fn=cmd_bench_lockstep)
     return parser
 
 

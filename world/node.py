@@ -80,6 +80,7 @@ class WorldNode:
         if not self._wait_for_agents():
             return False
         total = r.train_steps + r.test_steps
+        self._mission_start = time.monotonic()
         runner = self._lockstep_cycle if r.clock == "lockstep" else self._async_cycle
         next_tick = time.monotonic()
         for t in range(total):
@@ -227,7 +228,8 @@ class WorldNode:
         avg = {m: self.reward_sums[m] / self.reward_counts[m] if self.reward_counts[m] else float("nan")
                for m in self.reward_sums}
         (self.out / "world-result.json").write_text(json.dumps(
-            {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1}) + "\n")
+            {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
+             "mission_wall_s": time.monotonic() - self._mission_start}) + "\n")
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object) -> int:
