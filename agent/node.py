@@ -134,14 +134,15 @@ class AgentNode:
             self._decide_move(msg)
             return
         self._decide_align(msg)
-        self._await_beacons(msg.step)
+        self._await_beacons(msg.step, {k for k in range(1, self.n + 1) if msg.team[k - 1]})
         self._finish_cycle(msg, [k for k, b in self.beacons.items() if b.step == msg.step])
 
-    def _await_beacons(self, step: int) -> None:
-        """Wait for this cycle's beacon from every live peer (or the timeout); keep other messages for later."""
+    def _await_beacons(self, step: int, team: set[int]) -> None:
+        """Wait for this cycle's beacon from every live peer of the cycle's team (or the timeout); keep other
+        messages for later."""
         deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
         while not self.stop.is_set():
-            missing = {k for k in self.peers_alive if k not in self.beacons or self.beacons[k].step < step}
+            missing = {k for k in self.peers_alive & team if k not in self.beacons or self.beacons[k].step < step}
             if not missing:
                 return
             remaining = deadline - time.monotonic()

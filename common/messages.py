@@ -243,11 +243,12 @@ class Sensors(Message):
     uav_seen: np.ndarray       # (N,) bool, own slot False
     target_pos: np.ndarray     # (T, 2)
     target_values: np.ndarray  # (T,)
+    team: np.ndarray           # (N,) bool: UAVs whose agents take part in this cycle (lockstep waits for them)
 
     TYPE = "Sensors"
     SPECS = {"phase": PHASE, "mode": MODE, "episode": INT, "own_pos": POS, "uav_pos": Spec("float", ("N", 2), 0.0, "arena"),
              "uav_seen": Spec("bool", ("N",)), "target_pos": Spec("float", ("T", 2), 0.0, "arena"),
-             "target_values": Spec("float", ("T",), lo=0.0)}
+             "target_values": Spec("float", ("T",), lo=0.0), "team": Spec("bool", ("N",))}
 
 
 @dataclass(frozen=True)

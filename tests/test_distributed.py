@@ -159,3 +159,23 @@ def test_wrong_endpoint_exits_2(tmp_path, endpoint):
     result = subprocess.run([sys.executable, "-m", "prl.cli", "agent", "--uav", "1", "--connect", endpoint],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "expected proto/host:port" in result.stderr
+
+
+def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
+    steps = 600
+    args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=10", "--set", "run.start_timeout_s=0.5",
+            "--steps", str(steps)]
+    with cluster(tmp_path) as c:
+        c.router()
+        world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
+        early = [c.start(f"agent-{k}", "agent", *mission_args(c, *args, "--uav", str(k), "--checkpoint",
+                                                               str(tmp_path / f"uav-{k}.json"))) for k in (1, 2)]
+        c.wait_for_log("world", "starting without agents [3]", 30)
+        late = c.start("agent-3", "agent", *mission_args(c, *args, "--uav", "3", "--checkpoint",
+                                                          str(tmp_path / "uav-3.json")))
+        assert c.wait(world, 120) == 0
+        for proc in [*early, late]:
+            assert c.wait(proc, 30) == 0
+        assert "no beacon from peers" not in c.log("agent-1") + c.log("agent-2")
+    joined_for = json.loads((tmp_path / "uav-3.json").read_text())["step"]
+    assert 0 < joined_for < json.loads((tmp_path / "uav-1.json").read_text())["step"] == steps

@@ -33,7 +33,7 @@ STRATEGIES = {
     Sensors: st.builds(Sensors, **header, phase=st.sampled_from(["move", "align"]), mode=st.sampled_from(["train", "test"]),
                        episode=st.integers(0, 10**6), own_pos=arr(coord, (2,)), uav_pos=arr(coord, (N, 2)),
                        uav_seen=arr(st.booleans(), (N,), bool), target_pos=arr(coord, (T, 2)),
-                       target_values=arr(nonneg, (T,))),
+                       target_values=arr(nonneg, (T,)), team=arr(st.booleans(), (N,), bool)),
     Command: st.builds(Command, **header, phase=st.sampled_from(["move", "align"]), destination=arr(coord, (2,)),
                        aim=st.integers(-1, T - 1)),
     Beacon: st.builds(Beacon, **header, pos=arr(coord, (2,)), aim=st.integers(0, T - 1),

@@ -112,13 +112,13 @@ class WorldNode:
     def _lockstep_cycle(self, t: int, next_tick: float) -> float:
         self.world.begin_cycle()
         expected = set(self.live)
-        self._publish_sensors(t, MOVE)
+        self._publish_sensors(t, MOVE, expected)
         moves = self._gather(t, MOVE, expected)
         pos = self.world.state.uav_pos[0]
         destinations = np.array([moves[k].destination if k in moves else pos[k - 1] for k in range(1, self.n + 1)])
         active = np.array([k in moves for k in range(1, self.n + 1)])
         self.world.move(destinations[None], active[None])
-        self._publish_sensors(t, ALIGN)
+        self._publish_sensors(t, ALIGN, expected)
         aligns = self._gather(t, ALIGN, expected)
         self.aims[:] = [aligns[k].aim if k in aligns else -1 for k in range(1, self.n + 1)]
         self._publish_state(t)
@@ -131,7 +131,7 @@ class WorldNode:
             self._epoch = t  # commands decided before a re-placement are stale
             self._latest_dest: dict[int, np.ndarray] = {}
             self.aims[:] = -1
-        self._publish_sensors(t, MOVE)
+        self._publish_sensors(t, MOVE, self.live)
         next_tick += period
         while (remaining := next_tick - time.monotonic()) > 0 and not self.stop.is_set():
             got = self.node.next(min(remaining, 0.05))
@@ -181,14 +181,15 @@ class WorldNode:
     def _sim_time(self, t: int) -> float:
         return t * self.scenario.world.step_s
 
-    def _publish_sensors(self, t: int, phase: str) -> None:
+    def _publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
         s = self.world.state
         seen = ~np.eye(self.n, dtype=bool)
+        in_team = np.array([k in team for k in range(1, self.n + 1)])
         for k in range(1, self.n + 1):
             self.node.publish(keys.sensors(self.node.run, k), Sensors, t, self._sim_time(t), phase=phase,
                               mode=self.mode, episode=int(s.episode[0]), own_pos=s.uav_pos[0, k - 1],
                               uav_pos=s.uav_pos[0], uav_seen=seen[k - 1], target_pos=s.target_pos[0],
-                              target_values=self.world.target_values)
+                              target_values=self.world.target_values, team=in_team)
 
     def _publish_state(self, t: int) -> None:
         active = self.aims >= 0
