@@ -123,7 +123,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=Path(args.out or f"logs/runs/{run}"),
                         run=run, listen=check_endpoint(args.listen) if args.listen else None,
                         connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
-                        start_world=not args.no_world)
+                        start_world=not args.no_world, link=[check_endpoint(e) for e in args.link])
     return Supervisor(scenario, options).run()
 
 
@@ -261,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--run", help="run id (default SCENARIO-UTCTIME)")
     up.add_argument("--listen", help="endpoint for the router it starts (default a free tcp/127.0.0.1 port)")
     up.add_argument("--connect", help="use this running router instead of starting one")
+    up.add_argument("--link", action="append", default=[], help="link the router it starts to another machine's "
+                    "router (repeatable)")
     up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")

@@ -108,6 +108,7 @@ class UpOptions:
     connect: str | None
     agents: list[int]
     start_world: bool
+    link: list[str] = field(default_factory=list)
     foreground_status: bool = True
     extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
 
@@ -138,7 +139,9 @@ class Supervisor:
         logs, run = self.opt.out / "logs", self.opt.run
         common = [*self._scenario_argv(), "--run", run, "--connect", self.endpoint]
         if not self.opt.connect:
-            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint), logs / "router.log")
+            links = [arg for ep in self.opt.link for arg in ("--connect", ep)]
+            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links),
+                                        logs / "router.log")
         if self.opt.start_world:
             self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out)),
                                        logs / "world.log")
