@@ -123,7 +123,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=Path(args.out or f"logs/runs/{run}"),
                         run=run, listen=check_endpoint(args.listen) if args.listen else None,
                         connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
-                        start_world=not args.no_world, link=[check_endpoint(e) for e in args.link])
+                        start_world=not args.no_world, link=[check_endpoint(e) for e in args.link],
+                        max_restarts=args.max_restarts)
     return Supervisor(scenario, options).run()
 
 
@@ -266,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
+    up.add_argument("--max-restarts", type=int, default=5, help="restarts of a crashed process before giving up")
     up.set_defaults(fn=cmd_up)
 
     router = sub.add_parser("router", help="a zenoh router in this process (what `prl up` starts)")

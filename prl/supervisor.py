@@ -109,6 +109,7 @@ class UpOptions:
     agents: list[int]
     start_world: bool
     link: list[str] = field(default_factory=list)
+    max_restarts: int = MAX_RESTARTS
     foreground_status: bool = True
     extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
 
@@ -255,7 +256,7 @@ class Supervisor:
                 continue
             self.console.print(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n"
                                f"{proc.tail()}")
-            if proc.restarts >= MAX_RESTARTS or not proc.restartable:
+            if proc.restarts >= self.opt.max_restarts or not proc.restartable:
                 proc.state = "failed"
                 self.failed = name
                 return

@@ -96,3 +96,30 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["train_steps"] == 600 and set(summary["q"]) == {"1", "2", "3"}
     assert any(q != 0 for q in summary["q"]["2"]["motion"]) and any(q != 0 for q in q_before)
+
+
+def test_a_process_that_keeps_failing_makes_up_exit_1_naming_it(tmp_path):
+    bad = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
+    bad.parent.mkdir(parents=True)
+    bad.write_text("{ not a checkpoint")
+    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "100000", "--max-restarts", "1")
+    try:
+        assert proc.wait(60) == 1
+    finally:
+        reap(proc)
+    text = err.read_text()
+    assert "agent-2 failed permanently" in text and "cannot read checkpoint" in text
+
+
+def test_agent_without_a_router_says_so_and_retries(tmp_path):
+    from cluster import free_endpoint
+    log = tmp_path / "agent.log"
+    proc = subprocess.Popen([*PRL, "agent", "--uav", "1", "--connect", free_endpoint()], stdout=open(log, "wb"),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        wait_until(lambda: "cannot reach the router" in log.read_text() and "(2/" in log.read_text(), 30,
+                   "two connection attempts reported", proc, log)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(15) != 0
+    finally:
+        reap(proc)
