@@ -225,9 +225,13 @@ class AgentNode:
                                    q_sensor=tuple(p.sensor.q[0]), trace_motion=tuple(p.motion.trace[0]),
                                    trace_sensor=tuple(p.sensor.trace[0])), self.checkpoint_path)
 
-    def _housekeeping(self) -> None:
+    def publish_final_stats(self) -> None:
+        """Last NodeStats before closing, so the recorder can compare complete counts."""
+        self._housekeeping(force=True)
+
+    def _housekeeping(self, force: bool = False) -> None:
         now = time.monotonic()
-        if now - self._last_stats >= STATS_INTERVAL_S:
+        if force or now - self._last_stats >= STATS_INTERVAL_S:
             start, steps = self._stats_window
             step = max(self.last_step, 0)
             self.node.publish_stats(self.mode, step, step * self.scenario.world.step_s,
@@ -240,8 +244,10 @@ def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | 
          log: Any, decision_delay_s: float = 0.0) -> int:
     session = open_session(load_config("client", connect=[connect]), f"agent {k}", stop)
     node = Node(session, run, "agent", k, Limits.of(scenario))
+    agent = AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s)
     try:
-        AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s).run()
+        agent.run()
     finally:
+        agent.publish_final_stats()
         node.close()
     return 0

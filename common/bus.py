@@ -140,6 +140,12 @@ class Node:
 
         self._declared.append(self.session.declare_subscriber(key_expr, on_sample))
 
+    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> None:
+        """Call on_sample(key, payload) for every sample on `key_expr`, undecoded (the recorder)."""
+        def callback(sample: Any) -> None:
+            on_sample(str(sample.key_expr), sample.payload.to_bytes())
+        self._declared.append(self.session.declare_subscriber(key_expr, callback))
+
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""
         def on_sample(sample: Any) -> None:
@@ -171,6 +177,7 @@ class Node:
 
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float) -> None:
+        """Publish NodeStats; its `sent` counts the messages put on each key before this one."""
         self.publish(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, role=self.role,
                      state=state, msgs_in=self.msgs_in, msgs_out=self.msgs_out, dropped=self.dropped,
                      steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,

@@ -136,10 +136,31 @@ class Scenario:
         """A copy with `section.field` overrides applied and validated (e.g. `run.seed=3`)."""
         return apply_overrides(self, overrides)
 
+    def resolved_toml(self) -> str:
+        """The effective scenario (file plus overrides) as TOML, every field written out."""
+        lines = [f"# scenario {self.name} from {self.source}, every field resolved"]
+        for section in SECTIONS:
+            lines.append(f"\n[{section}]")
+            for key, value in dataclasses.asdict(getattr(self, section)).items():
+                lines.append(f"{key} = {_toml_value(value)}")
+        return "\n".join(lines) + "\n"
+
     @property
     def directory(self) -> Path | None:
         path = Path(self.source)
         return path.parent if path.is_file() else None
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return str(value)
 
 
 def builtin_names() -> list[str]:

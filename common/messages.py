@@ -322,10 +322,13 @@ class Status(Message):
     clock: str
     train_steps: int
     test_steps: int
+    start_time: float          # Unix seconds when the world started: log_time = start_time + sim_time
+    step_s: float
 
     TYPE = "Status"
     SPECS = {"state": Spec("str", choices=("waiting", "running", "done")),
-             "clock": Spec("str", choices=("lockstep", "async")), "train_steps": INT, "test_steps": INT}
+             "clock": Spec("str", choices=("lockstep", "async")), "train_steps": INT, "test_steps": INT,
+             "start_time": NONNEG, "step_s": Spec("float", lo=0.0)}
 
 
 @dataclass(frozen=True)

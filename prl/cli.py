@@ -124,8 +124,19 @@ def cmd_up(args: argparse.Namespace) -> int:
                         run=run, listen=check_endpoint(args.listen) if args.listen else None,
                         connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
                         start_world=not args.no_world, link=[check_endpoint(e) for e in args.link],
-                        max_restarts=args.max_restarts)
+                        max_restarts=args.max_restarts, record=not args.no_record)
     return Supervisor(scenario, options).run()
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from common.bus import check_endpoint
+    from common.keys import check_run
+    from prl import recorder
+
+    scenario = _load_mission(args)
+    run, connect = check_run(args.run), check_endpoint(args.connect)
+    out = Path(args.out)
+    return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log))
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -267,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
+    up.add_argument("--no-record", action="store_true", help="do not start the recorder")
     up.add_argument("--max-restarts", type=int, default=5, help="restarts of a crashed process before giving up")
     up.set_defaults(fn=cmd_up)
 
@@ -291,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--decision-delay", type=float, default=0.0, help="seconds to wait before each decision "
                        "(simulates a slow UAV)")
     agent.set_defaults(fn=cmd_agent)
+
+    rec = sub.add_parser("record", help="record every message of a run to MCAP (what `prl up` starts)")
+    _scenario_args(rec)
+    _mission_args(rec)
+    _node_args(rec)
+    rec.add_argument("--out", default="logs", help="folder for RUN-UTCTIME.mcap (default logs/)")
+    rec.set_defaults(fn=cmd_record)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

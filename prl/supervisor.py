@@ -110,6 +110,7 @@ class UpOptions:
     start_world: bool
     link: list[str] = field(default_factory=list)
     max_restarts: int = MAX_RESTARTS
+    record: bool = True
     foreground_status: bool = True
     extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
 
@@ -143,6 +144,9 @@ class Supervisor:
             links = [arg for ep in self.opt.link for arg in ("--connect", ep)]
             self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links),
                                         logs / "router.log")
+        if self.opt.record:
+            self.procs["recorder"] = Proc("recorder", self._cli("record", *common, "--out", str(self.opt.out)),
+                                          logs / "recorder.log")
         if self.opt.start_world:
             self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out)),
                                        logs / "world.log")
@@ -169,8 +173,11 @@ class Supervisor:
             node.subscribe(keys.all_stats(self.opt.run), NodeStats)
             node.subscribe(keys.world_status(self.opt.run), Status)
             node.watch_liveliness(f"{keys.PREFIX}/{self.opt.run}/alive/**", self._on_alive)
+            if "recorder" in self.procs:
+                self.procs["recorder"].start()
+                self._wait_ready(self.procs["recorder"], "RECORDING")
             for name, proc in self.procs.items():
-                if name != "router":
+                if proc.state == "pending":
                     proc.start()
             self._watch(node)
         finally:
@@ -185,15 +192,22 @@ class Supervisor:
             self.console.print("prl up: stopped before the mission finished")
         return 0
 
-    def _wait_ready(self, proc: Proc) -> None:
+    def _wait_ready(self, proc: Proc, word: str = "READY") -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while time.monotonic() < deadline and not self.stop_event.is_set():
-            if "READY" in proc.tail(5):
+            if word in proc.tail(5):
                 return
             if proc.poll() is not None:
-                raise PrlError(f"router exited with {proc.poll()} at start:\n{proc.tail()}")
+                raise PrlError(f"{proc.name} exited with {proc.poll()} at start:\n{proc.tail()}")
             time.sleep(0.05)
-        raise PrlError(f"router not ready after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
+        raise PrlError(f"{proc.name} not ready after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
+
+    def mcap_files(self) -> list[str]:
+        """The MCAP files the recorder reported writing, in order (a restarted recorder starts a new one)."""
+        proc = self.procs.get("recorder")
+        if proc is None:
+            return []
+        return [line.split(" ", 1)[1] for line in proc.tail(10_000).splitlines() if line.startswith("RECORDING ")]
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -327,6 +341,8 @@ class Supervisor:
         print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
               f"test {summary['avg_reward_test']:.4f}")
         print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
+        for path in self.mcap_files():
+            print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")
 
 
 def default_run_id(scenario: Scenario) -> str:

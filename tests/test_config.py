@@ -54,3 +54,11 @@ def test_missing_file_and_unknown_builtin():
         load_scenario("/nonexistent/x.toml")
     with pytest.raises(ScenarioError, match="no such built-in"):
         load_scenario("nosuchscenario")
+
+
+def test_resolved_toml_loads_back_to_the_same_scenario(paper, tmp_path):
+    s = paper.replace(**{"world.flee_distance": 0.123456789, "run.clock": "lockstep"})
+    path = tmp_path / "resolved.toml"
+    path.write_text(s.resolved_toml())
+    back = load_scenario(str(path))
+    assert (back.world, back.model, back.learning, back.run) == (s.world, s.model, s.learning, s.run)

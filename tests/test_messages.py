@@ -47,7 +47,7 @@ STRATEGIES = {
                           rewards=arr(nonneg, (N,)), live=arr(st.booleans(), (N,), bool)),
     Status: st.builds(Status, **header, state=st.sampled_from(["waiting", "running", "done"]),
                       clock=st.sampled_from(["lockstep", "async"]), train_steps=st.integers(0, 10**6),
-                      test_steps=st.integers(0, 10**6)),
+                      test_steps=st.integers(0, 10**6), start_time=nonneg, step_s=nonneg),
     NodeStats: st.builds(NodeStats, **header, role=st.just("agent"), state=st.just("train"),
                          msgs_in=st.integers(0, 10**9), msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9),
                          steps_per_s=nonneg, reward=finite,

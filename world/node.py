@@ -15,6 +15,8 @@ ticks every step_s / time_scale wall seconds and applies the latest command of e
 from __future__ import annotations
 
 import json
+import os
+import socket
 import threading
 import time
 from pathlib import Path
@@ -49,6 +51,7 @@ class WorldNode:
         self._last_stats = self._last_status = 0.0
         self._stats_window = (time.monotonic(), 0)
         self.step = 0
+        self.start_time = time.time()
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
         node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
         node.declare_queryable(keys.world_info(node.run), self._info)
@@ -58,8 +61,9 @@ class WorldNode:
 
     def _info(self) -> bytes:
         s = self.scenario
-        return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "seed": s.run.seed,
-                           "clock": s.run.clock, "n_uavs": self.n, "n_targets": s.world.n_targets}).encode()
+        return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "resolved": s.resolved_toml(),
+                           "seed": s.run.seed, "clock": s.run.clock, "start_time": self.start_time,
+                           "host": socket.gethostname(), "pid": os.getpid()}).encode()
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -206,7 +210,8 @@ class WorldNode:
     def _publish_status(self, state: str) -> None:
         r = self.scenario.run
         self.node.publish(keys.world_status(self.node.run), Status, self.step, self._sim_time(self.step),
-                          state=state, clock=r.clock, train_steps=r.train_steps, test_steps=r.test_steps)
+                          state=state, clock=r.clock, train_steps=r.train_steps, test_steps=r.test_steps,
+                          start_time=self.start_time, step_s=self.scenario.world.step_s)
         self._last_status = time.monotonic()
 
     def _housekeeping(self, state: str) -> None:
@@ -221,6 +226,11 @@ class WorldNode:
             reward = self.reward_sums[mode] / max(self.reward_counts[mode], 1)
             self.node.publish_stats(state, self.step, self._sim_time(self.step), rate, reward)
             self._last_stats = now
+
+    def publish_final_stats(self) -> None:
+        """Last NodeStats before closing, so the recorder can compare complete counts."""
+        self._last_stats = 0.0
+        self._housekeeping("stopped")
 
     def _write_result(self) -> None:
         if self.out is None:
@@ -237,8 +247,10 @@ def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: thr
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
     session = open_session(load_config("client", connect=[connect]), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario))
+    world = WorldNode(scenario, node, stop, log, out)
     try:
-        WorldNode(scenario, node, stop, log, out).run()
+        world.run()
     finally:
+        world.publish_final_stats()
         node.close()
     return 0

@@ -1,0 +1,409 @@
+"""The recorder (`prl record`): every message of a run, written to an MCAP file that Foxglove opens as it is.
+
+Subscribes: prl/{run}/** (everything, undecoded) and liveliness prl/{run}/alive/**
+Queries:    prl/{run}/world/info (the world's scenario, start time and host), until it answers
+Publishes:  prl/{run}/stats/recorder/0 (NodeStats)
+
+Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; derived
+`prl/{run}/scene` (foxglove.SceneUpdate, Figure 2 live), `prl/{run}/tf` (foxglove.FrameTransform),
+`prl/{run}/plot/uav/{k}` (one named field per plotted value), `prl/{run}/alive` (liveliness changes)
+and `prl/{run}/invalid` (messages that failed validation, with the reason). log_time is simulated
+time (the world's start + sim_time), publish_time the sender's clock. Chunks are flushed every
+`FLUSH_INTERVAL_S`, so SIGKILL loses at most that much; SIGINT/SIGTERM finish the file with its
+summary. Sequence numbers are checked as messages arrive, and at the end the count each publisher
+reports having sent is compared with the count recorded, printed and stored as metadata.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import platform
+import queue
+import socket
+import subprocess
+import threading
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata as pkg_metadata
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from agent.labels import calibration_path
+from common import keys
+from common.bus import Node, load_config, open_session
+from common.config import Scenario
+from common.errors import PrlError
+from common.messages import TOPIC_TYPES, Learning, Limits, Message, MessageError, NodeStats, Status, WorldState
+from prl.scene import frame_transform, scene_update
+
+ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
+FLUSH_INTERVAL_S = 0.5
+CHUNK_SIZE = 256 * 1024
+STALL_AFTER_S = 3.0
+INFO_RETRY_S = 1.0
+STATS_INTERVAL_S = 1.0
+MAX_INVALID_PAYLOAD = 4096
+ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key", "role", "id", "alive"],
+                "properties": {"key": {"type": "string"}, "role": {"type": "string"}, "id": {"type": "string"},
+                               "alive": {"type": "boolean"}}}
+INVALID_SCHEMA = {"type": "object", "title": "prl.Invalid", "required": ["key", "reason", "size", "payload_b64"],
+                  "properties": {"key": {"type": "string"}, "reason": {"type": "string"},
+                                 "size": {"type": "integer"}, "payload_b64": {"type": "string"}}}
+PLOT_FIELDS = ("reward", "epsilon", *(f"sensor_q{i}" for i in range(1, 5)), *(f"motion_q{i}" for i in range(1, 5)),
+               "td_sensor", "td_motion")
+PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav", "step", "mode", *PLOT_FIELDS],
+               "properties": {"uav": {"type": "integer"}, "step": {"type": "integer"}, "mode": {"type": "string"},
+                              **{f: {"type": "number"} for f in PLOT_FIELDS}}}
+
+
+def message_type(key: str) -> type[Message] | None:
+    """The message type published on `key`, or None for keys that are not ours."""
+    parsed = keys.parse_uav(key)
+    if parsed:
+        return TOPIC_TYPES[parsed[2]]
+    parts = key.split("/")
+    if len(parts) == 4 and parts[2] == "world" and parts[3] in TOPIC_TYPES:
+        return TOPIC_TYPES[parts[3]]
+    if len(parts) == 5 and parts[2] == "stats":
+        return NodeStats
+    return None
+
+
+def foxglove_schema(name: str) -> bytes:
+    return resources.files("prl.foxglove_schemas").joinpath(f"{name}.json").read_bytes()
+
+
+@dataclass
+class ChannelTally:
+    """What arrived on one key: count, sequence gaps and repeats, and when it last arrived."""
+
+    count: int = 0
+    next_seq: int | None = None
+    gaps: list[tuple[int, int]] = field(default_factory=list)   # (first missing, last missing)
+    repeats: int = 0
+    restarts: int = 0
+    last_arrival: float = 0.0
+    stalled: bool = False
+
+    def see(self, seq: int, now: float) -> None:
+        self.count += 1
+        self.last_arrival = now
+        self.stalled = False
+        if self.next_seq is not None:
+            if seq > self.next_seq:
+                self.gaps.append((self.next_seq, seq - 1))
+            elif seq == 0 and self.next_seq > 0:
+                self.restarts += 1       # the publisher restarted and counts from 0 again
+            elif seq < self.next_seq:
+                self.repeats += 1
+        self.next_seq = seq + 1
+
+
+class McapLog:
+    """An MCAP writer with one channel per topic, registered on first use."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.stream = open(path, "wb")
+        self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library=f"prl {pkg_version('prl')}")
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.sequence: dict[str, int] = defaultdict(int)
+
+    def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
+        if topic not in self.channels:
+            if schema_name not in self.schemas:
+                self.schemas[schema_name] = self.writer.register_schema(schema_name, "jsonschema", schema)
+            self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
+        return self.channels[topic]
+
+    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
+              publish_time: int, sequence: int | None = None) -> None:
+        channel = self.channel(topic, schema_name, schema)
+        seq = self.sequence[topic] if sequence is None else sequence
+        self.sequence[topic] += 1
+        data = json.dumps(content, separators=(",", ":"), allow_nan=False).encode()
+        self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
+                                sequence=seq & 0xFFFFFFFF)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def finish(self) -> None:
+        self.writer.finish()
+        self.stream.close()
+
+
+def pkg_version(name: str) -> str:
+    try:
+        return pkg_metadata.version(name)
+    except pkg_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def git_revision() -> str:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class Recorder:
+    def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: Any):
+        self.scenario, self.node, self.stop, self.log = scenario, node, stop, log
+        self.run = node.run
+        self.mcap = McapLog(path)
+        self.limits = Limits.of(scenario)
+        self.raw: queue.Queue[tuple[str, bytes, float]] = queue.Queue()
+        self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
+        self.reported: dict[str, dict[str, int]] = {}      # sender incarnation -> its last `sent`
+        self.incarnation: dict[str, int] = defaultdict(int)
+        self.last_stats: dict[str, NodeStats] = {}
+        self.start_time: float | None = None
+        self.sim_time = 0.0
+        self.world_info: dict[str, Any] | None = None
+        self.pending: list[tuple[str, bytes, float]] = []
+        self.invalid = 0
+        self.running = False
+        self.started = time.time()
+        node.subscribe_raw(keys.everything(self.run), lambda key, payload: self.raw.put((key, payload, time.time())))
+        node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
+        self._write_run_metadata()
+
+    # -- metadata -----------------------------------------------------------------------------------
+    def _write_run_metadata(self) -> None:
+        s = self.scenario
+        meta = {"run": self.run, "scenario": s.name, "source": s.source, "scenario_toml": s.resolved_toml(),
+                "scenario_file_text": s.text, "seed": str(s.run.seed), "clock": s.run.clock,
+                "git_revision": git_revision(), "recorder_host": socket.gethostname(),
+                "python": platform.python_version(),
+                **{f"version_{p}": pkg_version(p) for p in ("prl", "numpy", "eclipse-zenoh", "mcap", "msgpack")}}
+        self.mcap.writer.add_metadata("prl.run", meta)
+        try:
+            cal = calibration_path(s)
+            now = time.time_ns()
+            self.mcap.writer.add_attachment(create_time=now, log_time=now, name=cal.name,
+                                            media_type="application/json", data=cal.read_bytes())
+        except PrlError as exc:
+            self.log.warning("no calibration attachment: %s", exc)
+
+    def _query_world_info(self) -> None:
+        for reply in self.node.session.get(keys.world_info(self.run), timeout=0.5):
+            if reply.ok is not None:
+                try:
+                    info = json.loads(reply.ok.payload.to_bytes())
+                except ValueError:
+                    continue
+                if isinstance(info, dict):
+                    self.world_info = info
+                    self.mcap.writer.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
+                    if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
+                        self.start_time = float(info["start_time"])
+                    self.log.info("world info received (world host %s)", info.get("host"))
+
+    # -- the loop -----------------------------------------------------------------------------------
+    def run_until_stopped(self) -> None:
+        last_flush = last_info = last_stats = time.monotonic()
+        self._query_world_info()
+        while not self.stop.is_set():
+            try:
+                item = self.raw.get(timeout=0.05)
+            except queue.Empty:
+                item = None
+            if item is not None:
+                self._handle(*item)
+                while True:
+                    try:
+                        self._handle(*self.raw.get_nowait())
+                    except queue.Empty:
+                        break
+            now = time.monotonic()
+            if self.world_info is None and now - last_info >= INFO_RETRY_S:
+                last_info = now
+                self._query_world_info()
+            if now - last_flush >= FLUSH_INTERVAL_S:
+                last_flush = now
+                self.mcap.flush()
+                self._check_stalls()
+            if now - last_stats >= STATS_INTERVAL_S:
+                last_stats = now
+                self.node.publish_stats("recording", 0, self.sim_time, 0.0, float(self.invalid))
+
+    def finish(self) -> dict[str, Any]:
+        """Record what is still queued, compare counts, write the summary; returns the comparison."""
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            try:
+                self._handle(*self.raw.get(timeout=0.1))
+            except queue.Empty:
+                break
+        if self.pending:
+            self.start_time = self.start_time or self.started
+            self._replay_pending()
+        comparison = self.compare_counts()
+        self.mcap.writer.add_metadata("prl.counts", {k: json.dumps(v) for k, v in comparison.items()})
+        self.mcap.finish()
+        return comparison
+
+    def _handle(self, key: str, payload: bytes, arrival: float) -> None:
+        if self.start_time is None:
+            self._learn_start_time(key, payload)
+            if self.start_time is None:
+                self.pending.append((key, payload, arrival))
+                return
+            self._replay_pending()
+        self._record(key, payload, arrival)
+
+    def _learn_start_time(self, key: str, payload: bytes) -> None:
+        if message_type(key) is Status:
+            try:
+                self.start_time = Status.decode(payload, self.limits).start_time
+            except MessageError:
+                pass
+
+    def _replay_pending(self) -> None:
+        pending, self.pending = self.pending, []
+        for item in pending:
+            self._record(*item)
+
+    def _log_time(self, sim_time: float) -> int:
+        return int(round(((self.start_time or self.started) + sim_time) * 1e9))
+
+    def _record(self, key: str, payload: bytes, arrival: float) -> None:
+        if key == ALIVE_EVENT:
+            self.mcap.write(f"{keys.PREFIX}/{self.run}/alive", "prl.Liveliness", json.dumps(ALIVE_SCHEMA).encode(),
+                            json.loads(payload), self._log_time(self.sim_time), int(arrival * 1e9))
+            return
+        cls = message_type(key)
+        try:
+            if cls is None:
+                raise MessageError("not a prl message key")
+            msg = cls.decode(payload, self.limits)
+            if msg.run != self.run:
+                raise MessageError(f"run {msg.run!r} is not this run")
+        except MessageError as exc:
+            self._record_invalid(key, payload, str(exc), arrival)
+            return
+        self.tally[key].see(msg.seq, time.monotonic())
+        self.sim_time = max(self.sim_time, msg.sim_time)
+        log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
+        self.mcap.write(key, f"prl.{cls.TYPE}", json.dumps(cls.json_schema()).encode(), msg.to_dict(), log_time,
+                        publish_time, msg.seq)
+        if isinstance(msg, WorldState):
+            self._record_scene(msg, log_time, publish_time)
+        elif isinstance(msg, Learning):
+            self._record_plot(key, msg, log_time, publish_time)
+        elif isinstance(msg, NodeStats):
+            self._note_stats(msg)
+        elif isinstance(msg, Status):
+            self.running = msg.state == "running"
+
+    def _record_scene(self, msg: WorldState, log_time: int, publish_time: int) -> None:
+        self.mcap.write(f"{keys.PREFIX}/{self.run}/scene", "foxglove.SceneUpdate", foxglove_schema("SceneUpdate"),
+                        scene_update(msg, self.scenario, log_time), log_time, publish_time)
+        self.mcap.write(f"{keys.PREFIX}/{self.run}/tf", "foxglove.FrameTransform", foxglove_schema("FrameTransform"),
+                        frame_transform(log_time), log_time, publish_time)
+
+    def _record_plot(self, key: str, msg: Learning, log_time: int, publish_time: int) -> None:
+        k = keys.parse_uav(key)[1]
+        values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
+                  **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
+                  **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}
+        self.mcap.write(f"{keys.PREFIX}/{self.run}/plot/uav/{k}", "prl.LearningPlot", json.dumps(PLOT_SCHEMA).encode(),
+                        {"uav": k, "step": msg.step, "mode": msg.mode, **values}, log_time, publish_time)
+
+    def _record_invalid(self, key: str, payload: bytes, reason: str, arrival: float) -> None:
+        self.invalid += 1
+        content = {"key": key[:256], "reason": reason[:500], "size": len(payload),
+                   "payload_b64": base64.b64encode(payload[:MAX_INVALID_PAYLOAD]).decode()}
+        now = int(arrival * 1e9)
+        self.mcap.write(f"{keys.PREFIX}/{self.run}/invalid", "prl.Invalid", json.dumps(INVALID_SCHEMA).encode(),
+                        content, self._log_time(self.sim_time), now)
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        parsed = keys.parse_alive(key) or ("", "?", "?")
+        self.raw.put((ALIVE_EVENT, json.dumps(
+            {"key": key, "role": parsed[1], "id": parsed[2], "alive": alive}).encode(), time.time()))
+
+    def _note_stats(self, msg: NodeStats) -> None:
+        previous = self.last_stats.get(msg.sender)
+        if previous is not None and msg.seq < previous.seq:
+            self.incarnation[msg.sender] += 1
+        self.last_stats[msg.sender] = msg
+        stats_key = keys.stats(self.run, msg.role, msg.sender.split("-")[-1] if msg.sender != "world" else 0)
+        sent = dict(msg.sent)
+        sent[stats_key] = sent.get(stats_key, 0) + 1           # `sent` is counted before this message
+        self.reported[f"{msg.sender}#{self.incarnation[msg.sender]}"] = sent
+
+    def _check_stalls(self) -> None:
+        now = time.monotonic()
+        for key, tally in self.tally.items():
+            if self.running and tally.count >= 10 and not tally.stalled and now - tally.last_arrival > STALL_AFTER_S:
+                tally.stalled = True
+                self.log.warning("channel %s stalled: nothing for %.0f s after %d messages", key,
+                                 now - tally.last_arrival, tally.count)
+
+    def compare_counts(self) -> dict[str, dict[str, Any]]:
+        """Per key: the count publishers report having sent, the count recorded, sequence gaps and repeats."""
+        reported: dict[str, int] = defaultdict(int)
+        for sent in self.reported.values():
+            for key, count in sent.items():
+                reported[key] += count
+        out = {}
+        for key in sorted(set(reported) | set(self.tally)):
+            if not key.startswith(f"{keys.PREFIX}/{self.run}/"):
+                continue
+            t = self.tally.get(key, ChannelTally())
+            out[key] = {"reported": reported.get(key), "recorded": t.count, "gaps": t.gaps, "repeats": t.repeats,
+                        "restarts": t.restarts}
+        return out
+
+
+def print_comparison(comparison: dict[str, dict[str, Any]], console: Any) -> bool:
+    """Print the per-channel comparison; True when nothing was lost or repeated."""
+    from rich.table import Table
+
+    table = Table(title="recorded vs. reported by the publishers")
+    for h in ("key", "reported", "recorded", "gaps", "repeats"):
+        table.add_column(h, justify="left" if h == "key" else "right")
+    clean = True
+    for key, row in comparison.items():
+        ok = row["reported"] in (None, row["recorded"]) and not row["gaps"] and not row["repeats"]
+        clean &= ok
+        table.add_row(key, "?" if row["reported"] is None else str(row["reported"]), str(row["recorded"]),
+                      str(len(row["gaps"])), str(row["repeats"]), style=None if ok else "red")
+    console.print(table)
+    return clean
+
+
+def default_path(out: Path, run: str) -> Path:
+    return out / f"{run}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}.mcap"
+
+
+def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any) -> int:
+    from rich.console import Console
+
+    session = open_session(load_config("client", connect=[connect]), "recorder", stop)
+    node = Node(session, run, "recorder", 0, Limits.of(scenario))
+    path = default_path(out, run)
+    recorder = Recorder(scenario, node, path, stop, log)
+    log.info("recording run %s to %s", run, path)
+    print(f"RECORDING {path}", flush=True)
+    try:
+        recorder.run_until_stopped()
+    finally:
+        node.close()
+        comparison = recorder.finish()
+    clean = print_comparison(comparison, Console(stderr=True, width=160))
+    log.info("wrote %s (%s)", path, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
+    return 0
