@@ -192,6 +192,11 @@ def load_scenario(spec: str | None = None, overrides: dict[str, Any] | None = No
         text, name, source = path.read_text(), path.stem, str(path)
     else:
         text, name, source = builtin_text(spec), spec, f"{spec} (built-in)"
+    return load_scenario_text(text, name, source, overrides)
+
+
+def load_scenario_text(text: str, name: str, source: str, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A scenario from TOML text (e.g. one stored in a recording's metadata)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

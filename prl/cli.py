@@ -139,6 +139,62 @@ def cmd_record(args: argparse.Namespace) -> int:
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log))
 
 
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from prl.logtools import inspect_dict, print_inspection
+    from prl.mcap_io import read_mcap
+
+    infos = [inspect_dict(read_mcap(Path(f))) for f in args.files]
+    if args.json:
+        print(json.dumps(infos if len(infos) > 1 else infos[0], indent=2))
+    else:
+        console = Console(width=max(Console().width, 120))
+        for info in infos:
+            print_inspection(info, console)
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from prl.mcap_io import recover
+
+    src = Path(args.file)
+    dst = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
+    contents, count = recover(src, dst)
+    state = "was complete" if contents.complete else f"was damaged ({contents.stopped_by})"
+    print(f"{src} {state}; wrote {count} messages to {dst} and verified it with the indexed reader")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from prl.logtools import plot_file
+    from prl.mcap_io import read_mcap
+
+    src = Path(args.file)
+    out = Path(args.out) if args.out else src.with_suffix("")
+    written = plot_file(read_mcap(src), out)
+    print("wrote " + ", ".join(str(p) for p in written) if written else "nothing to plot in this file")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from common.bus import check_endpoint, load_config
+    from common.keys import check_run
+    from prl.lifecycle import stop_on_signals
+    from prl.logtools import replay
+    from prl.mcap_io import read_mcap
+
+    contents = read_mcap(Path(args.file))
+    run, connect = check_run(args.run), check_endpoint(args.connect)
+    stop = stop_on_signals()
+    with zenoh.open(load_config("client", connect=[connect])) as session:
+        sent = replay(contents, session, run, args.speed, stop)
+    print(f"replayed {sent} messages as run {run}")
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     for name in builtin_names():
         s = load_scenario(name)
@@ -310,6 +366,25 @@ def build_parser() -> argparse.ArgumentParser:
     _node_args(rec)
     rec.add_argument("--out", default="logs", help="folder for RUN-UTCTIME.mcap (default logs/)")
     rec.set_defaults(fn=cmd_record)
+
+    ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")
+    ins.add_argument("files", nargs="+", metavar="FILE.mcap")
+    ins.add_argument("--json", action="store_true", help="machine-readable output")
+    ins.set_defaults(fn=cmd_inspect)
+    recov = sub.add_parser("recover", help="rewrite the readable part of a damaged MCAP into a complete file")
+    recov.add_argument("file", metavar="FILE.mcap")
+    recov.add_argument("--out", help="output file (default FILE.recovered.mcap)")
+    recov.set_defaults(fn=cmd_recover)
+    plot = sub.add_parser("plot", help="reward and q-value curves and an arena snapshot from an MCAP file")
+    plot.add_argument("file", metavar="FILE.mcap")
+    plot.add_argument("--out", help="folder for the PNG files (default: beside the file)")
+    plot.set_defaults(fn=cmd_plot)
+    rep = sub.add_parser("replay", help="republish a recording on zenoh under a new run id")
+    rep.add_argument("file", metavar="FILE.mcap")
+    rep.add_argument("--run", default="replay", help="run id to publish under (default replay)")
+    rep.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    rep.add_argument("--speed", type=float, default=1.0, help="playback speed factor; 0 = as fast as possible")
+    rep.set_defaults(fn=cmd_replay)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

@@ -35,6 +35,10 @@ def plot_arena(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, 
     cone_len = min(w.camera_range, side * 1.5)
     for k, pos in enumerate(uav_pos):
         colour = UAV_COLOURS(k % 10)
+        ax.add_patch(Circle(pos, w.uav_radius, color=colour, zorder=3))
+        ax.annotate(f"UAV {k + 1}", pos, xytext=(6, 6), textcoords="offset points", fontsize=9, zorder=4)
+        if aim[k] < 0:
+            continue
         aim_vec = target_pos[aim[k]] - pos
         heading = np.degrees(np.arctan2(aim_vec[1], aim_vec[0]))
         half = w.camera_fov_deg / 2
@@ -42,8 +46,6 @@ def plot_arena(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, 
         cone.set_clip_path(arena)
         for n in np.flatnonzero(tracked[k]):
             ax.plot(*zip(pos, target_pos[n]), color=colour, lw=1.2, alpha=0.8)
-        ax.add_patch(Circle(pos, w.uav_radius, color=colour, zorder=3))
-        ax.annotate(f"UAV {k + 1}", pos, xytext=(6, 6), textcoords="offset points", fontsize=9, zorder=4)
     for n, pos in enumerate(target_pos):
         r = w.target_radius
         ax.add_patch(Rectangle(pos - r, 2 * r, 2 * r, color=target_colour(target_values[n], target_values), zorder=3))
