@@ -1,0 +1,221 @@
+"""Recording: a lockstep mission's MCAP holds exactly what every publisher sent, losslessly, every JSON
+message validates against its channel's schema (the scene against the official Foxglove schema), a
+SIGKILLed recorder loses at most about a second, SIGINT finishes the file, and the log tools run."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from cluster import client_session, cluster, free_endpoint
+from common import keys
+from prl.mcap_io import read_mcap
+from prl.recorder import message_type
+
+PRL = [sys.executable, "-m", "prl.cli"]
+CYCLES_TRAIN, CYCLES_TEST = 1900, 100
+
+
+@pytest.fixture(scope="module")
+def lockstep_recording(tmp_path_factory):
+    """A 2000-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
+    folder = tmp_path_factory.mktemp("rec")
+    endpoint, run = free_endpoint(), "rec1"
+    heard, lock = {}, threading.Lock()
+    up = subprocess.Popen([*PRL, "up", "--clock", "lockstep", "--steps", str(CYCLES_TRAIN), "--set",
+                           f"run.test_steps={CYCLES_TEST}", "--run", run, "--listen", endpoint, "--out", str(folder)],
+                          stdout=open(folder / "up.out", "wb"), stderr=open(folder / "up.err", "wb"))
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                with client_session(endpoint) as session:
+                    def on_sample(sample):
+                        with lock:
+                            heard[(str(sample.key_expr), len(heard))] = sample.payload.to_bytes()
+                    sub = session.declare_subscriber(keys.everything(run), on_sample)
+                    assert up.wait(300) == 0, (folder / "up.err").read_text()[-3000:]
+                    sub.undeclare()
+                break
+            except Exception as exc:  # noqa: BLE001 - the router may not be up yet
+                if "Unable to connect" not in str(exc) and "Timeout" not in str(exc):
+                    raise
+                time.sleep(0.2)
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait(10)
+    files = sorted(folder.glob("*.mcap"))
+    assert len(files) == 1, list(folder.iterdir())
+    return files[0], heard, run
+
+
+def test_lockstep_file_holds_every_sent_message_once(lockstep_recording):
+    path, _, run = lockstep_recording
+    contents = read_mcap(path)
+    assert contents.complete
+    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
+    per_cycle = [keys.world_state(run)] + [keys.uav(run, k, t) for k in (1, 2, 3) for t in ("beacon", "learning")]
+    for key in per_cycle:
+        assert counts[key]["recorded"] == counts[key]["reported"] == CYCLES_TRAIN + CYCLES_TEST, key
+    for key in [keys.uav(run, k, t) for k in (1, 2, 3) for t in ("sensors", "cmd")]:
+        assert counts[key]["recorded"] == counts[key]["reported"] == 2 * (CYCLES_TRAIN + CYCLES_TEST), key
+    for key, row in counts.items():
+        assert row["recorded"] == row["reported"] and not row["gaps"] and not row["repeats"], (key, row)
+    seqs = {}
+    for m in contents.messages:
+        topic = contents.topic(m)
+        if message_type(topic) is not None:
+            seqs.setdefault(topic, []).append(json.loads(m.data)["seq"])
+    for topic, s in seqs.items():
+        assert sorted(s) == list(range(len(s))), f"{topic}: not every sequence number exactly once"
+
+
+def test_recording_is_lossless(lockstep_recording):
+    path, heard, _ = lockstep_recording
+    contents = read_mcap(path)
+    recorded = {}
+    for m in contents.messages:
+        topic = contents.topic(m)
+        if message_type(topic) is not None:
+            content = json.loads(m.data)
+            recorded[(topic, content["seq"], content["sender"])] = content
+    import msgpack
+    matched = 0
+    for (key, _), payload in heard.items():
+        original = msgpack.unpackb(payload, raw=False)
+        assert recorded[(key, original["seq"], original["sender"])] == original
+        matched += 1
+    assert matched > 35_000
+
+
+def test_every_message_validates_against_its_schema(lockstep_recording):
+    path, _, _ = lockstep_recording
+    contents = read_mcap(path)
+    validators = {sid: jsonschema.Draft202012Validator(json.loads(s.data)) for sid, s in contents.schemas.items()}
+    official = json.loads(resources.files("prl.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
+    checked = {}
+    for m in contents.messages:
+        channel = contents.channels[m.channel_id]
+        assert channel.message_encoding == "json"
+        assert contents.schemas[channel.schema_id].encoding == "jsonschema"
+        validators[channel.schema_id].validate(json.loads(m.data))
+        name = contents.schemas[channel.schema_id].name
+        checked[name] = checked.get(name, 0) + 1
+    assert checked["foxglove.SceneUpdate"] == CYCLES_TRAIN + CYCLES_TEST
+    scene = next(json.loads(m.data) for m in contents.messages if contents.topic(m).endswith("/scene"))
+    jsonschema.validate(scene, official)
+    assert {e["id"] for e in scene["entities"]} >= {"arena", "uav/1", "uav/2", "uav/3", "target/0"}
+
+
+def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
+    path, _, run = lockstep_recording
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = [a.name for a in reader.iter_attachments()]
+    assert meta["prl.run"]["clock"] == "lockstep" and "[learning]" in meta["prl.run"]["scenario_toml"]
+    assert meta["prl.world"]["host"] and attachments == ["paper.calibration.json"]
+    contents = read_mcap(path)
+    states = [m for m in contents.messages if contents.topic(m) == keys.world_state(run)]
+    step_ns = [(json.loads(m.data)["step"], m.log_time) for m in states[:50]]
+    (s0, t0), (s1, t1) = step_ns[0], step_ns[-1]
+    assert t1 - t0 == pytest.approx((s1 - s0) * 1.2e9, abs=1e3)   # log time is simulated time
+    plot = json.loads(next(m.data for m in contents.messages if contents.topic(m) == f"prl/{run}/plot/uav/2"))
+    assert {"reward", "epsilon", "sensor_q1", "motion_q4"} <= set(plot)
+
+
+def test_inspect_plot_and_replay_on_a_recorded_file(lockstep_recording, tmp_path):
+    path, _, run = lockstep_recording
+    out = subprocess.run([*PRL, "inspect", str(path), "--json"], capture_output=True, text=True, timeout=120)
+    info = json.loads(out.stdout)
+    assert info["complete"] and info["topics"][keys.world_state(run)]["count"] == CYCLES_TRAIN + CYCLES_TEST
+    assert set(info["rewards"]) == {"1", "2", "3"} and not info["gaps"]
+    assert "reward per UAV" in subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True,
+                                              timeout=120).stdout
+    subprocess.run([*PRL, "plot", str(path), "--out", str(tmp_path / "plots")], check=True, timeout=120)
+    for png in ("reward.png", "fig2_arena.png", "fig3_sensor_q.png", "fig4_motion_q.png"):
+        assert (tmp_path / "plots" / png).stat().st_size > 1000
+    with cluster(tmp_path) as c:
+        c.router()
+        got = []
+        with client_session(c.endpoint) as session:
+            sub = session.declare_subscriber(keys.world_state("again"), got.append)
+            result = subprocess.run([*PRL, "replay", str(path), "--run", "again", "--speed", "0", "--connect",
+                                     c.endpoint], capture_output=True, text=True, timeout=120)
+            assert result.returncode == 0, result.stderr
+            time.sleep(1.0)
+            sub.undeclare()
+    assert len(got) == CYCLES_TRAIN + CYCLES_TEST
+
+
+def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: float):
+    """An async mission with `prl record` as its own process, stopped by `stop_signal` after run_for_s."""
+    published = []
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "k1"]
+    with cluster(tmp_path) as c:
+        c.router()
+        with client_session(c.endpoint) as session:
+            sub = session.declare_subscriber(keys.world_state("k1"),
+                                             lambda s: published.append(time.time()))
+            rec = c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"))
+            c.wait_for_log("recorder", "RECORDING", 20)
+            c.start("world", "world", *args, "--connect", c.endpoint)
+            for k in (1, 2, 3):
+                c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
+            deadline = time.monotonic() + 30
+            while len(published) < 20 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(run_for_s)
+            killed_at = time.time()
+            rec.send_signal(stop_signal)
+            rec.wait(20)
+            sub.undeclare()
+    return next((tmp_path / "rec").glob("*.mcap")), [t for t in published if t <= killed_at]
+
+
+def test_sigkilled_recorder_loses_at_most_about_a_second(tmp_path):
+    path, published = _recorded_mission(tmp_path, signal.SIGKILL, 4.0)
+    contents = read_mcap(path)
+    assert not contents.complete
+    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
+    rate = 40 / 1.2
+    assert len(published) - len(states) <= 1.5 * rate, (len(published), len(states))
+    assert len(states) > 0.5 * len(published)
+    out = subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "DAMAGED" in out.stdout and "Traceback" not in out.stderr
+    fixed = tmp_path / "fixed.mcap"
+    out = subprocess.run([*PRL, "recover", str(path), "--out", str(fixed)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "verified" in out.stdout
+    with open(fixed, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == len(contents.messages)
+
+
+def test_sigint_finishes_the_file_with_summary_and_index(tmp_path):
+    path, published = _recorded_mission(tmp_path, signal.SIGINT, 1.5)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        names = [m.name for m in reader.iter_metadata()]
+    assert summary.statistics.message_count > 0 and summary.chunk_indexes
+    assert "prl.counts" in names
+    contents = read_mcap(path)
+    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
+    assert len(states) >= len(published) - 2
+
+
+def test_damaged_and_foreign_files_get_clear_messages(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"hello, not mcap")
+    out = subprocess.run([*PRL, "inspect", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "not an MCAP file" in out.stderr and "Traceback" not in out.stderr
