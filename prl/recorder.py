@@ -4,10 +4,11 @@ Subscribes: prl/{run}/** (everything, undecoded) and liveliness prl/{run}/alive/
 Queries:    prl/{run}/world/info (the world's scenario, start time and host), until it answers
 Publishes:  prl/{run}/stats/recorder/0 (NodeStats)
 
-Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; derived
-`prl/{run}/scene` (foxglove.SceneUpdate, Figure 2 live), `prl/{run}/tf` (foxglove.FrameTransform),
-`prl/{run}/plot/uav/{k}` (one named field per plotted value), `prl/{run}/alive` (liveliness changes)
-and `prl/{run}/invalid` (messages that failed validation, with the reason). log_time is simulated
+Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; and derived
+channels with run-independent names, so one Foxglove layout fits every recording: `/scene`
+(foxglove.SceneUpdate, Figure 2 live), `/tf` (foxglove.FrameTransform), `/plot/uav/{k}` (one named
+field per plotted value), `/alive` (liveliness changes) and `/invalid` (messages that failed
+validation, with the reason). log_time is simulated
 time (the world's start + sim_time), publish_time the sender's clock. Chunks are flushed every
 `FLUSH_INTERVAL_S`, so SIGKILL loses at most that much; SIGINT/SIGTERM finish the file with its
 summary. Sequence numbers are checked as messages arrive, and at the end the count each publisher
@@ -46,6 +47,7 @@ ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to 
 FLUSH_INTERVAL_S = 0.5
 CHUNK_SIZE = 256 * 1024
 STALL_AFTER_S = 3.0
+QUIET_S = 0.3
 INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
@@ -239,12 +241,21 @@ class Recorder:
                 last_stats = now
                 self.node.publish_stats("recording", 0, self.sim_time, 0.0, float(self.invalid))
 
-    def finish(self) -> dict[str, Any]:
-        """Record what is still queued, compare counts, write the summary; returns the comparison."""
-        deadline = time.monotonic() + 1.0
+    def drain_until_quiet(self, quiet_s: float = QUIET_S, limit_s: float = 2.0) -> None:
+        """After a stop request, keep recording until nothing has arrived for `quiet_s` (the publishers'
+        final stats may still be on their way)."""
+        deadline = time.monotonic() + limit_s
         while time.monotonic() < deadline:
             try:
-                self._handle(*self.raw.get(timeout=0.1))
+                self._handle(*self.raw.get(timeout=quiet_s))
+            except queue.Empty:
+                return
+
+    def finish(self) -> dict[str, Any]:
+        """Record what is still queued, compare counts, write the summary; returns the comparison."""
+        while True:
+            try:
+                self._handle(*self.raw.get_nowait())
             except queue.Empty:
                 break
         if self.pending:
@@ -281,7 +292,7 @@ class Recorder:
 
     def _record(self, key: str, payload: bytes, arrival: float) -> None:
         if key == ALIVE_EVENT:
-            self.mcap.write(f"{keys.PREFIX}/{self.run}/alive", "prl.Liveliness", json.dumps(ALIVE_SCHEMA).encode(),
+            self.mcap.write("/alive", "prl.Liveliness", json.dumps(ALIVE_SCHEMA).encode(),
                             json.loads(payload), self._log_time(self.sim_time), int(arrival * 1e9))
             return
         cls = message_type(key)
@@ -309,9 +320,9 @@ class Recorder:
             self.running = msg.state == "running"
 
     def _record_scene(self, msg: WorldState, log_time: int, publish_time: int) -> None:
-        self.mcap.write(f"{keys.PREFIX}/{self.run}/scene", "foxglove.SceneUpdate", foxglove_schema("SceneUpdate"),
+        self.mcap.write("/scene", "foxglove.SceneUpdate", foxglove_schema("SceneUpdate"),
                         scene_update(msg, self.scenario, log_time), log_time, publish_time)
-        self.mcap.write(f"{keys.PREFIX}/{self.run}/tf", "foxglove.FrameTransform", foxglove_schema("FrameTransform"),
+        self.mcap.write("/tf", "foxglove.FrameTransform", foxglove_schema("FrameTransform"),
                         frame_transform(log_time), log_time, publish_time)
 
     def _record_plot(self, key: str, msg: Learning, log_time: int, publish_time: int) -> None:
@@ -319,7 +330,7 @@ class Recorder:
         values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
                   **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
                   **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}
-        self.mcap.write(f"{keys.PREFIX}/{self.run}/plot/uav/{k}", "prl.LearningPlot", json.dumps(PLOT_SCHEMA).encode(),
+        self.mcap.write(f"/plot/uav/{k}", "prl.LearningPlot", json.dumps(PLOT_SCHEMA).encode(),
                         {"uav": k, "step": msg.step, "mode": msg.mode, **values}, log_time, publish_time)
 
     def _record_invalid(self, key: str, payload: bytes, reason: str, arrival: float) -> None:
@@ -327,7 +338,7 @@ class Recorder:
         content = {"key": key[:256], "reason": reason[:500], "size": len(payload),
                    "payload_b64": base64.b64encode(payload[:MAX_INVALID_PAYLOAD]).decode()}
         now = int(arrival * 1e9)
-        self.mcap.write(f"{keys.PREFIX}/{self.run}/invalid", "prl.Invalid", json.dumps(INVALID_SCHEMA).encode(),
+        self.mcap.write("/invalid", "prl.Invalid", json.dumps(INVALID_SCHEMA).encode(),
                         content, self._log_time(self.sim_time), now)
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -401,6 +412,7 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     print(f"RECORDING {path}", flush=True)
     try:
         recorder.run_until_stopped()
+        recorder.drain_until_quiet()
     finally:
         node.close()
         comparison = recorder.finish()

@@ -113,7 +113,7 @@ def test_every_message_validates_against_its_schema(lockstep_recording):
         name = contents.schemas[channel.schema_id].name
         checked[name] = checked.get(name, 0) + 1
     assert checked["foxglove.SceneUpdate"] == CYCLES_TRAIN + CYCLES_TEST
-    scene = next(json.loads(m.data) for m in contents.messages if contents.topic(m).endswith("/scene"))
+    scene = next(json.loads(m.data) for m in contents.messages if contents.topic(m) == "/scene")
     jsonschema.validate(scene, official)
     assert {e["id"] for e in scene["entities"]} >= {"arena", "uav/1", "uav/2", "uav/3", "target/0"}
 
@@ -131,7 +131,7 @@ def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
     step_ns = [(json.loads(m.data)["step"], m.log_time) for m in states[:50]]
     (s0, t0), (s1, t1) = step_ns[0], step_ns[-1]
     assert t1 - t0 == pytest.approx((s1 - s0) * 1.2e9, abs=1e3)   # log time is simulated time
-    plot = json.loads(next(m.data for m in contents.messages if contents.topic(m) == f"prl/{run}/plot/uav/2"))
+    plot = json.loads(next(m.data for m in contents.messages if contents.topic(m) == "/plot/uav/2"))
     assert {"reward", "epsilon", "sensor_q1", "motion_q4"} <= set(plot)
 
 
@@ -219,3 +219,22 @@ def test_damaged_and_foreign_files_get_clear_messages(tmp_path):
     bad.write_bytes(b"hello, not mcap")
     out = subprocess.run([*PRL, "inspect", str(bad)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "not an MCAP file" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recording):
+    path, _, _ = lockstep_recording
+    contents = read_mcap(path)
+    fields = {}
+    for m in contents.messages:
+        topic = contents.topic(m)
+        if topic not in fields:
+            fields[topic] = set(json.loads(m.data))
+    layout = json.loads((Path(__file__).parent.parent / "deploy/foxglove/prl.layout.json").read_text())
+    panels = layout["configById"]
+    for pid, cfg in panels.items():
+        for p in cfg.get("paths", []):
+            topic, field = p["value"].rsplit(".", 1)
+            assert topic in fields and field in fields[topic], (pid, p["value"])
+        if "topicPath" in cfg:
+            assert cfg["topicPath"] in fields
+    assert set(panels["3D!arena"]["topics"]) <= set(fields)
