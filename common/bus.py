@@ -184,7 +184,10 @@ class Node:
                      sent=dict(self.sent))
 
     def close(self) -> None:
-        """Undeclare everything, then close the session (the order that never hangs)."""
+        """Give the last puts time to leave, undeclare everything, then close the session (the order that
+        never hangs). Without the linger, a put made just before close was sometimes never delivered."""
+        if self.msgs_out:
+            time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()
@@ -195,3 +198,4 @@ class Node:
 
 
 MAX_LOG_KEY = 120
+CLOSE_LINGER_S = 0.25

@@ -124,7 +124,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                         run=run, listen=check_endpoint(args.listen) if args.listen else None,
                         connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
                         start_world=not args.no_world, link=[check_endpoint(e) for e in args.link],
-                        max_restarts=args.max_restarts, record=not args.no_record)
+                        max_restarts=args.max_restarts, record=not args.no_record, foxglove_port=args.foxglove)
     return Supervisor(scenario, options).run()
 
 
@@ -136,7 +136,9 @@ def cmd_record(args: argparse.Namespace) -> int:
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out)
-    return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log))
+    live_host = args.foxglove_host if args.foxglove is not None else None
+    return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
+                                                                  live_host, args.foxglove or 0))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -335,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
     up.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    up.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                    help="serve the mission live to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     up.add_argument("--max-restarts", type=int, default=5, help="restarts of a crashed process before giving up")
     up.set_defaults(fn=cmd_up)
 
@@ -365,6 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(rec)
     _node_args(rec)
     rec.add_argument("--out", default="logs", help="folder for RUN-UTCTIME.mcap (default logs/)")
+    rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                     help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
+    rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
     rec.set_defaults(fn=cmd_record)
 
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")

@@ -110,8 +110,9 @@ class ChannelTally:
 class McapLog:
     """An MCAP writer with one channel per topic, registered on first use."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, live: Any = None):
         self.path = path
+        self.live = live
         path.parent.mkdir(parents=True, exist_ok=True)
         self.stream = open(path, "wb")
         self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
@@ -135,6 +136,8 @@ class McapLog:
         data = json.dumps(content, separators=(",", ":"), allow_nan=False).encode()
         self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
                                 sequence=seq & 0xFFFFFFFF)
+        if self.live is not None:
+            self.live.log(topic, schema, content, log_time)
 
     def flush(self) -> None:
         self.writer.flush()
@@ -161,10 +164,11 @@ def git_revision() -> str:
 
 
 class Recorder:
-    def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: Any):
+    def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: Any,
+                 live: Any = None):
         self.scenario, self.node, self.stop, self.log = scenario, node, stop, log
         self.run = node.run
-        self.mcap = McapLog(path)
+        self.mcap = McapLog(path, live)
         self.limits = Limits.of(scenario)
         self.raw: queue.Queue[tuple[str, bytes, float]] = queue.Queue()
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
@@ -401,13 +405,19 @@ def default_path(out: Path, run: str) -> Path:
     return out / f"{run}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}.mcap"
 
 
-def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any) -> int:
+def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
+         live_host: str | None = None, live_port: int = 8765) -> int:
     from rich.console import Console
 
     session = open_session(load_config("client", connect=[connect]), "recorder", stop)
     node = Node(session, run, "recorder", 0, Limits.of(scenario))
     path = default_path(out, run)
-    recorder = Recorder(scenario, node, path, stop, log)
+    live = None
+    if live_host is not None:
+        from prl.live import LiveView
+        live = LiveView(live_host, live_port)
+        print(f"LIVE ws://{live_host}:{live.server.port} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
+    recorder = Recorder(scenario, node, path, stop, log, live)
     log.info("recording run %s to %s", run, path)
     print(f"RECORDING {path}", flush=True)
     try:
@@ -416,6 +426,8 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     finally:
         node.close()
         comparison = recorder.finish()
+        if live is not None:
+            live.stop()
     clean = print_comparison(comparison, Console(stderr=True, width=160))
     log.info("wrote %s (%s)", path, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
     return 0

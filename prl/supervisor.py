@@ -111,6 +111,7 @@ class UpOptions:
     link: list[str] = field(default_factory=list)
     max_restarts: int = MAX_RESTARTS
     record: bool = True
+    foxglove_port: int | None = None
     foreground_status: bool = True
     extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
 
@@ -145,7 +146,8 @@ class Supervisor:
             self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links),
                                         logs / "router.log")
         if self.opt.record:
-            self.procs["recorder"] = Proc("recorder", self._cli("record", *common, "--out", str(self.opt.out)),
+            live = ["--foxglove", str(self.opt.foxglove_port)] if self.opt.foxglove_port is not None else []
+            self.procs["recorder"] = Proc("recorder", self._cli("record", *common, "--out", str(self.opt.out), *live),
                                           logs / "recorder.log")
         if self.opt.start_world:
             self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out)),
@@ -176,6 +178,9 @@ class Supervisor:
             if "recorder" in self.procs:
                 self.procs["recorder"].start()
                 self._wait_ready(self.procs["recorder"], "RECORDING")
+                for line in self.procs["recorder"].tail(20).splitlines():
+                    if line.startswith("LIVE "):
+                        self.console.print(f"prl up: live view on {line[5:]}")
             for name, proc in self.procs.items():
                 if proc.state == "pending":
                     proc.start()

@@ -238,3 +238,43 @@ def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recordi
         if "topicPath" in cfg:
             assert cfg["topicPath"] in fields
     assert set(panels["3D!arena"]["topics"]) <= set(fields)
+
+
+def websocket_advertisements(port: int, timeout_s: float = 5.0) -> bytes:
+    """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends first."""
+    import base64
+    import os
+    import socket
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout_s)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+               f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
+    data, deadline = b"", time.monotonic() + timeout_s
+    while time.monotonic() < deadline and b"/scene" not in data:
+        try:
+            chunk = s.recv(65536)
+        except socket.timeout:
+            break
+        if not chunk:
+            break
+        data += chunk
+    s.close()
+    return data
+
+
+def test_live_view_serves_the_channels_on_loopback(tmp_path):
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "live1"]
+    with cluster(tmp_path) as c:
+        c.router()
+        c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"), "--foxglove", "0")
+        c.wait_for_log("recorder", "LIVE ws://127.0.0.1:", 20)
+        port = int(c.log("recorder").split("LIVE ws://127.0.0.1:")[1].split()[0])
+        c.start("world", "world", *args, "--connect", c.endpoint)
+        for k in (1, 2, 3):
+            c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
+        c.wait_for_log("world", "agent 3 is alive", 30)
+        time.sleep(1.5)
+        data = websocket_advertisements(port)
+    assert b"101 Switching Protocols" in data and b"serverInfo" in data
+    assert b'"advertise"' in data and b"/scene" in data and b"prl/live1/world/state" in data
