@@ -288,6 +288,15 @@ def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_record(args: argparse.Namespace) -> int:
+    from prl.bench.record import bench_record
+
+    figures = bench_record(args.messages, args.cycles)
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -406,6 +415,11 @@ def build_parser() -> argparse.ArgumentParser:
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
     lock.add_argument("--json", action="store_true")
     lock.set_defaults(fn=cmd_bench_lockstep)
+    recb = bench_sub.add_parser("record", help="recorder throughput without loss, lockstep slowdown with recording")
+    recb.add_argument("--messages", type=int, default=50_000, help="messages in the flood")
+    recb.add_argument("--cycles", type=int, default=500, help="lockstep cycles with and without the recorder")
+    recb.add_argument("--json", action="store_true")
+    recb.set_defaults(fn=cmd_bench_record)
     return parser
 
 

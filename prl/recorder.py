@@ -180,6 +180,7 @@ class Recorder:
         self.world_info: dict[str, Any] | None = None
         self.pending: list[tuple[str, bytes, float]] = []
         self.invalid = 0
+        self.recorded = 0
         self.running = False
         self.started = time.time()
         node.subscribe_raw(keys.everything(self.run), lambda key, payload: self.raw.put((key, payload, time.time())))
@@ -243,7 +244,9 @@ class Recorder:
                 self._check_stalls()
             if now - last_stats >= STATS_INTERVAL_S:
                 last_stats = now
-                self.node.publish_stats("recording", 0, self.sim_time, 0.0, float(self.invalid))
+                self.node.msgs_in = self.recorded
+                self.node.dropped = self.invalid
+                self.node.publish_stats("recording", 0, self.sim_time, 0.0, 0.0)
 
     def drain_until_quiet(self, quiet_s: float = QUIET_S, limit_s: float = 2.0) -> None:
         """After a stop request, keep recording until nothing has arrived for `quiet_s` (the publishers'
@@ -310,6 +313,7 @@ class Recorder:
             self._record_invalid(key, payload, str(exc), arrival)
             return
         self.tally[key].see(msg.seq, time.monotonic())
+        self.recorded += 1
         self.sim_time = max(self.sim_time, msg.sim_time)
         log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
         self.mcap.write(key, f"prl.{cls.TYPE}", json.dumps(cls.json_schema()).encode(), msg.to_dict(), log_time,

@@ -1,0 +1,78 @@
+"""`prl bench record`: the recorder's sustained throughput without loss, and the slowdown it causes
+to a lockstep run (the same lockstep mission with and without a recorder, in the same run)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from prl.bench.distributed import PRL, _start, _stop, _wait_ready, lockstep_cycles_per_s
+from prl.mcap_io import read_mcap
+from prl.supervisor import free_port
+
+
+def _recorder(endpoint: str, run: str, folder: Path, name: str) -> tuple:
+    log = folder / f"{name}.log"
+    proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name)], log)
+    deadline = time.monotonic() + 20
+    while "RECORDING" not in log.read_text(errors="replace"):
+        if time.monotonic() > deadline:
+            raise RuntimeError(log.read_text())
+        time.sleep(0.05)
+    return proc, log
+
+
+def recorder_throughput(endpoint: str, folder: Path, count: int) -> dict[str, float]:
+    """A flood of `count` valid messages: publisher rate, recorder rate, and whether all were recorded."""
+    rec, _ = _recorder(endpoint, "flood", folder, "flood-rec")
+    start = time.monotonic()
+    flood = _start([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
+    flood.wait(600)
+    sent_s = time.monotonic() - start
+    time.sleep(1.0)
+    rec.send_signal(signal.SIGINT)
+    rec.wait(120)
+    contents = read_mcap(next((folder / "flood-rec").glob("*.mcap")))
+    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
+    row = counts.get("prl/flood/uav/1/learning", {})
+    times = sorted(m.publish_time for m in contents.messages if contents.topic(m) == "prl/flood/uav/1/learning")
+    span_s = (times[-1] - times[0]) / 1e9 if len(times) > 1 else float("nan")
+    size = len(next(m.data for m in contents.messages if contents.topic(m) == "prl/flood/uav/1/learning"))
+    return {"record_flood_messages": count, "record_recorded_messages": row.get("recorded", 0),
+            "record_lost_messages": count - row.get("recorded", 0), "record_gaps": len(row.get("gaps", [])),
+            "record_msgs_per_s": count / span_s, "record_json_bytes_per_s": count * size / span_s,
+            "record_publisher_wall_s": sent_s}
+
+
+def bench_record(count: int = 50_000, cycles: int = 500) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
+        try:
+            _wait_ready(folder / "router.log")
+            figures = recorder_throughput(endpoint, folder, count)
+            plain = lockstep_cycles_per_s(endpoint, folder, cycles, None)
+            rec, _ = _recorder(endpoint, "bench", folder, "lockstep-rec")
+            try:
+                recorded = lockstep_cycles_per_s(endpoint, folder, cycles, None)
+            finally:
+                _stop([rec])
+        finally:
+            _stop([router])
+    figures.update({"lockstep3_cycles_per_s_without_recorder": plain, "lockstep3_cycles_per_s_with_recorder": recorded,
+                    "lockstep3_recording_slowdown_pct": 100 * (plain / recorded - 1)})
+    table = Table(title="prl bench record")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for name, value in figures.items():
+        table.add_row(name, f"{value:,.1f}")
+    Console().print(table)
+    return figures
