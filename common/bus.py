@@ -108,7 +108,7 @@ class Node:
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 reliability=zenoh.Reliability.RELIABLE, express=True)
+                                                 reliability=zenoh.Reliability.RELIABLE)
             self._publishers[key] = pub
             self._declared.append(pub)
         seq = self.sent.get(key, 0)

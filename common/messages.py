@@ -165,10 +165,32 @@ def _check(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
     dims = spec.dims(limits)
     if not dims:
         return _scalar(value, spec, limits, label)
-    arr = _array(value, dims, label)
-    flat = [_scalar(x, spec, limits, label) for x in arr]
-    dtype = {"float": float, "int": np.int64, "bool": bool}[spec.kind]
-    return np.array(flat, dtype=dtype).reshape(dims)
+    flat = _array(value, dims, label)
+    return _vector(flat, spec, limits, label).reshape(dims)
+
+
+_ELEMENT_TYPES = {"float": (float, int), "int": (int,), "bool": (bool,)}
+_DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
+
+
+def _vector(flat: list[Any], spec: Spec, limits: Limits, label: str) -> np.ndarray:
+    """Check the elements of an array field in one pass (exact types, finiteness, range)."""
+    if spec.kind not in _ELEMENT_TYPES:
+        raise MessageError(f"{label}: unsupported array kind {spec.kind}")
+    allowed = _ELEMENT_TYPES[spec.kind]
+    if not all(type(x) in allowed for x in flat):
+        bad = next(x for x in flat if type(x) not in allowed)
+        raise MessageError(f"{label}: expected {spec.kind} elements, got {type(bad).__name__}")
+    if spec.kind == "float" and not all(math.isfinite(x) for x in flat):
+        raise MessageError(f"{label}: must be finite")
+    if spec.kind != "bool" and flat:
+        lo, hi = spec.bounds(limits)
+        if (lo is not None and min(flat) < lo) or (hi is not None and max(flat) > hi):
+            raise MessageError(f"{label}: value out of range [{lo}, {hi}]")
+    try:
+        return np.array(flat, dtype=_DTYPES[spec.kind])
+    except OverflowError:
+        raise MessageError(f"{label}: integer out of range") from None
 
 
 def _array(value: Any, dims: tuple[int, ...], label: str) -> list[Any]:
