@@ -60,6 +60,7 @@ class AgentNode:
         self.beacons: dict[int, Beacon] = {}
         self.done = False
         self.reward = 0.0
+        self.own_pos: np.ndarray | None = None
         self.deferred: deque[Received] = deque()
         self._moved_at: int | None = None
         self._last_stats = 0.0
@@ -104,6 +105,7 @@ class AgentNode:
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
         elif isinstance(msg, Sensors):
+            self.own_pos = msg.own_pos
             self._enter_mode(msg.mode)
             if lockstep:
                 self._lockstep_sensors(msg)
@@ -112,8 +114,11 @@ class AgentNode:
 
     def _store_beacon(self, item: Received) -> None:
         k = keys.parse_uav(item.key)[1]
-        if k != self.k and 1 <= k <= self.n:
-            self.beacons[k] = item.message
+        if k == self.k or not 1 <= k <= self.n:
+            return
+        if self.own_pos is not None and np.hypot(*(item.message.pos - self.own_pos)) > self.scenario.link.comm_range:
+            return  # out of radio range: not heard
+        self.beacons[k] = item.message
 
     def _enter_mode(self, mode: str) -> None:
         """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
@@ -243,7 +248,7 @@ class AgentNode:
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
          log: Any, decision_delay_s: float = 0.0) -> int:
     session = open_session(load_config("client", connect=[connect]), f"agent {k}", stop)
-    node = Node(session, run, "agent", k, Limits.of(scenario))
+    node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
     agent = AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s)
     try:
         agent.run()

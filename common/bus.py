@@ -10,6 +10,8 @@ node reads with deadlines, so no zenoh call ever blocks shutdown.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import json
 import logging
 import queue
@@ -25,6 +27,7 @@ import zenoh
 
 from common import keys
 from common.errors import PrlError
+from common.config import LinkConfig
 from common.messages import Limits, Message, MessageError, NodeStats
 
 log = logging.getLogger("prl.bus")
@@ -84,8 +87,15 @@ class Received:
 class Node:
     """One node's zenoh session: publish with headers, subscribe with validation, liveliness, stats."""
 
-    def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits):
+    def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits,
+                 link: LinkConfig | None = None, link_rng: Any = None):
         self.session = session
+        self.link = link if link is not None and link.impaired else None
+        self.link_rng = link_rng
+        self.link_lost = 0
+        self._delayed: list[tuple[float, int, Received]] = []
+        self._tiebreak = itertools.count()
+        self._closing = False
         self.run = keys.check_run(run)
         self.role, self.ident = role, ident
         self.sender = f"{role}-{ident}" if role != "world" else "world"
@@ -99,6 +109,9 @@ class Node:
         self._declared: list[Any] = []
         self._last_bad_log: dict[str, float] = {}
         self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        if self.link is not None and (self.link.delay_s > 0 or self.link.jitter_s > 0):
+            threading.Thread(target=self._deliver_delayed, name="prl-delay-line", daemon=True).start()
         self.started = time.time()
         self._declared.append(session.liveliness().declare_token(keys.alive(run, role, ident)))
 
@@ -136,6 +149,13 @@ class Node:
                 return
             with self._lock:
                 self.msgs_in += 1
+                delay = self._impair(key) if self.link is not None else 0.0
+                if delay is None:
+                    return
+                if delay > 0:
+                    heapq.heappush(self._delayed, (time.monotonic() + delay, next(self._tiebreak), Received(key, msg)))
+                    self._wake.notify()
+                    return
             self.inbox.put(Received(key, msg))
 
         self._declared.append(self.session.declare_subscriber(key_expr, on_sample))
@@ -158,6 +178,20 @@ class Node:
                 query.reply(key, reply())
         self._declared.append(self.session.declare_queryable(key, on_query))
 
+    def _impair(self, key: str) -> float | None:
+        """The link model for one received message on a UAV key: None if it is lost, else its delay (s)."""
+        parsed = keys.parse_uav(key)
+        if parsed is None or parsed[2] == "learning":
+            return 0.0
+        link, rng = self.link, self.link_rng
+        heard = 1.0 - link.loss
+        if parsed[2] == "beacon":
+            heard *= 1.0 - link.beacon_loss
+        if rng.random() >= heard:
+            self.link_lost += 1
+            return None
+        return max(0.0, link.delay_s + (rng.uniform(-link.jitter_s, link.jitter_s) if link.jitter_s else 0.0))
+
     def _bad_input(self, key: str, reason: str) -> None:
         with self._lock:
             self.dropped += 1
@@ -175,6 +209,19 @@ class Node:
         except queue.Empty:
             return None
 
+    def _deliver_delayed(self) -> None:
+        """The link's delay line: move each delayed message to the inbox when its delay is over."""
+        with self._wake:
+            while not self._closing:
+                if not self._delayed:
+                    self._wake.wait(0.5)
+                    continue
+                wait = self._delayed[0][0] - time.monotonic()
+                if wait > 0:
+                    self._wake.wait(wait)
+                    continue
+                self.inbox.put(heapq.heappop(self._delayed)[2])
+
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float) -> None:
         """Publish NodeStats; its `sent` counts the messages put on each key before this one."""
@@ -186,6 +233,9 @@ class Node:
     def close(self) -> None:
         """Give the last puts time to leave, undeclare everything, then close the session (the order that
         never hangs). Without the linger, a put made just before close was sometimes never delivered."""
+        with self._wake:
+            self._closing = True
+            self._wake.notify()
         if self.msgs_out:
             time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):

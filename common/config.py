@@ -1,6 +1,6 @@
 """Scenario files (TOML) loaded into frozen dataclasses, with a doc and a valid range for every field.
 
-A scenario has four sections, `[world]`, `[model]`, `[learning]` and `[run]`. Every field has a
+A scenario has five sections, `[world]`, `[model]`, `[learning]`, `[run]` and `[link]`. Every field has a
 default (the paper's setting or our reconstruction of it, see MODEL.md), so a file only needs the
 fields it changes. Errors name the file, the field and what is wrong.
 """
@@ -115,8 +115,27 @@ class RunConfig:
     checkpoint_every: int = _f(100, "an agent saves its checkpoint every this many cycles (and on exit)", 1, 10**9)
 
 
+@dataclass(frozen=True)
+class LinkConfig:
+    """Radio-link impairment between nodes, applied where each node receives (seeded, reproducible)."""
+
+    loss: float = _f(0.0, "probability that any message on a UAV key (sensors, commands, beacons) is lost", 0.0, 1.0)
+    beacon_loss: float = _f(0.0, "additional probability that a beacon is lost", 0.0, 1.0)
+    delay_s: float = _f(0.0, "delivery delay of every message on a UAV key, wall seconds", 0.0, 60.0)
+    jitter_s: float = _f(0.0, "uniform +- jitter on that delay, wall seconds", 0.0, 60.0)
+    comm_range: float = _f(math.inf, "beacons are heard only within this distance, arena units; inf = everywhere",
+                           0.0, lo_open=True)
+
+    @property
+    def impaired(self) -> bool:
+        return self.loss > 0 or self.beacon_loss > 0 or self.delay_s > 0 or self.jitter_s > 0
+
+    def beacon_heard_probability(self) -> float:
+        return (1.0 - self.loss) * (1.0 - self.beacon_loss)
+
+
 SECTIONS: dict[str, type] = {
-    "world": WorldConfig, "model": ModelConfig, "learning": LearningConfig, "run": RunConfig,
+    "world": WorldConfig, "model": ModelConfig, "learning": LearningConfig, "run": RunConfig, "link": LinkConfig,
 }
 
 
@@ -130,6 +149,7 @@ class Scenario:
     model: ModelConfig
     learning: LearningConfig
     run: RunConfig
+    link: LinkConfig = LinkConfig()
     text: str = ""
 
     def replace(self, **overrides: Any) -> Scenario:

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-ROLES = {"world": 1, "agent": 2, "test-world": 3, "test-agent": 4, "calibration": 5}
+ROLES = {"world": 1, "agent": 2, "test-world": 3, "test-agent": 4, "calibration": 5, "link": 6, "test-link": 7}
 
 
 def make_rng(seed: int, role: str, index: int = 0) -> np.random.Generator:

@@ -66,6 +66,9 @@ class Team:
         self.agents = PolicyPair(scenario, labels, np.repeat(np.asarray(lams, dtype=float), self.uavs), agent_rngs)
         self.agents.learning = not test
         self.truth_reward = np.zeros((self.runs, self.uavs))
+        link_role = "test-link" if test else "link"
+        self.link_rngs = [make_rng(s, link_role) for s in seeds] if scenario.link.beacon_heard_probability() < 1 \
+            else None
 
     def cycle(self) -> np.ndarray:
         """One decision cycle of every UAV of every run; returns the rewards (B, N)."""
@@ -76,10 +79,23 @@ class Team:
         aims = self.agents.decide_align(observe(self.world, ALIGN))
         beacons = self.agents.tracked.reshape(b, n, -1)
         peer_tracked = np.repeat(beacons, n, axis=0)                     # what every UAV hears
-        peer_heard = np.tile(~np.eye(n, dtype=bool), (b, 1))
+        peer_heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & self._beacons_arriving()
         rewards = self.agents.receive_reward(peer_tracked, peer_heard)
         _, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
         return rewards.reshape(b, n)
+
+    def _beacons_arriving(self) -> np.ndarray | bool:
+        """Which peer beacons reach each UAV (A, N): the link's loss and communication range."""
+        link, n = self.scenario.link, self.uavs
+        arriving: np.ndarray | bool = True
+        if self.link_rngs is not None:
+            draws = np.concatenate([rng.random((n, n)) for rng in self.link_rngs])
+            arriving = draws < link.beacon_heard_probability()
+        if np.isfinite(link.comm_range):
+            pos = self.world.state.uav_pos
+            d = np.hypot(pos[:, :, None, 0] - pos[:, None, :, 0], pos[:, :, None, 1] - pos[:, None, :, 1])
+            arriving = arriving & (d <= link.comm_range).reshape(self.runs * n, n)
+        return arriving
 
     def set_q(self, q_motion: np.ndarray, q_sensor: np.ndarray) -> None:
         """Load q-values (B*N, 4) into both rule bases, e.g. a trained policy for testing."""
@@ -117,7 +133,7 @@ class Outcome:
     """Training and greedy-test results of B runs."""
 
     train: Trace
-    test_reward: np.ndarray   # (test_steps, B, N)
+    test_reward: np.ndarray   # (test_steps, B, N) ground truth (the world's reward, true M_n)
     q_motion: np.ndarray      # (B*N, 4) final
     q_sensor: np.ndarray
     epsilon: np.ndarray       # (B*N,) final
@@ -137,8 +153,9 @@ def train_and_test(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int
 
 def evaluate(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_motion: np.ndarray | None,
              q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None) -> np.ndarray:
-    """Greedy test (learning off, epsilon 0, fresh placements) of given q-values, or all-zero ones: (steps, B, N)."""
+    """Greedy test (learning off, epsilon 0, fresh placements) of given q-values, or all-zero ones: the world's
+    ground-truth reward (steps, B, N), which equals the agents' own when no beacon is lost."""
     team = Team(scenario, labels, seeds, [0.0] * len(seeds), test=True)
     if q_motion is not None and q_sensor is not None:
         team.set_q(q_motion, q_sensor)
-    return team.run(steps, progress).reward
+    return team.run(steps, progress).truth_reward

@@ -38,7 +38,7 @@ def run_train(scenario: Scenario, out: Path, progress: ProgressFn | None = None)
     labels = load_labels(scenario)
     outcome = train_and_test(scenario, labels, [r.seed], [lc.td_lambda], r.train_steps, r.test_steps, progress)
     out.mkdir(parents=True, exist_ok=True)
-    avg_train = float(outcome.train.reward.mean()) if r.train_steps else float("nan")
+    avg_train = float(outcome.train.truth_reward.mean()) if r.train_steps else float("nan")
     avg_test = float(outcome.test_reward.mean()) if r.test_steps else float("nan")
     summary = summary_dict(r.seed, lc.td_lambda, r.train_steps, avg_train, avg_test,
                            outcome.q_motion, outcome.q_sensor, scenario=scenario.name, runner="in-process",

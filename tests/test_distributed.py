@@ -179,3 +179,23 @@ def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
         assert "no beacon from peers" not in c.log("agent-1") + c.log("agent-2")
     joined_for = json.loads((tmp_path / "uav-3.json").read_text())["step"]
     assert 0 < joined_for < json.loads((tmp_path / "uav-1.json").read_text())["step"] == steps
+
+
+def test_async_mission_under_link_impairment_completes_and_learns(tmp_path, paper, labels):
+    """20 % loss on every UAV link plus 20 % more on beacons, 10 +- 5 ms delay (half a 24 ms tick), beacons
+    heard within 1.2 units; a faster epsilon decay keeps the mission short."""
+    steps, test_steps = 700, 150
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=50", "--set", f"run.test_steps={test_steps}",
+            "--steps", str(steps), "--seed", "5", "--set", "learning.epsilon_decay=0.996",
+            "--set", "link.loss=0.2", "--set", "link.beacon_loss=0.2", "--set", "link.delay_s=0.01",
+            "--set", "link.jitter_s=0.005", "--set", "link.comm_range=1.2"]
+    with cluster(tmp_path) as c:
+        c.router()
+        world, agents = start_team(c, tmp_path, args)
+        assert c.wait(world, 120) == 0
+        for proc in agents.values():
+            assert c.wait(proc, 30) == 0
+    result = json.loads((tmp_path / "out" / "world-result.json").read_text())
+    before = evaluate(paper, labels, list(range(10)), None, None, 200).mean()
+    assert result["steps"] == steps + test_steps
+    assert result["avg_reward_test"] > 1.4 * before, (result, before)

@@ -27,3 +27,17 @@ def test_shared_target_halves_each_reward(paper, labels):
     assert shared == pytest.approx([3.0 / (2 * 0.5)] * 2)         # V / (M d), M = 2, d = 0.5
     alone = pair.receive_reward(beacons, np.zeros((2, 2), dtype=bool))   # no beacon heard
     assert alone == pytest.approx([3.0 / 0.5] * 2)
+
+
+def test_lost_beacons_only_change_what_agents_believe(paper, labels):
+    """Without beacons every UAV thinks it tracks alone: its own reward is at least the true one."""
+    from prl.runner import Team
+    lossy = Team(paper.replace(**{"link.beacon_loss": 1.0}), labels, [9], [0.0])
+    clean = Team(paper, labels, [9], [0.0])
+    inflated = 0
+    for _ in range(60):
+        believed, truth = lossy.cycle(), lossy.truth_reward
+        assert (believed >= truth - 1e-12).all()
+        inflated += int((believed > truth + 1e-12).any())
+        assert np.array_equal(clean.cycle(), clean.truth_reward)
+    assert inflated > 0

@@ -77,7 +77,7 @@ def run_task(scenario: Scenario, task: Task) -> TaskResult:
     outcome = train_and_test(scenario, labels, task.seeds, [task.lam] * width, task.train_steps,
                              task.test_steps, progress)
     tr = outcome.train
-    return TaskResult(task.lam, task.seeds, outcome.test_reward.mean(axis=(0, 2)), tr.reward.mean(axis=2),
+    return TaskResult(task.lam, task.seeds, outcome.test_reward.mean(axis=(0, 2)), tr.truth_reward.mean(axis=2),
                       tr.q_sensor[:, 0, 0].copy() if task.keep_detail else None,
                       tr.q_motion[:, 0, 0].copy() if task.keep_detail else None,
                       outcome.snapshot if task.keep_detail else None)

@@ -1,0 +1,224 @@
+"""The distributed runtime across three "machines": network namespaces A, B and C joined by veth pairs
+(A <-> B and A <-> C, no IP forwarding, so B and C reach each other only through the routers).
+
+One `prl router` per namespace, B's and C's linked to A's; the world runs in A, agents 1 and 2 in B and
+agent 3 in C, each a client of its own namespace's router only. A lockstep mission ends with every
+agent's checkpoint equal, bit for bit, to the single-host in-process runner's q-values for the same seed.
+
+Needs root and `ip netns` (skipped otherwise). Only addresses inside the namespaces the test creates
+(10.213.1.0/30, 10.213.2.0/30 and each namespace's own 127.0.0.1) are used; the host's interfaces,
+routes and firewall are never touched. Processes are ended by PID and namespaces deleted even on failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from cluster import PRL
+
+STEPS, TEST_STEPS, SEED, RUN = 150, 20, 7, "mh1"
+PORT = 7447
+# veth pairs: (namespace, its end, its address/prefix, peer namespace, peer's end, peer's address/prefix)
+LINKS = [("a", "vab", "10.213.1.1/30", "b", "vba", "10.213.1.2/30"),
+         ("a", "vac", "10.213.2.1/30", "c", "vca", "10.213.2.2/30")]
+LOCAL = f"tcp/127.0.0.1:{PORT}"   # every namespace's own loopback
+
+
+def addr(cidr: str) -> str:
+    return cidr.split("/")[0]
+
+
+def ip(*args: str, timeout_s: float = 10) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=timeout_s)
+
+
+def check_ip(*args: str) -> None:
+    result = ip(*args)
+    assert result.returncode == 0, f"ip {' '.join(args)} failed: {result.stderr.strip()}"
+
+
+def tx_bytes(ns: str, dev: str) -> int:
+    result = ip("-j", "-s", "-n", ns, "link", "show", "dev", dev)
+    assert result.returncode == 0, f"ip -s link show {dev} in {ns} failed: {result.stderr.strip()}"
+    return json.loads(result.stdout)[0]["stats64"]["tx"]["bytes"]
+
+
+class Hosts:
+    """Namespaces and processes started by one test; `close` ends every process by PID, then deletes
+    every namespace."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.prefix = f"prlt{os.getpid()}-{uuid.uuid4().hex[:4]}-"
+        self.netns: list[str] = []
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def ns(self, short: str) -> str:
+        return self.prefix + short
+
+    def add_netns(self, short: str) -> str:
+        name = self.ns(short)
+        result = ip("netns", "add", name)
+        if result.returncode != 0:
+            return result.stderr.strip() or f"exit {result.returncode}"
+        self.netns.append(name)
+        check_ip("-n", name, "link", "set", "lo", "up")
+        return ""
+
+    def link(self, ns1: str, dev1: str, cidr1: str, ns2: str, dev2: str, cidr2: str) -> str:
+        """A veth pair created directly inside the two namespaces (never in the host's)."""
+        result = ip("-n", self.ns(ns1), "link", "add", dev1, "type", "veth", "peer", "name", dev2,
+                    "netns", self.ns(ns2))
+        if result.returncode != 0:
+            return result.stderr.strip() or f"exit {result.returncode}"
+        for ns, dev, cidr in ((ns1, dev1, cidr1), (ns2, dev2, cidr2)):
+            check_ip("-n", self.ns(ns), "addr", "add", cidr, "dev", dev)
+            check_ip("-n", self.ns(ns), "link", "set", dev, "up")
+        return ""
+
+    def start(self, ns: str, name: str, *args: str) -> subprocess.Popen:
+        log = open(self.folder / f"{name}.log", "wb")
+        # `ip netns exec` enters the namespace and execs: the PID is the prl process itself
+        proc = subprocess.Popen(["ip", "netns", "exec", self.ns(ns), *PRL, *args], stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        log.close()
+        self.procs.append((name, proc))
+        return proc
+
+    def router(self, ns: str, listen: list[str], connect: tuple[str, ...] | list[str] = ()) -> subprocess.Popen:
+        args = [a for e in listen for a in ("--listen", e)] + [a for e in connect for a in ("--connect", e)]
+        proc = self.start(ns, f"router-{ns}", "router", *args)
+        self.wait_for_log(f"router-{ns}", "READY", 15)
+        return proc
+
+    def log(self, name: str) -> str:
+        path = self.folder / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def tail(self, name: str) -> str:
+        return f"--- {name}.log (tail) ---\n{self.log(name)[-3000:]}"
+
+    def wait_for_log(self, name: str, text: str, timeout_s: float) -> None:
+        proc = next(p for n, p in self.procs if n == name)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.log(name):
+                return
+            if proc.poll() is not None:
+                raise AssertionError(f"{name} exited with {proc.returncode} before {text!r}:\n{self.tail(name)}")
+            time.sleep(0.05)
+        raise AssertionError(f"{name}: {text!r} not in its log after {timeout_s} s:\n{self.tail(name)}")
+
+    def wait(self, proc: subprocess.Popen, timeout_s: float) -> int:
+        name = next(n for n, p in self.procs if p is proc)
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            others = "\n".join(self.tail(n) for n, _ in self.procs if n != name)
+            raise AssertionError(f"{name} still running after {timeout_s} s:\n{self.tail(name)}\n{others}") from None
+
+    def close(self) -> None:
+        try:
+            for _, proc in reversed(self.procs):
+                if proc.poll() is None:
+                    proc.send_signal(2)   # SIGINT: the nodes' own clean shutdown
+            for _, proc in reversed(self.procs):
+                try:
+                    proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(5)
+        finally:
+            for name in reversed(self.netns):
+                ip("netns", "del", name)
+
+
+@pytest.fixture
+def hosts(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("needs root for ip netns")
+    if shutil.which("ip") is None:
+        pytest.skip("iproute2 `ip` not installed")
+    h = Hosts(tmp_path)
+    try:
+        error = h.add_netns("a")
+        if error:
+            pytest.skip(f"ip netns unavailable: {error}")
+        for short in ("b", "c"):
+            assert not h.add_netns(short), f"ip netns add {h.ns(short)} failed"
+        for link in LINKS:
+            error = h.link(*link)
+            if error:
+                pytest.skip(f"veth pairs unavailable: {error}")
+        yield h
+    finally:
+        h.close()
+
+
+def reference_q():
+    """UAV k's final (q_motion, q_sensor) from the single-host in-process runner."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from prl.runner import Team
+
+    s = load_scenario("paper").replace(**{"run.clock": "lockstep", "run.train_steps": STEPS,
+                                          "run.test_steps": TEST_STEPS, "run.seed": SEED})
+    team = Team(s, load_labels(s), [SEED], [s.learning.td_lambda])
+    for _ in range(STEPS):
+        team.cycle()
+    return {k: (team.agents.motion.q[k - 1].tolist(), team.agents.sensor.q[k - 1].tolist()) for k in (1, 2, 3)}
+
+
+def test_lockstep_across_three_namespaces_equals_in_process(hosts, tmp_path):
+    a_b, a_c = addr(LINKS[0][2]), addr(LINKS[1][2])
+    b_a, c_a = addr(LINKS[0][5]), addr(LINKS[1][5])
+
+    # the layout really is three hosts: A reaches B and C, B and C do not reach each other directly
+    for ns, target, dev in (("b", a_b, "vba"), ("c", a_c, "vca"), ("a", b_a, "vab"), ("a", c_a, "vac")):
+        route = ip("-n", hosts.ns(ns), "route", "get", target)
+        assert route.returncode == 0 and f"dev {dev}" in route.stdout, f"{ns} -> {target}: {route}"
+    for ns, target in (("b", c_a), ("c", b_a)):
+        route = ip("-n", hosts.ns(ns), "route", "get", target)
+        assert route.returncode != 0, f"{ns} has a direct route to {target}: {route.stdout}"
+
+    hosts.router("a", [f"tcp/{a_b}:{PORT}", f"tcp/{a_c}:{PORT}", LOCAL])
+    hosts.router("b", [f"tcp/{b_a}:{PORT}", LOCAL], [f"tcp/{a_b}:{PORT}"])
+    hosts.router("c", [f"tcp/{c_a}:{PORT}", LOCAL], [f"tcp/{a_c}:{PORT}"])
+
+    common = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={TEST_STEPS}", "--steps", str(STEPS),
+              "--seed", str(SEED), "--run", RUN, "--connect", LOCAL]
+    out = tmp_path / "out"
+    # agents before the world: an agent's liveliness token is declared before its subscriptions, so a world
+    # already waiting may start cycle 0 before the last agent can hear it (see the report on this test)
+    agents = {k: hosts.start(ns, f"agent-{k}", "agent", *common, "--uav", str(k),
+                             "--checkpoint", str(out / f"uav-{k}.json"))
+              for k, ns in ((1, "b"), (2, "b"), (3, "c"))}
+    world = hosts.start("a", "world", "world", *common, "--out", str(out))
+
+    expected = reference_q()   # computed while the mission runs
+
+    assert hosts.wait(world, 120) == 0, f"world failed:\n{hosts.tail('world')}"
+    for k, proc in agents.items():
+        assert hosts.wait(proc, 30) == 0, f"agent {k} failed:\n{hosts.tail(f'agent-{k}')}"
+    for warning in ("starting without agents", "no command from agents"):
+        assert warning not in hosts.log("world"), f"world: {warning!r}:\n{hosts.tail('world')}"
+    for ns, dev in (("a", "vab"), ("b", "vba"), ("a", "vac"), ("c", "vca")):   # the mission crossed both links
+        sent = tx_bytes(hosts.ns(ns), dev)
+        assert sent > 50_000, f"only {sent} bytes sent on {dev} in {ns}"
+
+    for k in (1, 2, 3):
+        path = out / f"uav-{k}.json"
+        assert path.exists(), f"no checkpoint from agent {k}:\n{hosts.tail(f'agent-{k}')}"
+        ckpt = json.loads(path.read_text())
+        q_motion, q_sensor = expected[k]
+        assert ckpt["step"] == STEPS, f"agent {k} stopped at cycle {ckpt['step']}:\n{hosts.tail(f'agent-{k}')}"
+        assert ckpt["q_motion"] == q_motion, f"agent {k}: q_motion {ckpt['q_motion']} != in-process {q_motion}"
+        assert ckpt["q_sensor"] == q_sensor, f"agent {k}: q_sensor {ckpt['q_sensor']} != in-process {q_sensor}"
