@@ -23,7 +23,14 @@ import numpy as np
 from agent.fuzzy import Labels, firing_strengths
 from agent.learner import TDLambda
 from common.config import Scenario
-from common.geometry import candidate_points, distances, fov_sets, potential, reward, squared_distances
+from common.geometry import (
+    candidate_points,
+    distances,
+    fov_sets,
+    potential,
+    reward,
+    squared_distances,
+)
 from common.observation import ALIGN, MOVE, Observation
 
 FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]

@@ -26,8 +26,8 @@ from typing import Any
 import zenoh
 
 from common import keys
-from common.errors import PrlError
 from common.config import LinkConfig
+from common.errors import PrlError
 from common.messages import Limits, Message, MessageError, NodeStats
 
 log = logging.getLogger("prl.bus")

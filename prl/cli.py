@@ -13,7 +13,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from common.config import Scenario, builtin_names, builtin_text, field_docs, load_scenario, parse_override
+from common.config import (
+    Scenario,
+    builtin_names,
+    builtin_text,
+    field_docs,
+    load_scenario,
+    parse_override,
+)
 from common.errors import PrlError, ScenarioError
 
 DEFAULT_RUN = "default"
@@ -78,7 +85,8 @@ def cmd_world(args: argparse.Namespace) -> int:
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out) if args.out else None
-    return _node_main("world", lambda stop, log: node.main(scenario, run, connect, out, stop, log))
+    ckpt = Path(args.checkpoint) if args.checkpoint else None
+    return _node_main("world", lambda stop, log: node.main(scenario, run, connect, out, stop, log, ckpt))
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -145,9 +153,14 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from prl.logtools import inspect_dict, print_inspection
-    from prl.mcap_io import read_mcap
+    from prl.mcap_io import McapFileError, read_mcap
 
-    infos = [inspect_dict(read_mcap(Path(f))) for f in args.files]
+    files = []
+    for f in map(Path, args.files):   # a folder: every recording in it, in the order they were started
+        files += sorted(f.glob("*.mcap"), key=lambda p: (p.stat().st_mtime, p.name)) if f.is_dir() else [f]
+    if not files:
+        raise McapFileError(f"{', '.join(args.files)}: no .mcap files")
+    infos = [inspect_dict(read_mcap(f)) for f in files]
     if args.json:
         print(json.dumps(infos if len(infos) > 1 else infos[0], indent=2))
     else:
@@ -361,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_args(world)
     _node_args(world)
     world.add_argument("--out", help="folder for world-result.json (average rewards) at the end")
+    world.add_argument("--checkpoint", help="world checkpoint: resumed from when it exists, saved every "
+                       "run.checkpoint_every cycles")
     world.set_defaults(fn=cmd_world)
 
     agent = sub.add_parser("agent", help="one UAV's agent node")
@@ -384,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.set_defaults(fn=cmd_record)
 
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")
-    ins.add_argument("files", nargs="+", metavar="FILE.mcap")
+    ins.add_argument("files", nargs="+", metavar="FILE.mcap", help="files, or folders: all their recordings in order")
     ins.add_argument("--json", action="store_true", help="machine-readable output")
     ins.set_defaults(fn=cmd_inspect)
     recov = sub.add_parser("recover", help="rewrite the readable part of a damaged MCAP into a complete file")

@@ -16,7 +16,7 @@ from common import keys
 from common.config import Scenario, load_scenario, load_scenario_text
 from common.errors import ScenarioError
 from prl import plots
-from prl.mcap_io import McapContents, read_mcap
+from prl.mcap_io import McapContents
 from prl.recorder import message_type
 
 

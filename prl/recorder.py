@@ -40,7 +40,16 @@ from common import keys
 from common.bus import Node, load_config, open_session
 from common.config import Scenario
 from common.errors import PrlError
-from common.messages import TOPIC_TYPES, Learning, Limits, Message, MessageError, NodeStats, Status, WorldState
+from common.messages import (
+    TOPIC_TYPES,
+    Learning,
+    Limits,
+    Message,
+    MessageError,
+    NodeStats,
+    Status,
+    WorldState,
+)
 from prl.scene import frame_transform, scene_update
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
@@ -406,7 +415,13 @@ def print_comparison(comparison: dict[str, dict[str, Any]], console: Any) -> boo
 
 
 def default_path(out: Path, run: str) -> Path:
-    return out / f"{run}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}.mcap"
+    """out/{run}-{UTC time}.mcap, never an existing file (a recorder restarted within the second gets -2...)."""
+    stem = f"{run}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
+    path, n = out / f"{stem}.mcap", 1
+    while path.exists():
+        n += 1
+        path = out / f"{stem}-{n}.mcap"
+    return path
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,

@@ -150,8 +150,9 @@ class Supervisor:
             self.procs["recorder"] = Proc("recorder", self._cli("record", *common, "--out", str(self.opt.out), *live),
                                           logs / "recorder.log")
         if self.opt.start_world:
-            self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out)),
-                                       logs / "world.log")
+            world_ckpt = self.opt.out / "checkpoints" / "world.ckpt.json"
+            self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out),
+                                                          "--checkpoint", str(world_ckpt)), logs / "world.log")
         for k in self.opt.agents:
             ckpt = self.opt.out / "checkpoints" / checkpoint_name(k)
             self.procs[f"agent-{k}"] = Proc(f"agent-{k}", self._cli(
@@ -161,6 +162,9 @@ class Supervisor:
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
         self._plan()
+        stale = self.opt.out / "checkpoints" / "world.ckpt.json"
+        if stale.is_file():   # a fresh mission; only a restarted world resumes
+            stale.unlink()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop_event.set())
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan], scenario {self.scenario.name}, "

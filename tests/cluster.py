@@ -3,6 +3,8 @@ and a zenoh client session of the test's own (from the shipped client config, 12
 
 from __future__ import annotations
 
+import json
+import re
 import signal
 import socket
 import subprocess
@@ -90,3 +92,41 @@ def client_session(endpoint: str):
         yield session
     finally:
         session.close()
+
+
+# -- `prl up` as a user runs it ------------------------------------------------------------------
+
+
+def start_up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
+    err = tmp_path / "up.err"
+    proc = subprocess.Popen([*PRL, "up", "--out", str(tmp_path / "out"), *args], stdout=open(tmp_path / "up.out", "wb"),
+                            stderr=open(err, "wb"), stdin=subprocess.DEVNULL)
+    return proc, err
+
+
+def wait_until(condition, timeout_s: float, what: str, proc: subprocess.Popen, err: Path) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        if proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    raise AssertionError(f"{what} not reached (up exit {proc.poll()}):\n{err.read_text()[-4000:]}")
+
+
+def checkpoint_step(path: Path) -> int:
+    try:
+        return json.loads(path.read_text())["step"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
+def pids(err: Path, name: str) -> list[int]:
+    return [int(p) for p in re.findall(rf"{name} \w+ pid=(\d+)", err.read_text())]
+
+
+def reap(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(10)

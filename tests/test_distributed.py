@@ -13,11 +13,18 @@ import time
 import msgpack
 import numpy as np
 import pytest
+from cluster import client_session, cluster
 
 from common import keys
-from common.messages import Command, Learning, Limits, MessageError, NodeStats, WorldState
+from common.messages import (
+    Command,
+    Learning,
+    Limits,
+    MessageError,
+    NodeStats,
+    WorldState,
+)
 from prl.runner import Team, evaluate
-from cluster import client_session, cluster
 
 RUN = "t1"
 

@@ -10,8 +10,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common import keys
-from common.messages import (MESSAGE_TYPES, Beacon, Command, Learning, Limits, MessageError, NodeStats, Sensors,
-                             Status, WorldState)
+from common.messages import (
+    MESSAGE_TYPES,
+    Beacon,
+    Command,
+    Learning,
+    Limits,
+    MessageError,
+    NodeStats,
+    Sensors,
+    Status,
+    WorldState,
+)
 
 LIMITS = Limits(n_uavs=3, n_targets=6, arena_side=2.0)
 N, T = 3, 6

@@ -15,13 +15,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
+import sys
 import time
 import uuid
 from pathlib import Path
 
 import pytest
-
 from cluster import PRL
 
 STEPS, TEST_STEPS, SEED, RUN = 150, 20, 7, "mh1"
@@ -43,6 +44,27 @@ def ip(*args: str, timeout_s: float = 10) -> subprocess.CompletedProcess:
 def check_ip(*args: str) -> None:
     result = ip(*args)
     assert result.returncode == 0, f"ip {' '.join(args)} failed: {result.stderr.strip()}"
+
+
+# Run in namespace A as a client of A's router: exits 0 once every agent's sensor subscription has reached
+# A's router (a publisher there has matching subscribers), 1 after the timeout.
+SUBSCRIBED_PROBE = """
+import sys, time, zenoh
+from common import keys
+from common.bus import load_config
+run, endpoint, uavs, timeout_s = sys.argv[1], sys.argv[2], [int(k) for k in sys.argv[3].split(",")], float(sys.argv[4])
+with zenoh.open(load_config("client", connect=[endpoint])) as session:
+    pubs = {k: session.declare_publisher(keys.sensors(run, k)) for k in uavs}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        waiting = [k for k, pub in pubs.items() if not pub.matching_status.matching]
+        if not waiting:
+            print("SUBSCRIBED", uavs, flush=True)
+            sys.exit(0)
+        time.sleep(0.05)
+    print("no sensor subscription from agents", waiting, flush=True)
+    sys.exit(1)
+"""
 
 
 def tx_bytes(ns: str, dev: str) -> int:
@@ -84,10 +106,11 @@ class Hosts:
             check_ip("-n", self.ns(ns), "link", "set", dev, "up")
         return ""
 
-    def start(self, ns: str, name: str, *args: str) -> subprocess.Popen:
+    def start(self, ns: str, name: str, *args: str, argv: tuple[str, ...] = tuple(PRL)) -> subprocess.Popen:
+        """`prl <args>` (or `argv + args`) in namespace `ns`, logging to <name>.log."""
         log = open(self.folder / f"{name}.log", "wb")
-        # `ip netns exec` enters the namespace and execs: the PID is the prl process itself
-        proc = subprocess.Popen(["ip", "netns", "exec", self.ns(ns), *PRL, *args], stdout=log,
+        # `ip netns exec` enters the namespace and execs: the PID is the process itself
+        proc = subprocess.Popen(["ip", "netns", "exec", self.ns(ns), *argv, *args], stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         log.close()
         self.procs.append((name, proc))
@@ -129,7 +152,7 @@ class Hosts:
         try:
             for _, proc in reversed(self.procs):
                 if proc.poll() is None:
-                    proc.send_signal(2)   # SIGINT: the nodes' own clean shutdown
+                    proc.send_signal(signal.SIGINT)   # the nodes' own clean shutdown
             for _, proc in reversed(self.procs):
                 try:
                     proc.wait(5)
@@ -137,8 +160,11 @@ class Hosts:
                     proc.kill()
                     proc.wait(5)
         finally:
-            for name in reversed(self.netns):
-                ip("netns", "del", name)
+            for name in reversed(self.netns):   # also removes the veth pairs inside
+                try:
+                    ip("netns", "del", name)
+                except subprocess.TimeoutExpired:
+                    pass
 
 
 @pytest.fixture
@@ -196,11 +222,15 @@ def test_lockstep_across_three_namespaces_equals_in_process(hosts, tmp_path):
     common = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={TEST_STEPS}", "--steps", str(STEPS),
               "--seed", str(SEED), "--run", RUN, "--connect", LOCAL]
     out = tmp_path / "out"
-    # agents before the world: an agent's liveliness token is declared before its subscriptions, so a world
-    # already waiting may start cycle 0 before the last agent can hear it (see the report on this test)
     agents = {k: hosts.start(ns, f"agent-{k}", "agent", *common, "--uav", str(k),
                              "--checkpoint", str(out / f"uav-{k}.json"))
               for k, ns in ((1, "b"), (2, "b"), (3, "c"))}
+    # The world only once A's router knows every agent's subscriptions: an agent declares its liveliness
+    # token before its subscriptions (common/bus.py Node.__init__, then agent/node.py AgentNode.__init__), so
+    # a world already waiting may publish cycle 0 before the last agent can hear it (seen under CPU load).
+    probe = hosts.start("a", "probe", RUN, LOCAL, "1,2,3", "60", argv=(sys.executable, "-c", SUBSCRIBED_PROBE))
+    assert hosts.wait(probe, 70) == 0, f"agents not subscribed:\n{hosts.tail('probe')}\n" + "\n".join(
+        hosts.tail(f"agent-{k}") for k in agents)
     world = hosts.start("a", "world", "world", *common, "--out", str(out))
 
     expected = reference_q()   # computed while the mission runs

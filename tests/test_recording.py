@@ -15,9 +15,9 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from cluster import client_session, cluster, free_endpoint
 from mcap.reader import make_reader
 
-from cluster import client_session, cluster, free_endpoint
 from common import keys
 from prl.mcap_io import read_mcap
 from prl.recorder import message_type

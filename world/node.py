@@ -39,8 +39,11 @@ STATUS_INTERVAL_S = 1.0
 class WorldNode:
     """Runs the mission: train_steps cycles of training, then test_steps greedy cycles on a fresh world."""
 
-    def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: object, out: Path | None):
+    def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: object, out: Path | None,
+                 checkpoint: Path | None = None):
         self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
+        self.checkpoint_path = checkpoint
+        self.first_step = 0
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
         self.world = self._new_world("world")
@@ -52,9 +55,39 @@ class WorldNode:
         self._stats_window = (time.monotonic(), 0)
         self.step = 0
         self.start_time = time.time()
+        if checkpoint is not None and checkpoint.is_file():
+            self._resume(json.loads(checkpoint.read_text()))
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
         node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
         node.declare_queryable(keys.world_info(node.run), self._info)
+
+    def save(self, next_step: int) -> None:
+        """Checkpoint the world at a cycle boundary: state, generator, mode and reward sums (atomic write)."""
+        s, w = self.world.state, self.world
+        data = {"next_step": next_step, "mode": self.mode, "start_time": self.start_time,
+                "uav_pos": s.uav_pos.tolist(), "target_pos": s.target_pos.tolist(),
+                "target_heading": s.target_heading.tolist(), "episode": s.episode.tolist(), "world_step": s.step,
+                "rng": w.rngs[0].bit_generator.state, "reward_sums": self.reward_sums,
+                "reward_counts": self.reward_counts}
+        self.checkpoint_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(data))
+        os.replace(tmp, self.checkpoint_path)
+
+    def _resume(self, data: dict) -> None:
+        self.mode = data["mode"]
+        if self.mode == "test":
+            self.world = self._new_world("test-world")
+        s = self.world.state
+        s.uav_pos[:] = data["uav_pos"]
+        s.target_pos[:] = data["target_pos"]
+        s.target_heading[:] = data["target_heading"]
+        s.episode[:] = data["episode"]
+        s.step = data["world_step"]
+        self.world.rngs[0].bit_generator.state = data["rng"]
+        self.reward_sums, self.reward_counts = data["reward_sums"], data["reward_counts"]
+        self.first_step, self.start_time = data["next_step"], data["start_time"]
+        self.log.info("resumed from %s at cycle %d", self.checkpoint_path, self.first_step)
 
     def _new_world(self, role: str) -> World:
         return World(self.scenario.world, self.scenario.model.move_step, [make_rng(self.scenario.run.seed, role)])
@@ -87,7 +120,7 @@ class WorldNode:
         self._mission_start = time.monotonic()
         runner = self._lockstep_cycle if r.clock == "lockstep" else self._async_cycle
         next_tick = time.monotonic()
-        for t in range(total):
+        for t in range(self.first_step, total):
             if self.stop.is_set():
                 return False
             if t == r.train_steps:
@@ -96,6 +129,8 @@ class WorldNode:
             self.step = t
             next_tick = runner(t, next_tick)
             self._housekeeping("running")
+            if self.checkpoint_path is not None and (t + 1) % r.checkpoint_every == 0:
+                self.save(t + 1)
         self._publish_status("done")
         self._write_result()
         return True
@@ -131,7 +166,7 @@ class WorldNode:
     def _async_cycle(self, t: int, next_tick: float) -> float:
         """One tick: sense, collect commands for the tick's duration, apply the latest ones."""
         period = self.scenario.world.step_s / self.scenario.run.time_scale
-        if self.world.begin_cycle() or t == 0 or t == self.scenario.run.train_steps:
+        if self.world.begin_cycle() or t in (self.first_step, self.scenario.run.train_steps):
             self._epoch = t  # commands decided before a re-placement are stale
             self._latest_dest: dict[int, np.ndarray] = {}
             self.aims[:] = -1
@@ -243,11 +278,12 @@ class WorldNode:
              "mission_wall_s": time.monotonic() - self._mission_start}) + "\n")
 
 
-def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object) -> int:
+def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object,
+         checkpoint: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
     session = open_session(load_config("client", connect=[connect]), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
-    world = WorldNode(scenario, node, stop, log, out)
+    world = WorldNode(scenario, node, stop, log, out, checkpoint)
     try:
         world.run()
     finally:

@@ -1,0 +1,111 @@
+"""Fault injection under `prl up`: SIGKILL of the world, the router and the recorder, and SIGSTOP of an agent
+past its liveliness lease. Each test measures the time to recover and checks that the mission completes."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+
+from cluster import PRL, checkpoint_step, pids, reap, start_up, wait_until
+
+ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set",
+         "run.checkpoint_every=10"]
+
+
+def restarted_at(err, name: str, after: float, proc, timeout_s: float = 20) -> float:
+    """Seconds from `after` until the supervisor reports restarting `name`."""
+    wait_until(lambda: f"restarting {name}" in err.read_text(), timeout_s, f"{name} restarted", proc, err)
+    return time.monotonic() - after
+
+
+def test_killed_world_resumes_from_its_checkpoint(tmp_path):
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "700")
+    ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"
+    try:
+        wait_until(lambda: ckpt.is_file() and pids(err, "world"), 60, "a world checkpoint", proc, err)
+        wait_until(lambda: json.loads(ckpt.read_text())["next_step"] >= 60, 60, "world past cycle 60", proc, err)
+        killed = time.monotonic()
+        os.kill(pids(err, "world")[-1], signal.SIGKILL)
+        recovery = restarted_at(err, "world", killed, proc)
+        assert recovery < 2.0, recovery
+        assert proc.wait(120) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    log = (tmp_path / "out" / "logs" / "world.log").read_text()
+    resumed = re.search(r"resumed from .* at cycle (\d+)", log)
+    assert resumed and int(resumed.group(1)) >= 60, log[-2000:]
+    assert "restarting agent" not in err.read_text()          # no agent crashed
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["train_steps"] == 700
+
+
+def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "600")
+    ckpt = tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json"
+    try:
+        wait_until(lambda: checkpoint_step(ckpt) >= 30 and pids(err, "router"), 60, "agent 1 past cycle 30",
+                   proc, err)
+        killed = time.monotonic()
+        os.kill(pids(err, "router")[-1], signal.SIGKILL)
+        recovery = restarted_at(err, "router", killed, proc)
+        step_at_kill = checkpoint_step(ckpt)
+        wait_until(lambda: checkpoint_step(ckpt) > step_at_kill + 20, 60, "agents learning again", proc, err)
+        assert proc.wait(120) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    assert recovery < 2.0, recovery
+    assert not re.search(r"restarting (world|agent)", err.read_text())   # the nodes reconnected by themselves
+
+
+def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable(tmp_path):
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "500")
+    try:
+        wait_until(lambda: pids(err, "recorder") and checkpoint_step(tmp_path / "out" / "checkpoints" /
+                                                                    "uav-1.ckpt.json") >= 40, 60, "recording", proc, err)
+        time.sleep(1)
+        killed = time.monotonic()
+        os.kill(pids(err, "recorder")[-1], signal.SIGKILL)
+        recovery = restarted_at(err, "recorder", killed, proc)
+        assert proc.wait(120) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    assert recovery < 2.0, recovery
+    files = sorted((tmp_path / "out").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    assert len(files) == 2, files
+    out = subprocess.run([*PRL, "inspect", str(tmp_path / "out"), "--json"], capture_output=True, text=True,
+                         timeout=120)
+    infos = json.loads(out.stdout)
+    assert [i["file"] for i in infos] == [str(f) for f in files]
+    assert not infos[0]["complete"] and infos[1]["complete"] and infos[0]["messages"] > 0
+    fixed = subprocess.run([*PRL, "recover", str(files[0])], capture_output=True, text=True, timeout=120)
+    assert fixed.returncode == 0 and "verified" in fixed.stdout
+
+
+def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "2500", "--set", "run.test_steps=10",
+                         "--set", "run.checkpoint_every=10")
+    world_log = tmp_path / "out" / "logs" / "world.log"
+    try:
+        wait_until(lambda: checkpoint_step(tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json") >= 50
+                   and pids(err, "agent-2"), 60, "agent 2 past cycle 50", proc, err)
+        pid = pids(err, "agent-2")[-1]
+        stopped = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        wait_until(lambda: "agent 2 lost" in world_log.read_text(), 15, "agent 2 reported lost", proc, err)
+        lost_after = time.monotonic() - stopped
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGCONT)
+        resumed = time.monotonic()
+        wait_until(lambda: world_log.read_text().count("agent 2 is alive") >= 2, 30, "agent 2 back", proc, err)
+        rejoin = time.monotonic() - resumed
+        assert proc.wait(120) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    assert lost_after < 5.0, lost_after            # the liveliness lease is 2 s
+    assert rejoin < 10.0, rejoin
+    assert "restarting agent-2" not in err.read_text()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert any(q != 0 for q in summary["q"]["2"]["motion"])
