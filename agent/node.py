@@ -72,6 +72,7 @@ class AgentNode:
         node.subscribe(keys.sensors(run, k), Sensors)
         node.subscribe(keys.all_uavs(run, "beacon"), Beacon)
         node.subscribe(keys.world_status(run), Status)
+        node.announce()
 
     def _resume(self, ckpt: Checkpoint) -> None:
         p = self.pair

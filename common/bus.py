@@ -113,7 +113,11 @@ class Node:
         if self.link is not None and (self.link.delay_s > 0 or self.link.jitter_s > 0):
             threading.Thread(target=self._deliver_delayed, name="prl-delay-line", daemon=True).start()
         self.started = time.time()
-        self._declared.append(session.liveliness().declare_token(keys.alive(run, role, ident)))
+
+    def announce(self) -> None:
+        """Declare this node's liveliness token. Call it last, once every subscription is declared: peers
+        start talking to a node as soon as they see its token."""
+        self._declared.append(self.session.liveliness().declare_token(keys.alive(self.run, self.role, self.ident)))
 
     # -- publishing ------------------------------------------------------------------------------
     def publish(self, key: str, cls: type[Message], step: int, sim_time: float, **fields: Any) -> Message:

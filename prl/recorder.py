@@ -194,6 +194,7 @@ class Recorder:
         self.started = time.time()
         node.subscribe_raw(keys.everything(self.run), lambda key, payload: self.raw.put((key, payload, time.time())))
         node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
+        node.announce()
         self._write_run_metadata()
 
     # -- metadata -----------------------------------------------------------------------------------

@@ -179,6 +179,7 @@ class Supervisor:
             node.subscribe(keys.all_stats(self.opt.run), NodeStats)
             node.subscribe(keys.world_status(self.opt.run), Status)
             node.watch_liveliness(f"{keys.PREFIX}/{self.opt.run}/alive/**", self._on_alive)
+            node.announce()
             if "recorder" in self.procs:
                 self.procs["recorder"].start()
                 self._wait_ready(self.procs["recorder"], "RECORDING")

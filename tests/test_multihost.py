@@ -17,7 +17,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 import uuid
 from pathlib import Path
@@ -44,27 +43,6 @@ def ip(*args: str, timeout_s: float = 10) -> subprocess.CompletedProcess:
 def check_ip(*args: str) -> None:
     result = ip(*args)
     assert result.returncode == 0, f"ip {' '.join(args)} failed: {result.stderr.strip()}"
-
-
-# Run in namespace A as a client of A's router: exits 0 once every agent's sensor subscription has reached
-# A's router (a publisher there has matching subscribers), 1 after the timeout.
-SUBSCRIBED_PROBE = """
-import sys, time, zenoh
-from common import keys
-from common.bus import load_config
-run, endpoint, uavs, timeout_s = sys.argv[1], sys.argv[2], [int(k) for k in sys.argv[3].split(",")], float(sys.argv[4])
-with zenoh.open(load_config("client", connect=[endpoint])) as session:
-    pubs = {k: session.declare_publisher(keys.sensors(run, k)) for k in uavs}
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        waiting = [k for k, pub in pubs.items() if not pub.matching_status.matching]
-        if not waiting:
-            print("SUBSCRIBED", uavs, flush=True)
-            sys.exit(0)
-        time.sleep(0.05)
-    print("no sensor subscription from agents", waiting, flush=True)
-    sys.exit(1)
-"""
 
 
 def tx_bytes(ns: str, dev: str) -> int:
@@ -222,16 +200,10 @@ def test_lockstep_across_three_namespaces_equals_in_process(hosts, tmp_path):
     common = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={TEST_STEPS}", "--steps", str(STEPS),
               "--seed", str(SEED), "--run", RUN, "--connect", LOCAL]
     out = tmp_path / "out"
+    world = hosts.start("a", "world", "world", *common, "--out", str(out))
     agents = {k: hosts.start(ns, f"agent-{k}", "agent", *common, "--uav", str(k),
                              "--checkpoint", str(out / f"uav-{k}.json"))
               for k, ns in ((1, "b"), (2, "b"), (3, "c"))}
-    # The world only once A's router knows every agent's subscriptions: an agent declares its liveliness
-    # token before its subscriptions (common/bus.py Node.__init__, then agent/node.py AgentNode.__init__), so
-    # a world already waiting may publish cycle 0 before the last agent can hear it (seen under CPU load).
-    probe = hosts.start("a", "probe", RUN, LOCAL, "1,2,3", "60", argv=(sys.executable, "-c", SUBSCRIBED_PROBE))
-    assert hosts.wait(probe, 70) == 0, f"agents not subscribed:\n{hosts.tail('probe')}\n" + "\n".join(
-        hosts.tail(f"agent-{k}") for k in agents)
-    world = hosts.start("a", "world", "world", *common, "--out", str(out))
 
     expected = reference_q()   # computed while the mission runs
 

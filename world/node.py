@@ -60,6 +60,7 @@ class WorldNode:
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
         node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
         node.declare_queryable(keys.world_info(node.run), self._info)
+        node.announce()
 
     def save(self, next_step: int) -> None:
         """Checkpoint the world at a cycle boundary: state, generator, mode and reward sums (atomic write)."""
