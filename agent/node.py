@@ -247,8 +247,9 @@ class AgentNode:
 
 
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
-         log: Any, decision_delay_s: float = 0.0) -> int:
-    session = open_session(load_config("client", connect=[connect]), f"agent {k}", stop)
+         log: Any, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
+    config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
+    session = open_session(config, f"agent {k}", stop)
     node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
     agent = AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s)
     try:

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -46,22 +47,54 @@ class ConnectError(PrlError):
     """The router could not be reached."""
 
 
-def check_endpoint(endpoint: str) -> str:
+class CredentialsError(PrlError):
+    """The secure profile's certificates or passwords are missing."""
+
+
+def check_endpoint(endpoint: str, secure: bool = False) -> str:
     m = _ENDPOINT.match(endpoint)
     if not m or not 0 < int(m.group(3)) < 65536:
         raise EndpointError(f"endpoint {endpoint!r}: expected proto/host:port, e.g. {DEFAULT_ENDPOINT}")
+    if secure and m.group(1) != "tls":
+        raise EndpointError(f"endpoint {endpoint!r}: the secure profile needs tls/ endpoints")
     return endpoint
 
 
-def load_config(role: str, listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
-    """The deploy/zenoh/{role}.json5 config with explicit listen/connect endpoints applied."""
-    text = resources.files("prl.zenoh_configs").joinpath(f"{role}.json5").read_text()
-    config = zenoh.Config.from_json5(text)
+def load_config(role: str, listen: list[str] | None = None, connect: list[str] | None = None,
+                certs: Path | None = None, identity: str = "") -> zenoh.Config:
+    """The deploy/zenoh/{role}.json5 config with explicit listen/connect endpoints applied; with `certs`
+    (a folder made by make_certs.sh) the secure profile deploy/zenoh/secure/{role}.json5, with `identity`'s
+    certificate, key and password (the router's: "router")."""
+    package = "prl.zenoh_configs.secure" if certs is not None else "prl.zenoh_configs"
+    config = zenoh.Config.from_json5(resources.files(package).joinpath(f"{role}.json5").read_text())
     if listen is not None:
-        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e, certs is not None) for e in listen]))
     if connect is not None:
-        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e, certs is not None) for e in connect]))
+    if certs is not None:
+        _apply_credentials(config, role, Path(certs).resolve(), "router" if role == "router" else identity)
     return config
+
+
+def _apply_credentials(config: zenoh.Config, role: str, certs: Path, identity: str) -> None:
+    files = {"ca": certs / "ca.pem", "cert": certs / f"{identity}.pem", "key": certs / f"{identity}.key",
+             "password": certs / f"{identity}.password"}
+    if role == "router":
+        files["users"] = certs / "users.txt"
+    missing = [str(p) for p in files.values() if not p.is_file()]
+    if missing:
+        raise CredentialsError(f"secure profile for {identity!r}: missing {', '.join(missing)} "
+                               f"(make them with deploy/zenoh/make_certs.sh {certs})")
+    tls = "transport/link/tls"
+    config.insert_json5(f"{tls}/root_ca_certificate", json.dumps(str(files["ca"])))
+    sides = ("listen", "connect") if role == "router" else ("connect",)
+    for side in sides:
+        config.insert_json5(f"{tls}/{side}_certificate", json.dumps(str(files["cert"])))
+        config.insert_json5(f"{tls}/{side}_private_key", json.dumps(str(files["key"])))
+    login = {"user": identity, "password": files["password"].read_text().strip()}
+    if role == "router":
+        login["dictionary_file"] = str(files["users"])
+    config.insert_json5("transport/auth/usrpwd", json.dumps(login))
 
 
 def open_session(config: zenoh.Config, what: str, stop: threading.Event, attempts: int = CONNECT_ATTEMPTS) -> Any:

@@ -58,6 +58,16 @@ def _load_mission(args: argparse.Namespace) -> Scenario:
 def _node_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", default=DEFAULT_RUN, help=f"run id shared by every node (default {DEFAULT_RUN})")
     parser.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    _secure_arg(parser)
+
+
+def _secure_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--secure", metavar="CERTS", help="secure profile: mutual TLS, login and access control "
+                        "with the certificates in CERTS (deploy/zenoh/make_certs.sh); endpoints must be tls/")
+
+
+def _certs(args: argparse.Namespace) -> Path | None:
+    return Path(args.secure).resolve() if args.secure else None
 
 
 def _node_main(name: str, body: Any) -> int:
@@ -72,9 +82,10 @@ def cmd_router(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from prl import router
 
-    listen = [check_endpoint(e) for e in (args.listen or [DEFAULT_ENDPOINT])]
-    connect = [check_endpoint(e) for e in args.connect]
-    return _node_main("router", lambda stop, log: router.main(listen, connect, stop, log))
+    certs = _certs(args)
+    listen = [check_endpoint(e, certs is not None) for e in (args.listen or [DEFAULT_ENDPOINT])]
+    connect = [check_endpoint(e, certs is not None) for e in args.connect]
+    return _node_main("router", lambda stop, log: router.main(listen, connect, stop, log, certs))
 
 
 def cmd_world(args: argparse.Namespace) -> int:
@@ -86,7 +97,8 @@ def cmd_world(args: argparse.Namespace) -> int:
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out) if args.out else None
     ckpt = Path(args.checkpoint) if args.checkpoint else None
-    return _node_main("world", lambda stop, log: node.main(scenario, run, connect, out, stop, log, ckpt))
+    certs = _certs(args)
+    return _node_main("world", lambda stop, log: node.main(scenario, run, connect, out, stop, log, ckpt, certs))
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -99,8 +111,9 @@ def cmd_agent(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--uav {args.uav}: the scenario has UAVs 1..{scenario.world.n_uavs}")
     run, connect = check_run(args.run), check_endpoint(args.connect)
     ckpt = Path(args.checkpoint) if args.checkpoint else None
+    certs = _certs(args)
     return _node_main(f"agent-{args.uav}", lambda stop, log: node.main(
-        scenario, run, args.uav, connect, ckpt, stop, log, args.decision_delay))
+        scenario, run, args.uav, connect, ckpt, stop, log, args.decision_delay, certs))
 
 
 def _agent_list(text: str, n: int) -> list[int]:
@@ -128,11 +141,14 @@ def cmd_up(args: argparse.Namespace) -> int:
     run = check_run(args.run or default_run_id(scenario))
     agents = [] if args.no_agents else _agent_list(args.agents, scenario.world.n_uavs) if args.agents \
         else list(range(1, scenario.world.n_uavs + 1))
-    options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=Path(args.out or f"logs/runs/{run}"),
-                        run=run, listen=check_endpoint(args.listen) if args.listen else None,
-                        connect=check_endpoint(args.connect) if args.connect else None, agents=agents,
-                        start_world=not args.no_world, link=[check_endpoint(e) for e in args.link],
-                        max_restarts=args.max_restarts, record=not args.no_record, foxglove_port=args.foxglove)
+    out = Path(args.out or f"logs/runs/{run}")
+    certs = (Path(args.certs) if args.certs else out / "certs").resolve() if args.secure else None
+    options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out,
+                        run=run, listen=check_endpoint(args.listen, args.secure) if args.listen else None,
+                        connect=check_endpoint(args.connect, args.secure) if args.connect else None, agents=agents,
+                        start_world=not args.no_world, link=[check_endpoint(e, args.secure) for e in args.link],
+                        max_restarts=args.max_restarts, record=not args.no_record, foxglove_port=args.foxglove,
+                        certs=certs)
     return Supervisor(scenario, options).run()
 
 
@@ -145,8 +161,9 @@ def cmd_record(args: argparse.Namespace) -> int:
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out)
     live_host = args.foxglove_host if args.foxglove is not None else None
+    certs = _certs(args)
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
-                                                                  live_host, args.foxglove or 0))
+                                                                  live_host, args.foxglove or 0, certs))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -361,12 +378,16 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-record", action="store_true", help="do not start the recorder")
     up.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                     help="serve the mission live to Foxglove on ws://127.0.0.1:PORT (default 8765)")
+    up.add_argument("--secure", action="store_true", help="the secure profile: mutual TLS on every link, login and "
+                    "access control (certificates made in --certs, default OUT/certs, if absent)")
+    up.add_argument("--certs", help="certificates folder for --secure (default OUT/certs)")
     up.add_argument("--max-restarts", type=int, default=5, help="restarts of a crashed process before giving up")
     up.set_defaults(fn=cmd_up)
 
     router = sub.add_parser("router", help="a zenoh router in this process (what `prl up` starts)")
     router.add_argument("--listen", action="append", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
     router.add_argument("--connect", action="append", default=[], help="another machine's router to link to")
+    _secure_arg(router)
     router.set_defaults(fn=cmd_router)
 
     world = sub.add_parser("world", help="the world node: physics, targets, every UAV's sensors")

@@ -426,10 +426,11 @@ def default_path(out: Path, run: str) -> Path:
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
-         live_host: str | None = None, live_port: int = 8765) -> int:
+         live_host: str | None = None, live_port: int = 8765, certs: Path | None = None) -> int:
     from rich.console import Console
 
-    session = open_session(load_config("client", connect=[connect]), "recorder", stop)
+    session = open_session(load_config("client", connect=[connect], certs=certs, identity="recorder"), "recorder",
+                           stop)
     node = Node(session, run, "recorder", 0, Limits.of(scenario))
     path = default_path(out, run)
     live = None

@@ -11,6 +11,7 @@ When the mission is done it writes summary.json, the same contract as `prl train
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -19,6 +20,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +114,7 @@ class UpOptions:
     max_restarts: int = MAX_RESTARTS
     record: bool = True
     foxglove_port: int | None = None
+    certs: Path | None = None
     foreground_status: bool = True
     extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
 
@@ -126,7 +129,8 @@ class Supervisor:
         self.alive: set[str] = set()
         self.world_state = "starting"
         self.failed: str | None = None
-        self.endpoint = options.connect or options.listen or f"tcp/127.0.0.1:{free_port()}"
+        scheme = "tls" if options.certs is not None else "tcp"
+        self.endpoint = options.connect or options.listen or f"{scheme}/127.0.0.1:{free_port()}"
 
     # -- building the processes -----------------------------------------------------------------
     def _cli(self, *args: str) -> list[str]:
@@ -140,10 +144,11 @@ class Supervisor:
 
     def _plan(self) -> None:
         logs, run = self.opt.out / "logs", self.opt.run
-        common = [*self._scenario_argv(), "--run", run, "--connect", self.endpoint]
+        secure = ["--secure", str(self.opt.certs)] if self.opt.certs is not None else []
+        common = [*self._scenario_argv(), "--run", run, "--connect", self.endpoint, *secure]
         if not self.opt.connect:
             links = [arg for ep in self.opt.link for arg in ("--connect", ep)]
-            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links),
+            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links, *secure),
                                         logs / "router.log")
         if self.opt.record:
             live = ["--foxglove", str(self.opt.foxglove_port)] if self.opt.foxglove_port is not None else []
@@ -161,6 +166,8 @@ class Supervisor:
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
+        if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
+            self._make_certs()
         self._plan()
         stale = self.opt.out / "checkpoints" / "world.ckpt.json"
         if stale.is_file():   # a fresh mission; only a restarted world resumes
@@ -174,7 +181,8 @@ class Supervisor:
             if "router" in self.procs:
                 self.procs["router"].start()
                 self._wait_ready(self.procs["router"])
-            session = open_session(load_config("client", connect=[self.endpoint]), "supervisor", self.stop_event)
+            config = load_config("client", connect=[self.endpoint], certs=self.opt.certs, identity="supervisor")
+            session = open_session(config, "supervisor", self.stop_event)
             node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
             node.subscribe(keys.all_stats(self.opt.run), NodeStats)
             node.subscribe(keys.world_status(self.opt.run), Status)
@@ -201,6 +209,16 @@ class Supervisor:
         else:
             self.console.print("prl up: stopped before the mission finished")
         return 0
+
+    def _make_certs(self) -> None:
+        """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh)."""
+        script = resources.files("prl.zenoh_configs").joinpath("make_certs.sh")
+        env = {**os.environ, "AGENTS": str(self.scenario.world.n_uavs)}
+        result = subprocess.run(["bash", str(script), str(self.opt.certs)], capture_output=True, text=True, env=env,
+                                timeout=120)
+        if result.returncode != 0:
+            raise PrlError(f"make_certs.sh failed:\n{result.stderr[-2000:]}")
+        self.console.print(f"prl up: made certificates and passwords in {self.opt.certs}")
 
     def _wait_ready(self, proc: Proc, word: str = "READY") -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S

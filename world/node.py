@@ -280,9 +280,9 @@ class WorldNode:
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object,
-         checkpoint: Path | None = None) -> int:
+         checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
-    session = open_session(load_config("client", connect=[connect]), "world", stop)
+    session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
     world = WorldNode(scenario, node, stop, log, out, checkpoint)
     try:
