@@ -16,6 +16,18 @@ ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_st
          "run.checkpoint_every=10"]
 
 
+def report(tmp_path, fault: str, recovery_s: float) -> None:
+    """Print the fault's figures: recovery time, and messages lost per the recordings' sequence numbers."""
+    from prl.mcap_io import read_mcap
+    missing = gaps = 0
+    for f in (tmp_path / "out").glob("*.mcap"):
+        for row in (json.loads(v) for v in read_mcap(f).metadata_named("prl.counts").values()):
+            gaps += sum(b - a + 1 for a, b in row["gaps"])
+            missing += max(0, (row["reported"] or 0) - row["recorded"])
+    print(f"\nFAULT {fault}: recovered in {recovery_s:.2f} s; recorder: {gaps} messages missing in sequence gaps, "
+          f"{missing} fewer recorded than reported")
+
+
 def restarted_at(err, name: str, after: float, proc, timeout_s: float = 20) -> float:
     """Seconds from `after` until the supervisor reports restarting `name`."""
     wait_until(lambda: f"restarting {name}" in err.read_text(), timeout_s, f"{name} restarted", proc, err)
@@ -40,6 +52,7 @@ def test_killed_world_resumes_from_its_checkpoint(tmp_path):
     assert resumed and int(resumed.group(1)) >= 60, log[-2000:]
     assert "restarting agent" not in err.read_text()          # no agent crashed
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["train_steps"] == 700
+    report(tmp_path, "SIGKILL world", recovery)
 
 
 def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
@@ -58,6 +71,7 @@ def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
         reap(proc)
     assert recovery < 2.0, recovery
     assert not re.search(r"restarting (world|agent)", err.read_text())   # the nodes reconnected by themselves
+    report(tmp_path, "SIGKILL router", recovery)
 
 
 def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable(tmp_path):
@@ -82,6 +96,7 @@ def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable
     assert not infos[0]["complete"] and infos[1]["complete"] and infos[0]["messages"] > 0
     fixed = subprocess.run([*PRL, "recover", str(files[0])], capture_output=True, text=True, timeout=120)
     assert fixed.returncode == 0 and "verified" in fixed.stdout
+    report(tmp_path, "SIGKILL recorder", recovery)
 
 
 def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
@@ -109,3 +124,4 @@ def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
     assert "restarting agent-2" not in err.read_text()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert any(q != 0 for q in summary["q"]["2"]["motion"])
+    report(tmp_path, f"SIGSTOP agent (lost after {lost_after:.2f} s)", rejoin)

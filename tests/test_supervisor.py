@@ -48,7 +48,10 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
         wait_until(lambda: checkpoint_step(ckpt) >= 30 and pids(err, "agent-2"), 60, "agent 2 past cycle 30",
                    proc, err)
         q_before = json.loads(ckpt.read_text())["q_motion"]
+        killed = time.monotonic()
         os.kill(pids(err, "agent-2")[-1], signal.SIGKILL)
+        wait_until(lambda: "restarting agent-2" in err.read_text(), 20, "agent 2 restarted", proc, err)
+        recovery = time.monotonic() - killed
         assert proc.wait(90) == 0, err.read_text()[-3000:]
     finally:
         reap(proc)
@@ -59,6 +62,8 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["train_steps"] == 600 and set(summary["q"]) == {"1", "2", "3"}
     assert any(q != 0 for q in summary["q"]["2"]["motion"]) and any(q != 0 for q in q_before)
+    assert recovery < 2.0, recovery
+    print(f"\nFAULT SIGKILL agent: restarted in {recovery:.2f} s, resumed at cycle {resumed.group(1)}")
 
 
 def test_a_process_that_keeps_failing_makes_up_exit_1_naming_it(tmp_path):
