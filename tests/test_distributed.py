@@ -14,6 +14,8 @@ import msgpack
 import numpy as np
 import pytest
 from cluster import client_session, cluster
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from common import keys
 from common.messages import (
@@ -117,7 +119,56 @@ def test_async_team_learns_with_a_slowed_agent(tmp_path, paper, labels):
     assert result["avg_reward_test"] > 1.4 * before, (result, before)
 
 
-def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels):
+def _rejected(payload: bytes) -> bool:
+    from common.messages import MESSAGE_TYPES
+    limits = Limits(3, 6, 2.0)
+    for cls in MESSAGE_TYPES:
+        try:
+            cls.decode(payload, limits)
+            return False
+        except MessageError:
+            pass
+    return True
+
+
+junk = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**63 - 1), st.floats(), st.text(max_size=20),
+                 st.binary(max_size=20), st.lists(st.floats(), max_size=8),
+                 st.dictionaries(st.text(max_size=5), st.integers(0, 9), max_size=3))
+
+
+def _valid_examples() -> list[dict]:
+    """One valid message of each type that the nodes subscribe to (as msgpack maps)."""
+    from common.messages import Beacon, Sensors, Status
+    head = dict(run=RUN, step=1, seq=1, sim_time=1.2, wall_time=1.0)
+    z2, z6 = np.array([1.0, 1.0]), np.zeros(6)
+    return [m.to_dict() for m in (
+        Command(**head, sender="agent-1", phase="move", destination=z2, aim=-1),
+        Beacon(**head, sender="agent-2", pos=z2, aim=0, tracked=np.zeros(6, dtype=bool)),
+        Sensors(**head, sender="world", phase="move", mode="train", episode=0, own_pos=z2, uav_pos=np.ones((3, 2)),
+                uav_seen=np.array([False, True, True]), target_pos=np.ones((6, 2)), target_values=z6,
+                team=np.ones(3, dtype=bool)),
+        Status(**head, sender="world", state="running", clock="lockstep", train_steps=1, test_steps=1,
+               start_time=1.0, step_s=1.2))]
+
+
+@st.composite
+def structurally_valid_but_wrong(draw):
+    """A real message with one field replaced, removed or added; never one that decodes."""
+    content = dict(draw(st.sampled_from(_valid_examples())))
+    name = draw(st.sampled_from(sorted(content)))
+    how = draw(st.sampled_from(["replace", "remove", "add"]))
+    if how == "replace":
+        content[name] = draw(junk)
+    elif how == "remove":
+        del content[name]
+    else:
+        content[draw(st.text(min_size=1, max_size=8).filter(lambda k: k not in content))] = draw(junk)
+    return msgpack.packb(content, use_bin_type=True)
+
+
+@settings(max_examples=1, deadline=None, suppress_health_check=list(HealthCheck))
+@given(wrong=st.lists(structurally_valid_but_wrong().filter(_rejected), min_size=60, max_size=60))
+def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong):
     steps, test_steps, seed = 150, 10, 4
     scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
                                 "run.seed": seed})
@@ -128,15 +179,15 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels):
     hostile = [os.urandom(40), b"", msgpack.packb([1, 2, 3]), msgpack.packb({**good, "v": 99}),
                msgpack.packb({**good, "run": "other-run"}), msgpack.packb({**good, "sender": "agent-9"}),
                msgpack.packb({**good, "destination": [5.0, -1.0]}), msgpack.packb({**good, "step": "x"}),
-               b"\x00" * (2 << 20)]
+               b"\x00" * (2 << 20), *wrong]
     stats, lock = [], threading.Lock()
     with cluster(tmp_path) as c:
         c.router()
         with client_session(c.endpoint) as session:
             sub = collect(session, keys.all_stats(RUN), NodeStats, Limits.of(scenario), stats, lock)
             world, agents = start_team(c, tmp_path, args)
-            targets = [keys.world_status(RUN)] + [keys.uav(RUN, k, topic) for k in (1, 2, 3)
-                                                  for topic in ("sensors", "cmd", "beacon")]
+            targets = [keys.world_status(RUN), keys.stats(RUN, "world", 0)] + [
+                keys.uav(RUN, k, topic) for k in (1, 2, 3) for topic in ("sensors", "cmd", "beacon")]
             sent, deadline = 0, time.monotonic() + 20
             while world.poll() is None and time.monotonic() < deadline and sent < 20_000:
                 for key in targets:
@@ -151,6 +202,7 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels):
     dropped = {}
     for _, m in stats:
         dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
+    print(f"\nHOSTILE: sent {sent} bad messages ({len(hostile)} kinds) on {len(targets)} keys; dropped: {dropped}")
     assert dropped.get("world", 0) > 0 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (1, 2, 3)), dropped
     team = Team(scenario, labels, [seed], [0.0])
     for _ in range(steps):
