@@ -14,7 +14,7 @@ import msgpack
 import numpy as np
 import pytest
 from cluster import client_session, cluster
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from common import keys
@@ -166,10 +166,10 @@ def structurally_valid_but_wrong(draw):
     return msgpack.packb(content, use_bin_type=True)
 
 
-@settings(max_examples=1, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=1, deadline=None, suppress_health_check=list(HealthCheck), phases=[Phase.generate])
 @given(wrong=st.lists(structurally_valid_but_wrong().filter(_rejected), min_size=60, max_size=60))
 def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong):
-    steps, test_steps, seed = 150, 10, 4
+    steps, test_steps, seed = 400, 10, 4
     scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
                                 "run.seed": seed})
     args = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps),
@@ -186,6 +186,7 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
         with client_session(c.endpoint) as session:
             sub = collect(session, keys.all_stats(RUN), NodeStats, Limits.of(scenario), stats, lock)
             world, agents = start_team(c, tmp_path, args)
+            c.wait_for_log("world", "agent 3 is alive", 30)
             targets = [keys.world_status(RUN), keys.stats(RUN, "world", 0)] + [
                 keys.uav(RUN, k, topic) for k in (1, 2, 3) for topic in ("sensors", "cmd", "beacon")]
             sent, deadline = 0, time.monotonic() + 20
