@@ -102,12 +102,13 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
 
 
 def test_async_team_learns_with_a_slowed_agent(tmp_path, paper, labels):
-    steps, test_steps = 900, 200
-    args = ["--set", "run.clock=async", "--set", "run.time_scale=100", "--set", f"run.test_steps={test_steps}",
-            "--steps", str(steps), "--seed", "2"]
+    """Agent 3 waits 50 ms before each decision, twice a 24 ms tick; a faster epsilon decay keeps it short."""
+    steps, test_steps = 700, 150
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=50", "--set", f"run.test_steps={test_steps}",
+            "--steps", str(steps), "--seed", "2", "--set", "learning.epsilon_decay=0.996"]
     with cluster(tmp_path) as c:
         c.router()
-        world, agents = start_team(c, tmp_path, args, {3: ["--decision-delay", "0.03"]})
+        world, agents = start_team(c, tmp_path, args, {3: ["--decision-delay", "0.05"]})
         assert c.wait(world, 120) == 0
         for proc in agents.values():
             assert c.wait(proc, 30) == 0

@@ -22,7 +22,7 @@ from cluster import PRL, cluster, free_endpoint
 
 from common import keys
 from common.bus import load_config
-from common.messages import Command
+from common.messages import Command, Limits, Sensors
 from prl.runner import Team
 
 RUN = "sec1"
@@ -75,17 +75,22 @@ def test_only_the_right_ca_and_password_get_in(certs, tmp_path):
         assert not opens(plain)
 
 
-def forge_commands(session, stop: threading.Event) -> int:
-    """Agent 1's credentials, commands for UAV 2 claiming to be agent 2: every step and phase, again and again."""
+def forge_commands(session, stop: threading.Event) -> list[int]:
+    """With agent 1's credentials, answer every sensor message of UAV 2 at once with a forged command for UAV 2
+    (claiming to be agent 2) for the same cycle and phase, so it races ahead of the real agent's."""
     pub = session.declare_publisher(keys.cmd(RUN, 2))
-    sent = 0
-    deadline = time.monotonic() + 60
-    while not stop.is_set() and time.monotonic() < deadline:
-        for t in range(STEPS):
-            for phase, aim in (("move", -1), ("align", 0)):
-                pub.put(Command(run=RUN, sender="agent-2", step=t, seq=sent, sim_time=t * 1.2, wall_time=time.time(),
-                                phase=phase, destination=np.array([0.0, 0.0]), aim=aim).encode())
-                sent += 1
+    sent = [0]
+
+    def on_sensors(sample) -> None:
+        msg = Sensors.decode(sample.payload.to_bytes(), Limits(3, 6, 2.0))
+        pub.put(Command(run=RUN, sender="agent-2", step=msg.step, seq=sent[0], sim_time=msg.sim_time,
+                        wall_time=time.time(), phase=msg.phase, destination=np.array([0.0, 0.0]),
+                        aim=-1 if msg.phase == "move" else 0).encode())
+        sent[0] += 1
+
+    sub = session.declare_subscriber(keys.sensors(RUN, 2), on_sensors)
+    stop.wait(120)
+    sub.undeclare()
     pub.undeclare()
     return sent
 
@@ -99,10 +104,11 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config) -> tu
         else:
             secure_router(c, certs)
         secure = ["--secure", str(certs)] if certs is not None else []
-        stop, sent = threading.Event(), [0]
+        stop, sent = threading.Event(), []
         with zenoh.open(forger_config(c.endpoint)) as session:
-            forger = threading.Thread(target=lambda: sent.__setitem__(0, forge_commands(session, stop)))
+            forger = threading.Thread(target=lambda: sent.append(forge_commands(session, stop)))
             forger.start()
+            time.sleep(0.3)
             world = c.start("world", "world", *args, "--connect", c.endpoint, *secure)
             agents = [c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k), *secure,
                               "--checkpoint", str(tmp_path / f"uav-{k}.json")) for k in (1, 2, 3)]
@@ -111,7 +117,7 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config) -> tu
                 assert c.wait(a, 30) == 0
             stop.set()
             forger.join(30)
-    return {k: json.loads((tmp_path / f"uav-{k}.json").read_text()) for k in (1, 2, 3)}, sent[0]
+    return {k: json.loads((tmp_path / f"uav-{k}.json").read_text()) for k in (1, 2, 3)}, sent[0][0]
 
 
 def reference(paper, labels) -> Team:
@@ -125,7 +131,7 @@ def test_agent_1_cannot_command_uav_2(certs, tmp_path, paper, labels):
     ckpts, sent = mission_with_forger(
         tmp_path, certs, lambda ep: load_config("client", connect=[ep], certs=certs, identity="agent-1"))
     team = reference(paper, labels)
-    assert sent > 1000
+    assert sent >= STEPS   # the forger saw UAV 2's sensors (subscribing is allowed) and answered each one
     for k in (1, 2, 3):
         assert ckpts[k]["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k} was steered by the forger"
 
@@ -133,7 +139,7 @@ def test_agent_1_cannot_command_uav_2(certs, tmp_path, paper, labels):
 def test_without_the_profile_the_same_forgery_takes_effect(tmp_path, paper, labels):
     ckpts, sent = mission_with_forger(tmp_path, None, lambda ep: load_config("client", connect=[ep]))
     team = reference(paper, labels)
-    assert sent > 1000
+    assert sent >= STEPS
     assert ckpts[2]["q_motion"] != team.agents.motion.q[1].tolist(), "the control forgery had no effect"
 
 
