@@ -66,7 +66,7 @@ class AgentNode:
         self._last_stats = 0.0
         self._stats_window = (time.monotonic(), 0)
         if checkpoint is not None and checkpoint.is_file():
-            self._resume(load_checkpoint(checkpoint))
+            self._resume(load_checkpoint(checkpoint))   # checked before connecting too, see main()
         run = node.run
         node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
         node.subscribe(keys.sensors(run, k), Sensors)
@@ -248,6 +248,9 @@ class AgentNode:
 
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
          log: Any, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
+    load_labels(scenario)                      # bad input fails here, before the router is contacted
+    if checkpoint is not None and checkpoint.is_file():
+        load_checkpoint(checkpoint)
     config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
     session = open_session(config, f"agent {k}", stop)
     node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))

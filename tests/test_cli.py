@@ -76,3 +76,15 @@ def test_scenario_listing_and_show():
     assert "paper" in prl("scenarios").stdout
     shown = prl("scenario", "show", "paper").stdout
     assert "[learning]" in shown and "alpha = 0.75" in shown
+
+
+def test_broken_calibration_and_checkpoint_files_exit_2_naming_the_file(tmp_path):
+    cal = tmp_path / "broken.calibration.json"
+    cal.write_text('{"labels": {"motion": {"x1": {"a": "low"}}}}')
+    result = prl("train", "--set", f"model.calibration_file={cal}", "--steps", "5", check=False)
+    assert result.returncode == 2 and str(cal) in result.stderr and "malformed calibration" in result.stderr
+    ckpt = tmp_path / "uav-1.ckpt.json"
+    ckpt.write_text('{"format": "prl-checkpoint", "version": 1, "uav": 1, "q_motion": [1, 2]}')
+    from cluster import free_endpoint
+    result = prl("agent", "--uav", "1", "--checkpoint", str(ckpt), "--connect", free_endpoint(), check=False)
+    assert result.returncode == 2 and str(ckpt) in result.stderr and "Traceback" not in result.stderr

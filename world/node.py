@@ -26,6 +26,7 @@ import numpy as np
 from common import keys
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario
+from common.errors import CheckpointError
 from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
@@ -56,7 +57,7 @@ class WorldNode:
         self.step = 0
         self.start_time = time.time()
         if checkpoint is not None and checkpoint.is_file():
-            self._resume(json.loads(checkpoint.read_text()))
+            self._resume(read_world_checkpoint(checkpoint))
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
         node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
         node.declare_queryable(keys.world_info(node.run), self._info)
@@ -279,9 +280,27 @@ class WorldNode:
              "mission_wall_s": time.monotonic() - self._mission_start}) + "\n")
 
 
+WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",
+                           "world_step", "rng", "reward_sums", "reward_counts")
+
+
+def read_world_checkpoint(path: Path) -> dict:
+    """A world checkpoint, or CheckpointError naming the file and what is wrong."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: cannot read world checkpoint: {exc}") from None
+    missing = [f for f in WORLD_CHECKPOINT_FIELDS if not isinstance(data, dict) or f not in data]
+    if missing:
+        raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
+    return data
+
+
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object,
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
+    if checkpoint is not None and checkpoint.is_file():
+        read_world_checkpoint(checkpoint)      # bad input fails here, before the router is contacted
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
     world = WorldNode(scenario, node, stop, log, out, checkpoint)
