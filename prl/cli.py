@@ -318,6 +318,13 @@ def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_zenoh(args: argparse.Namespace) -> int:
+    from prl.bench.distributed import bench_zenoh
+
+    bench_zenoh(args.round_trips, args.flood)
+    return 0
+
+
 def cmd_bench_record(args: argparse.Namespace) -> int:
     from prl.bench.record import bench_record
 
@@ -451,6 +458,10 @@ def build_parser() -> argparse.ArgumentParser:
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
     lock.add_argument("--json", action="store_true")
     lock.set_defaults(fn=cmd_bench_lockstep)
+    zb = bench_sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")
+    zb.add_argument("--round-trips", type=int, default=2000)
+    zb.add_argument("--flood", type=int, default=50_000, help="messages per one-way throughput measurement")
+    zb.set_defaults(fn=cmd_bench_zenoh)
     recb = bench_sub.add_parser("record", help="recorder throughput without loss, lockstep slowdown with recording")
     recb.add_argument("--messages", type=int, default=50_000, help="messages in the flood")
     recb.add_argument("--cycles", type=int, default=500, help="lockstep cycles with and without the recorder")

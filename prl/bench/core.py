@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import time
 
-from rich.console import Console
-from rich.table import Table
-
 from agent.labels import load_labels
 from common.config import Scenario
+from prl.bench.report import report
 from prl.runner import Team
 
 
@@ -36,12 +34,6 @@ def bench_core(scenario: Scenario, seconds: float = 2.0, batch: int = 64) -> dic
     figures = {f"{scenario.name}_single_run_decisions_per_s": single,
                f"{scenario.name}_batch{batch}_decisions_per_s": batched,
                "batched_over_single_ratio": batched / single}
-    table = Table(title=f"prl bench core: {scenario.name} ({scenario.world.n_uavs} UAVs, "
-                        f"{scenario.world.n_targets} targets), one core")
-    table.add_column("path")
-    table.add_column("UAV-decisions/s", justify="right")
-    table.add_row("one run (agent-node shape)", f"{single:,.0f}")
-    table.add_row(f"{batch} runs batched", f"{batched:,.0f}")
-    table.add_row("ratio batched / one run", f"{batched / single:.1f}x")
-    Console().print(table)
+    report("core", f"prl bench core: {scenario.name} ({scenario.world.n_uavs} UAVs, {scenario.world.n_targets} "
+                   "targets), one core", figures, {"scenario": scenario.name, "seconds": seconds, "batch": batch})
     return figures

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from rich.console import Console
-from rich.table import Table
 
 from common.bus import load_config
+from prl.bench.report import report
 from prl.supervisor import free_port
 
 PRL = [sys.executable, "-m", "prl.cli"]
@@ -46,7 +45,7 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait(5)
 
 
-def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 256) -> dict[str, float]:
+def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 400) -> dict[str, float]:
     """Ping-pong through the router with an echo process: p50/p99 in microseconds."""
     echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "bench"], folder / "echo.log")
     try:
@@ -60,19 +59,53 @@ def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 25
             deadline = time.monotonic() + 10
             while not pub.matching_status and time.monotonic() < deadline:
                 time.sleep(0.05)
-            for i in range(count + 200):
+            for i in range(count + min(200, count)):
                 got.clear()
                 start = time.perf_counter_ns()
                 pub.put(payload)
                 if not got.wait(2.0):
                     raise RuntimeError("echo did not answer within 2 s")
-                if i >= 200:
+                if i >= min(200, count):
                     rtts.append((time.perf_counter_ns() - start) / 1000)
             sub.undeclare()
             pub.undeclare()
     finally:
         _stop([echo])
     return {"rtt_p50_us": float(np.percentile(rtts, 50)), "rtt_p99_us": float(np.percentile(rtts, 99))}
+
+
+def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> dict[str, float]:
+    """`count` puts of `size` bytes with BLOCK congestion control to the echo process: msgs/s and how many arrived."""
+    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "thr"], folder / "echo-thr.log")
+    try:
+        _wait_ready(folder / "echo-thr.log")
+        answer: list[bytes] = []
+        got = threading.Event()
+        with zenoh.open(load_config("client", connect=[endpoint])) as session:
+            reply = session.declare_subscriber("thr/pong", lambda s: (answer.append(s.payload.to_bytes()), got.set()))
+            pub = session.declare_publisher("thr/sink", congestion_control=zenoh.CongestionControl.BLOCK)
+            deadline = time.monotonic() + 10
+            while not pub.matching_status and time.monotonic() < deadline:
+                time.sleep(0.05)
+            payload = b"x" * size
+            start = time.perf_counter()
+            for _ in range(count):
+                pub.put(payload)
+            elapsed = time.perf_counter() - start
+            arrived = 0
+            for _ in range(50):    # ask for the count until every put has arrived (bounded: 5 s)
+                got.clear()
+                session.put("thr/count", b"?")
+                got.wait(1.0)
+                arrived = int(answer[-1]) if answer else 0
+                if arrived >= count:
+                    break
+                time.sleep(0.1)
+            reply.undeclare()
+            pub.undeclare()
+    finally:
+        _stop([echo])
+    return {f"oneway_{size}B_msgs_per_s": count / elapsed, f"oneway_{size}B_lost": count - arrived}
 
 
 def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> float:
@@ -90,6 +123,24 @@ def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: st
     return result["steps"] / result["mission_wall_s"]
 
 
+def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
+    """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
+        try:
+            _wait_ready(folder / "router.log")
+            figures = round_trip_us(endpoint, folder, count)
+            for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
+                figures.update(one_way_throughput(endpoint, folder, flood, size))
+        finally:
+            _stop([router])
+    report("zenoh", "prl bench zenoh: the bare router limit on this machine (loopback)", figures,
+           {"round_trips": count, "flood": flood})
+    return figures
+
+
 def bench_distributed(cycles: int = 500, scenario: str | None = None) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -104,10 +155,6 @@ def bench_distributed(cycles: int = 500, scenario: str | None = None) -> dict[st
     cycle_us = 1e6 / rate
     figures = {**rtt, "lockstep3_cycles_per_s": rate, "lockstep3_cycle_us": cycle_us,
                "lockstep3_cycle_over_rtt": cycle_us / rtt["rtt_p50_us"]}
-    table = Table(title="prl bench lockstep: 3 agent processes + world through one router (loopback)")
-    table.add_column("figure")
-    table.add_column("value", justify="right")
-    for name, value in figures.items():
-        table.add_row(name, f"{value:,.1f}")
-    Console().print(table)
+    report("lockstep", "prl bench lockstep: world + 3 agent processes through one router (loopback)", figures,
+           {"cycles": cycles, "scenario": scenario or "paper"})
     return figures

@@ -1,4 +1,5 @@
-"""A zenoh echo process for the round-trip benchmark: every sample on `{prefix}/ping` comes back on `{prefix}/pong`."""
+"""A zenoh echo process for the benchmarks: every sample on `{prefix}/ping` comes back on `{prefix}/pong`;
+samples on `{prefix}/sink` are counted, and a sample on `{prefix}/count` is answered on pong with that count."""
 
 from __future__ import annotations
 
@@ -15,12 +16,15 @@ def main(endpoint: str, prefix: str, stop: threading.Event) -> int:
     session = open_session(load_config("client", connect=[endpoint]), "echo", stop)
     pub = session.declare_publisher(f"{prefix}/pong", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
     sub = session.declare_subscriber(f"{prefix}/ping", lambda sample: pub.put(sample.payload))
+    received = [0]
+    sink = session.declare_subscriber(f"{prefix}/sink", lambda _: received.__setitem__(0, received[0] + 1))
+    count = session.declare_subscriber(f"{prefix}/count", lambda _: pub.put(str(received[0]).encode()))
     print("READY", flush=True)
     try:
         stop.wait(600)
     finally:
-        sub.undeclare()
-        pub.undeclare()
+        for entity in (count, sink, sub, pub):
+            entity.undeclare()
         session.close()
     return 0
 

@@ -10,10 +10,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from rich.console import Console
-from rich.table import Table
-
 from prl.bench.distributed import PRL, _start, _stop, _wait_ready, lockstep_cycles_per_s
+from prl.bench.report import report
 from prl.mcap_io import read_mcap
 from prl.supervisor import free_port
 
@@ -69,10 +67,6 @@ def bench_record(count: int = 50_000, cycles: int = 500) -> dict[str, float]:
             _stop([router])
     figures.update({"lockstep3_cycles_per_s_without_recorder": plain, "lockstep3_cycles_per_s_with_recorder": recorded,
                     "lockstep3_recording_slowdown_pct": 100 * (plain / recorded - 1)})
-    table = Table(title="prl bench record")
-    table.add_column("figure")
-    table.add_column("value", justify="right")
-    for name, value in figures.items():
-        table.add_row(name, f"{value:,.1f}")
-    Console().print(table)
+    report("record", "prl bench record: recorder throughput without loss, lockstep slowdown", figures,
+           {"messages": count, "cycles": cycles})
     return figures

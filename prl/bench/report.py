@@ -1,0 +1,48 @@
+"""Benchmark results: a readable table on the terminal and a JSON file in logs/bench/ with a flat
+`figures` map (units in the names) plus the machine and package versions it was measured on."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from prl.recorder import git_revision, pkg_version
+
+BENCH_DIR = Path("logs/bench")
+
+
+def machine() -> dict[str, Any]:
+    cpu = "unknown"
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cores": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "host": platform.node(),
+            "versions": {p: pkg_version(p) for p in ("prl", "numpy", "eclipse-zenoh", "mcap", "msgpack")},
+            "git_revision": git_revision()}
+
+
+def report(name: str, title: str, figures: dict[str, float], params: dict[str, Any] | None = None,
+           out: Path = BENCH_DIR) -> Path:
+    """Print the figures as a table and write logs/bench/{name}-{UTC time}.json; returns its path."""
+    table = Table(title=title)
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for key, value in figures.items():
+        table.add_row(key, f"{value:,.3g}" if abs(value) < 100 else f"{value:,.0f}")
+    Console().print(table)
+    out.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    path = out / f"{name}-{stamp}.json"
+    path.write_text(json.dumps({"benchmark": name, "measured_at": stamp, "machine": machine(),
+                                "params": params or {}, "figures": figures}, indent=2) + "\n")
+    print(f"wrote {path}")
+    return path

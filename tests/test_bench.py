@@ -1,0 +1,26 @@
+"""Every benchmark runs with tiny sizes and writes its JSON report, so none of them rots (no timing checks)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from cluster import PRL
+
+
+@pytest.mark.parametrize("name,args,expected", [
+    ("core", ["--seconds", "0.2", "--batch", "2"], "paper_batch2_decisions_per_s"),
+    ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
+    ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
+    ("record", ["--messages", "300", "--cycles", "20"], "lockstep3_recording_slowdown_pct"),
+])
+def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
+    result = subprocess.run([*PRL, "bench", name, *args], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    reports = list((tmp_path / "logs" / "bench").glob(f"{name}-*.json"))
+    assert len(reports) == 1
+    data = json.loads(reports[0].read_text())
+    assert data["figures"][expected] > 0 or expected.endswith("_pct")
+    assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]
