@@ -303,18 +303,14 @@ def cmd_table1(args: argparse.Namespace) -> int:
 def cmd_bench_core(args: argparse.Namespace) -> int:
     from prl.bench.core import bench_core
 
-    figures = bench_core(_load(args), seconds=args.seconds, batch=args.batch)
-    if args.json:
-        print(json.dumps(figures, indent=2))
+    bench_core(_load(args), seconds=args.seconds, batch=args.batch)
     return 0
 
 
 def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_distributed
 
-    figures = bench_distributed(args.cycles, args.scenario)
-    if args.json:
-        print(json.dumps(figures, indent=2))
+    bench_distributed(args.cycles, args.scenario)
     return 0
 
 
@@ -328,9 +324,7 @@ def cmd_bench_zenoh(args: argparse.Namespace) -> int:
 def cmd_bench_record(args: argparse.Namespace) -> int:
     from prl.bench.record import bench_record
 
-    figures = bench_record(args.messages, args.cycles)
-    if args.json:
-        print(json.dumps(figures, indent=2))
+    bench_record(args.messages, args.cycles)
     return 0
 
 
@@ -451,12 +445,10 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(core)
     core.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
     core.add_argument("--batch", type=int, default=64, help="runs computed side by side in the batched measurement")
-    core.add_argument("--json", action="store_true", help="also print the figures as JSON")
     core.set_defaults(fn=cmd_bench_core)
     lock = bench_sub.add_parser("lockstep", help="bare router round trip, then lockstep cycles/s with 3 agents")
     lock.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO")
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
-    lock.add_argument("--json", action="store_true")
     lock.set_defaults(fn=cmd_bench_lockstep)
     zb = bench_sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")
     zb.add_argument("--round-trips", type=int, default=2000)
@@ -465,7 +457,6 @@ def build_parser() -> argparse.ArgumentParser:
     recb = bench_sub.add_parser("record", help="recorder throughput without loss, lockstep slowdown with recording")
     recb.add_argument("--messages", type=int, default=50_000, help="messages in the flood")
     recb.add_argument("--cycles", type=int, default=500, help="lockstep cycles with and without the recorder")
-    recb.add_argument("--json", action="store_true")
     recb.set_defaults(fn=cmd_bench_record)
     return parser
 

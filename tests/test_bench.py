@@ -6,7 +6,6 @@ import json
 import subprocess
 
 import pytest
-
 from cluster import PRL
 
 

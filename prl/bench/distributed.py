@@ -9,6 +9,8 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -123,35 +125,35 @@ def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: st
     return result["steps"] / result["mission_wall_s"]
 
 
-def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
-    """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
+@contextmanager
+def bench_router() -> Iterator[tuple[str, Path]]:
+    """A router on a free 127.0.0.1 port and a scratch folder for one benchmark: (endpoint, folder)."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
         try:
             _wait_ready(folder / "router.log")
-            figures = round_trip_us(endpoint, folder, count)
-            for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
-                figures.update(one_way_throughput(endpoint, folder, flood, size))
+            yield endpoint, folder
         finally:
             _stop([router])
+
+
+def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
+    """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
+    with bench_router() as (endpoint, folder):
+        figures = round_trip_us(endpoint, folder, count)
+        for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
+            figures.update(one_way_throughput(endpoint, folder, flood, size))
     report("zenoh", "prl bench zenoh: the bare router limit on this machine (loopback)", figures,
            {"round_trips": count, "flood": flood})
     return figures
 
 
 def bench_distributed(cycles: int = 500, scenario: str | None = None) -> dict[str, float]:
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
-        try:
-            _wait_ready(folder / "router.log")
-            rtt = round_trip_us(endpoint, folder)
-            rate = lockstep_cycles_per_s(endpoint, folder, cycles, scenario)
-        finally:
-            _stop([router])
+    with bench_router() as (endpoint, folder):
+        rtt = round_trip_us(endpoint, folder)
+        rate = lockstep_cycles_per_s(endpoint, folder, cycles, scenario)
     cycle_us = 1e6 / rate
     figures = {**rtt, "lockstep3_cycles_per_s": rate, "lockstep3_cycle_us": cycle_us,
                "lockstep3_cycle_over_rtt": cycle_us / rtt["rtt_p50_us"]}

@@ -6,14 +6,12 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-from prl.bench.distributed import PRL, _start, _stop, _wait_ready, lockstep_cycles_per_s
+from prl.bench.distributed import PRL, _start, _stop, bench_router, lockstep_cycles_per_s
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
-from prl.supervisor import free_port
 
 
 def _recorder(endpoint: str, run: str, folder: Path, name: str) -> tuple:
@@ -50,21 +48,14 @@ def recorder_throughput(endpoint: str, folder: Path, count: int) -> dict[str, fl
 
 
 def bench_record(count: int = 50_000, cycles: int = 500) -> dict[str, float]:
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
+    with bench_router() as (endpoint, folder):
+        figures = recorder_throughput(endpoint, folder, count)
+        plain = lockstep_cycles_per_s(endpoint, folder, cycles, None)
+        rec, _ = _recorder(endpoint, "bench", folder, "lockstep-rec")
         try:
-            _wait_ready(folder / "router.log")
-            figures = recorder_throughput(endpoint, folder, count)
-            plain = lockstep_cycles_per_s(endpoint, folder, cycles, None)
-            rec, _ = _recorder(endpoint, "bench", folder, "lockstep-rec")
-            try:
-                recorded = lockstep_cycles_per_s(endpoint, folder, cycles, None)
-            finally:
-                _stop([rec])
+            recorded = lockstep_cycles_per_s(endpoint, folder, cycles, None)
         finally:
-            _stop([router])
+            _stop([rec])
     figures.update({"lockstep3_cycles_per_s_without_recorder": plain, "lockstep3_cycles_per_s_with_recorder": recorded,
                     "lockstep3_recording_slowdown_pct": 100 * (plain / recorded - 1)})
     report("record", "prl bench record: recorder throughput without loss, lockstep slowdown", figures,
