@@ -71,7 +71,7 @@ def _certs(args: argparse.Namespace) -> Path | None:
 
 
 def _node_main(name: str, body: Any) -> int:
-    from common.bus import check_endpoint  # noqa: F401  (imports zenoh only for node commands)
+    """Run a node's main with logging set up and a stop event wired to SIGINT/SIGTERM."""
     from prl.lifecycle import setup_logging, stop_on_signals
 
     log = setup_logging(name)
