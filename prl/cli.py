@@ -303,14 +303,14 @@ def cmd_table1(args: argparse.Namespace) -> int:
 def cmd_bench_core(args: argparse.Namespace) -> int:
     from prl.bench.core import bench_core
 
-    bench_core(_load(args), seconds=args.seconds, batch=args.batch)
+    bench_core(_load(args), seconds=args.seconds, batch=args.batch, scaled=tuple(args.scaled))
     return 0
 
 
 def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_distributed
 
-    bench_distributed(args.cycles, args.scenario)
+    bench_distributed(args.cycles, args.scenarios or None)
     return 0
 
 
@@ -445,9 +445,12 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(core)
     core.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
     core.add_argument("--batch", type=int, default=64, help="runs computed side by side in the batched measurement")
+    core.add_argument("--scaled", nargs="*", default=["team10", "team30"], metavar="SCENARIO",
+                      help="larger teams measured as one run each (default team10 team30)")
     core.set_defaults(fn=cmd_bench_core)
     lock = bench_sub.add_parser("lockstep", help="bare router round trip, then lockstep cycles/s with 3 agents")
-    lock.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO")
+    lock.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenarios to run (default paper; "
+                      "e.g. paper team10 team30 for 3, 10 and 30 agent processes)")
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
     lock.set_defaults(fn=cmd_bench_lockstep)
     zb = bench_sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")

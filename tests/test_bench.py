@@ -10,7 +10,7 @@ from cluster import PRL
 
 
 @pytest.mark.parametrize("name,args,expected", [
-    ("core", ["--seconds", "0.2", "--batch", "2"], "paper_batch2_decisions_per_s"),
+    ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10"], "team10_10x20_decisions_per_s"),
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
     ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
     ("record", ["--messages", "300", "--cycles", "20"], "lockstep3_recording_slowdown_pct"),

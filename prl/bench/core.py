@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from agent.labels import load_labels
-from common.config import Scenario
+from common.config import Scenario, load_scenario
 from prl.bench.report import report
 from prl.runner import Team
 
@@ -27,13 +29,32 @@ def decisions_per_second(scenario: Scenario, runs: int, seconds: float) -> float
     return cycles * runs * scenario.world.n_uavs / elapsed
 
 
-def bench_core(scenario: Scenario, seconds: float = 2.0, batch: int = 64) -> dict[str, float]:
-    """Measure and print the figures; returns them keyed by name with units."""
+SCALED = ("team10", "team30")
+
+
+def bench_core(scenario: Scenario, seconds: float = 2.0, batch: int = 64, scaled: tuple[str, ...] = SCALED
+               ) -> dict[str, float]:
+    """Measure and print the figures; returns them keyed by name with units.
+
+    Besides the given scenario (one run, and `batch` runs side by side), one run of each `scaled`
+    scenario (the whole team in one process), and the log-log slope of cost per decision against team size.
+    """
     single = decisions_per_second(scenario, 1, seconds)
     batched = decisions_per_second(scenario, batch, seconds)
     figures = {f"{scenario.name}_single_run_decisions_per_s": single,
                f"{scenario.name}_batch{batch}_decisions_per_s": batched,
                "batched_over_single_ratio": batched / single}
+    sizes, costs = [scenario.world.n_uavs], [1.0 / single]
+    for name in scaled:
+        team = load_scenario(name)
+        rate = decisions_per_second(team, 1, seconds)
+        n = team.world.n_uavs
+        figures[f"{name}_{n}x{team.world.n_targets}_decisions_per_s"] = rate
+        figures[f"{name}_{n}x{team.world.n_targets}_cycles_per_s"] = rate / n
+        sizes.append(n)
+        costs.append(1.0 / rate)
+    if len(sizes) > 1:
+        figures["cost_per_decision_loglog_slope"] = float(np.polyfit(np.log(sizes), np.log(costs), 1)[0])
     report("core", f"prl bench core: {scenario.name} ({scenario.world.n_uavs} UAVs, {scenario.world.n_targets} "
                    "targets), one core", figures, {"scenario": scenario.name, "seconds": seconds, "batch": batch})
     return figures

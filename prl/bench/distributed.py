@@ -17,6 +17,7 @@ import numpy as np
 import zenoh
 
 from common.bus import load_config
+from common.config import load_scenario
 from prl.bench.report import report
 from prl.supervisor import free_port
 
@@ -116,7 +117,8 @@ def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: st
                                               "--steps", str(cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
     world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
-    agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in (1, 2, 3)]
+    n = load_scenario(scenario).world.n_uavs
+    agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in range(1, n + 1)]
     try:
         world.wait(600)
     finally:
@@ -150,13 +152,17 @@ def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
     return figures
 
 
-def bench_distributed(cycles: int = 500, scenario: str | None = None) -> dict[str, float]:
+def bench_distributed(cycles: int = 500, scenarios: list[str] | None = None) -> dict[str, float]:
+    """Lockstep cycles/s for each scenario (one agent process per UAV), after the bare round trip."""
+    scenarios = scenarios or ["paper"]
     with bench_router() as (endpoint, folder):
-        rtt = round_trip_us(endpoint, folder)
-        rate = lockstep_cycles_per_s(endpoint, folder, cycles, scenario)
-    cycle_us = 1e6 / rate
-    figures = {**rtt, "lockstep3_cycles_per_s": rate, "lockstep3_cycle_us": cycle_us,
-               "lockstep3_cycle_over_rtt": cycle_us / rtt["rtt_p50_us"]}
-    report("lockstep", "prl bench lockstep: world + 3 agent processes through one router (loopback)", figures,
-           {"cycles": cycles, "scenario": scenario or "paper"})
+        figures = round_trip_us(endpoint, folder)
+        for scenario in scenarios:
+            n = load_scenario(scenario).world.n_uavs
+            rate = lockstep_cycles_per_s(endpoint, folder, cycles, scenario)
+            figures[f"lockstep{n}_cycles_per_s"] = rate
+            figures[f"lockstep{n}_cycle_us"] = 1e6 / rate
+            figures[f"lockstep{n}_cycle_over_rtt"] = 1e6 / rate / figures["rtt_p50_us"]
+    report("lockstep", "prl bench lockstep: world + one agent process per UAV through one router (loopback)",
+           figures, {"cycles": cycles, "scenarios": scenarios})
     return figures
