@@ -321,6 +321,13 @@ def cmd_bench_zenoh(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_async(args: argparse.Namespace) -> int:
+    from prl.bench.distributed import bench_async
+
+    bench_async(args.cycles, args.time_scale)
+    return 0
+
+
 def cmd_bench_record(args: argparse.Namespace) -> int:
     from prl.bench.record import bench_record
 
@@ -453,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "e.g. paper team10 team30 for 3, 10 and 30 agent processes)")
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
     lock.set_defaults(fn=cmd_bench_lockstep)
+    ab = bench_sub.add_parser("async", help="async decision rate per agent and sensor-to-command latency p50/p99")
+    ab.add_argument("--cycles", type=int, default=600)
+    ab.add_argument("--time-scale", type=float, default=40.0, help="simulated seconds per wall second")
+    ab.set_defaults(fn=cmd_bench_async)
     zb = bench_sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")
     zb.add_argument("--round-trips", type=int, default=2000)
     zb.add_argument("--flood", type=int, default=50_000, help="messages per one-way throughput measurement")

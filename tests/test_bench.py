@@ -13,6 +13,7 @@ from cluster import PRL
     ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10"], "team10_10x20_decisions_per_s"),
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
     ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
+    ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
     ("record", ["--messages", "300", "--cycles", "20"], "lockstep3_recording_slowdown_pct"),
 ])
 def test_benchmark_runs_and_reports(tmp_path, name, args, expected):

@@ -35,6 +35,8 @@ from world.sensors import ground_truth
 
 STATS_INTERVAL_S = 1.0
 STATUS_INTERVAL_S = 1.0
+LATENCY_WINDOW = 50            # cycles a sensor publish time is kept to match commands against
+MAX_LATENCY_SAMPLES = 100_000
 
 
 class WorldNode:
@@ -45,6 +47,9 @@ class WorldNode:
         self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
         self.checkpoint_path = checkpoint
         self.first_step = 0
+        self.decisions: dict[int, int] = {}        # async: move commands received per UAV
+        self.latencies_s: list[float] = []         # async: sensor publish -> matching command arrival
+        self._sensor_sent_at: dict[int, float] = {}
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
         self.world = self._new_world("world")
@@ -173,6 +178,8 @@ class WorldNode:
             self._latest_dest: dict[int, np.ndarray] = {}
             self.aims[:] = -1
         self._publish_sensors(t, MOVE, self.live)
+        self._sensor_sent_at[t] = time.monotonic()
+        self._sensor_sent_at.pop(t - LATENCY_WINDOW, None)
         next_tick += period
         while (remaining := next_tick - time.monotonic()) > 0 and not self.stop.is_set():
             got = self.node.next(min(remaining, 0.05))
@@ -193,6 +200,10 @@ class WorldNode:
             return
         if cmd.phase == MOVE:
             self._latest_dest[k] = cmd.destination
+            self.decisions[k] = self.decisions.get(k, 0) + 1
+            sent = self._sensor_sent_at.get(cmd.step)
+            if sent is not None and len(self.latencies_s) < MAX_LATENCY_SAMPLES:
+                self.latencies_s.append(time.monotonic() - sent)   # sensor publish -> its command back
         elif cmd.aim >= 0:
             self.aims[k - 1] = cmd.aim
 
@@ -275,9 +286,14 @@ class WorldNode:
         self.out.mkdir(parents=True, exist_ok=True)
         avg = {m: self.reward_sums[m] / self.reward_counts[m] if self.reward_counts[m] else float("nan")
                for m in self.reward_sums}
-        (self.out / "world-result.json").write_text(json.dumps(
-            {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
-             "mission_wall_s": time.monotonic() - self._mission_start}) + "\n")
+        wall = time.monotonic() - self._mission_start
+        result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
+                  "mission_wall_s": wall}
+        if self.latencies_s:
+            result.update({"async_latency_p50_ms": 1e3 * float(np.percentile(self.latencies_s, 50)),
+                           "async_latency_p99_ms": 1e3 * float(np.percentile(self.latencies_s, 99)),
+                           "async_decisions_per_s": {str(k): n / wall for k, n in sorted(self.decisions.items())}})
+        (self.out / "world-result.json").write_text(json.dumps(result) + "\n")
 
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",

@@ -141,6 +141,28 @@ def bench_router() -> Iterator[tuple[str, Path]]:
             _stop([router])
 
 
+def bench_async(cycles: int = 600, time_scale: float = 40.0) -> dict[str, float]:
+    """An async paper mission: each agent's sustained decision rate and the sensor-to-command latency."""
+    with bench_router() as (endpoint, folder):
+        args = ["--set", "run.clock=async", "--set", f"run.time_scale={time_scale}", "--set", "run.test_steps=0",
+                "--steps", str(cycles), "--run", "bench-async", "--connect", endpoint]
+        out = folder / "async"
+        world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
+        agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in (1, 2, 3)]
+        try:
+            world.wait(60 + 2 * cycles * 1.2 / time_scale)
+        finally:
+            _stop(agents + [world])
+        result = json.loads((out / "world-result.json").read_text())
+    figures = {"async_world_cycles_per_s": result["steps"] / result["mission_wall_s"],
+               "async_latency_p50_ms": result["async_latency_p50_ms"],
+               "async_latency_p99_ms": result["async_latency_p99_ms"],
+               **{f"async_agent{k}_decisions_per_s": rate for k, rate in result["async_decisions_per_s"].items()}}
+    report("async", f"prl bench async: paper, time_scale {time_scale:g} (world tick {1200 / time_scale:.0f} ms)",
+           figures, {"cycles": cycles, "time_scale": time_scale})
+    return figures
+
+
 def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
     """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
     with bench_router() as (endpoint, folder):
