@@ -62,15 +62,20 @@ class Cluster:
             raise AssertionError(f"{name} still running after {timeout_s} s:\n{self.log(name)[-3000:]}") from None
 
     def close(self) -> None:
-        for _, proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for _, proc in reversed(self.procs):
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+        stop_all([proc for _, proc in self.procs])
+
+
+def stop_all(procs: list[subprocess.Popen]) -> None:
+    """SIGINT (the nodes' own clean shutdown) to every process still running, newest first; SIGKILL after 5 s."""
+    for proc in reversed(procs):
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in reversed(procs):
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
 
 
 @contextmanager

@@ -15,14 +15,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import time
 import uuid
 from pathlib import Path
 
 import pytest
-from cluster import PRL
+from cluster import PRL, stop_all
 
 STEPS, TEST_STEPS, SEED, RUN = 150, 20, 7, "mh1"
 PORT = 7447
@@ -128,15 +127,7 @@ class Hosts:
 
     def close(self) -> None:
         try:
-            for _, proc in reversed(self.procs):
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGINT)   # the nodes' own clean shutdown
-            for _, proc in reversed(self.procs):
-                try:
-                    proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5)
+            stop_all([proc for _, proc in self.procs])
         finally:
             for name in reversed(self.netns):   # also removes the veth pairs inside
                 try:
