@@ -18,6 +18,7 @@ reports having sent is compared with the count recorded, printed and stored as m
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import platform
 import queue
@@ -41,6 +42,7 @@ from common.bus import Node, load_config, open_session
 from common.config import Scenario
 from common.errors import PrlError
 from common.messages import (
+    MESSAGE_TYPES,
     TOPIC_TYPES,
     Learning,
     Limits,
@@ -86,8 +88,16 @@ def message_type(key: str) -> type[Message] | None:
     return None
 
 
-def foxglove_schema(name: str) -> bytes:
-    return resources.files("prl.foxglove_schemas").joinpath(f"{name}.json").read_bytes()
+@functools.cache
+def schema_bytes(name: str) -> bytes:
+    """The JSON schema of a channel's message type, by schema name (computed once per process)."""
+    if name.startswith("foxglove."):
+        return resources.files("prl.foxglove_schemas").joinpath(f"{name.split('.', 1)[1]}.json").read_bytes()
+    derived = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA, "prl.LearningPlot": PLOT_SCHEMA}
+    if name in derived:
+        return json.dumps(derived[name]).encode()
+    cls = next(c for c in MESSAGE_TYPES if f"prl.{c.TYPE}" == name)
+    return json.dumps(cls.json_schema()).encode()
 
 
 @dataclass
@@ -309,7 +319,7 @@ class Recorder:
 
     def _record(self, key: str, payload: bytes, arrival: float) -> None:
         if key == ALIVE_EVENT:
-            self.mcap.write("/alive", "prl.Liveliness", json.dumps(ALIVE_SCHEMA).encode(),
+            self.mcap.write("/alive", "prl.Liveliness", schema_bytes("prl.Liveliness"),
                             json.loads(payload), self._log_time(self.sim_time), int(arrival * 1e9))
             return
         cls = message_type(key)
@@ -326,7 +336,7 @@ class Recorder:
         self.recorded += 1
         self.sim_time = max(self.sim_time, msg.sim_time)
         log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
-        self.mcap.write(key, f"prl.{cls.TYPE}", json.dumps(cls.json_schema()).encode(), msg.to_dict(), log_time,
+        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), msg.to_dict(), log_time,
                         publish_time, msg.seq)
         if isinstance(msg, WorldState):
             self._record_scene(msg, log_time, publish_time)
@@ -338,9 +348,9 @@ class Recorder:
             self.running = msg.state == "running"
 
     def _record_scene(self, msg: WorldState, log_time: int, publish_time: int) -> None:
-        self.mcap.write("/scene", "foxglove.SceneUpdate", foxglove_schema("SceneUpdate"),
+        self.mcap.write("/scene", "foxglove.SceneUpdate", schema_bytes("foxglove.SceneUpdate"),
                         scene_update(msg, self.scenario, log_time), log_time, publish_time)
-        self.mcap.write("/tf", "foxglove.FrameTransform", foxglove_schema("FrameTransform"),
+        self.mcap.write("/tf", "foxglove.FrameTransform", schema_bytes("foxglove.FrameTransform"),
                         frame_transform(log_time), log_time, publish_time)
 
     def _record_plot(self, key: str, msg: Learning, log_time: int, publish_time: int) -> None:
@@ -348,7 +358,7 @@ class Recorder:
         values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
                   **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
                   **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}
-        self.mcap.write(f"/plot/uav/{k}", "prl.LearningPlot", json.dumps(PLOT_SCHEMA).encode(),
+        self.mcap.write(f"/plot/uav/{k}", "prl.LearningPlot", schema_bytes("prl.LearningPlot"),
                         {"uav": k, "step": msg.step, "mode": msg.mode, **values}, log_time, publish_time)
 
     def _record_invalid(self, key: str, payload: bytes, reason: str, arrival: float) -> None:
@@ -356,7 +366,7 @@ class Recorder:
         content = {"key": key[:256], "reason": reason[:500], "size": len(payload),
                    "payload_b64": base64.b64encode(payload[:MAX_INVALID_PAYLOAD]).decode()}
         now = int(arrival * 1e9)
-        self.mcap.write("/invalid", "prl.Invalid", json.dumps(INVALID_SCHEMA).encode(),
+        self.mcap.write("/invalid", "prl.Invalid", schema_bytes("prl.Invalid"),
                         content, self._log_time(self.sim_time), now)
 
     def _on_alive(self, key: str, alive: bool) -> None:

@@ -15,7 +15,7 @@ from common.config import Scenario
 from common.messages import WorldState
 
 FRAME = "arena"
-CONE_SEGMENTS = 12
+CONE_SEGMENTS = 6
 UAV_COLOURS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29),
                (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
 BLUE, RED, GREY = (0.12, 0.35, 0.95), (0.9, 0.15, 0.15), (0.2, 0.2, 0.2)
