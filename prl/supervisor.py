@@ -44,6 +44,11 @@ PLAIN_STATUS_INTERVAL_S = 5.0
 LOG_TAIL_LINES = 15
 
 
+def process_name(role: str, ident: str) -> str:
+    """The supervisor's name for a node: "world", "recorder", or "agent-K"."""
+    return f"{role}-{ident}" if role == "agent" else role
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -240,8 +245,7 @@ class Supervisor:
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
         if parsed:
-            name = "world" if parsed[1] == "world" else f"{parsed[1]}-{parsed[2]}"
-            (self.alive.add if alive else self.alive.discard)(name)
+            (self.alive.add if alive else self.alive.discard)(process_name(parsed[1], parsed[2]))
 
     def _watch(self, node: Node) -> None:
         live = Live(self._table(), console=self.console, refresh_per_second=2, transient=False) \
@@ -270,7 +274,7 @@ class Supervisor:
         while (item := node.next(0.0)) is not None:
             msg = item.message
             if isinstance(msg, NodeStats):
-                self.stats[msg.sender] = msg
+                self.stats[process_name(msg.role, msg.sender.rsplit("-", 1)[-1])] = msg
             elif isinstance(msg, Status):
                 self.world_state = msg.state
 
