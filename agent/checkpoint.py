@@ -11,6 +11,7 @@ from common.errors import CheckpointError
 
 FORMAT = "prl-checkpoint"
 VERSION = 1
+VECTORS = ("q_motion", "q_sensor", "trace_motion", "trace_sensor")
 
 
 @dataclass(frozen=True)
@@ -50,12 +51,12 @@ def load_checkpoint(path: Path) -> Checkpoint:
         raise CheckpointError(f"{path}: not a {FORMAT} version {VERSION} file")
     try:
         fields = {k: data[k] for k in Checkpoint.__dataclass_fields__ if k in data}
+        for name in VECTORS:
+            if name in fields:
+                fields[name] = tuple(float(x) for x in fields[name])
         ckpt = Checkpoint(**fields)
-        vectors = (ckpt.q_motion, ckpt.q_sensor, ckpt.trace_motion, ckpt.trace_sensor)
-        ckpt = Checkpoint(**{**fields, **dict(zip(("q_motion", "q_sensor", "trace_motion", "trace_sensor"),
-                                                   (tuple(float(x) for x in v) for v in vectors)))})
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: malformed checkpoint: {exc}") from None
-    if any(len(v) != 4 for v in (ckpt.q_motion, ckpt.q_sensor, ckpt.trace_motion, ckpt.trace_sensor)):
+    if any(len(getattr(ckpt, name)) != 4 for name in VECTORS):
         raise CheckpointError(f"{path}: q-values and traces must have 4 entries each")
     return ckpt

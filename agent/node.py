@@ -22,7 +22,7 @@ import numpy as np
 
 from agent.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from agent.labels import load_labels
-from agent.policy import PolicyPair
+from agent.policy import PolicyLabels, PolicyPair
 from common import keys
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario
@@ -44,13 +44,13 @@ def observation(msg: Sensors, phase: str) -> Observation:
 class AgentNode:
     """UAV k's policy pair driven by messages."""
 
-    def __init__(self, scenario: Scenario, node: Node, k: int, checkpoint: Path | None, stop: threading.Event,
-                 log: Any, decision_delay_s: float = 0.0):
+    def __init__(self, scenario: Scenario, node: Node, k: int, labels: PolicyLabels, checkpoint: Path | None,
+                 resume: Checkpoint | None, stop: threading.Event, log: Any, decision_delay_s: float = 0.0):
         self.scenario, self.node, self.k, self.stop, self.log = scenario, node, k, stop, log
         self.n = scenario.world.n_uavs
         self.checkpoint_path = checkpoint
         self.decision_delay_s = decision_delay_s
-        self.labels = load_labels(scenario)
+        self.labels = labels
         self.pair = PolicyPair(scenario, self.labels, np.array([scenario.learning.td_lambda]),
                                [make_rng(scenario.run.seed, "agent", k)])
         self.mode = "train"
@@ -65,8 +65,8 @@ class AgentNode:
         self._moved_at: int | None = None
         self._last_stats = 0.0
         self._stats_window = (time.monotonic(), 0)
-        if checkpoint is not None and checkpoint.is_file():
-            self._resume(load_checkpoint(checkpoint))   # checked before connecting too, see main()
+        if resume is not None:
+            self._resume(resume)
         run = node.run
         node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
         node.subscribe(keys.sensors(run, k), Sensors)
@@ -248,13 +248,12 @@ class AgentNode:
 
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
          log: Any, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
-    load_labels(scenario)                      # bad input fails here, before the router is contacted
-    if checkpoint is not None and checkpoint.is_file():
-        load_checkpoint(checkpoint)
+    labels = load_labels(scenario)             # bad input fails here, before the router is contacted
+    resume = load_checkpoint(checkpoint) if checkpoint is not None and checkpoint.is_file() else None
     config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
     session = open_session(config, f"agent {k}", stop)
     node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
-    agent = AgentNode(scenario, node, k, checkpoint, stop, log, decision_delay_s)
+    agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
     try:
         agent.run()
     finally:

@@ -43,7 +43,7 @@ class WorldNode:
     """Runs the mission: train_steps cycles of training, then test_steps greedy cycles on a fresh world."""
 
     def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: object, out: Path | None,
-                 checkpoint: Path | None = None):
+                 checkpoint: Path | None = None, resume: dict | None = None):
         self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
         self.checkpoint_path = checkpoint
         self.first_step = 0
@@ -61,8 +61,8 @@ class WorldNode:
         self._stats_window = (time.monotonic(), 0)
         self.step = 0
         self.start_time = time.time()
-        if checkpoint is not None and checkpoint.is_file():
-            self._resume(read_world_checkpoint(checkpoint))
+        if resume is not None:
+            self._resume(resume)
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
         node.subscribe(keys.all_uavs(node.run, "cmd"), Command)
         node.declare_queryable(keys.world_info(node.run), self._info)
@@ -315,11 +315,11 @@ def read_world_checkpoint(path: Path) -> dict:
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object,
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
-    if checkpoint is not None and checkpoint.is_file():
-        read_world_checkpoint(checkpoint)      # bad input fails here, before the router is contacted
+    # a bad checkpoint fails here, before the router is contacted
+    resume = read_world_checkpoint(checkpoint) if checkpoint is not None and checkpoint.is_file() else None
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
-    world = WorldNode(scenario, node, stop, log, out, checkpoint)
+    world = WorldNode(scenario, node, stop, log, out, checkpoint, resume)
     try:
         world.run()
     finally:

@@ -28,9 +28,10 @@ def _start(argv: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen(argv, stdout=open(log, "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
-def _wait_ready(log: Path, timeout_s: float = 15) -> None:
+def _wait_ready(log: Path, timeout_s: float = 15, word: str = "READY") -> None:
+    """Wait until a started process prints `word` in its log."""
     deadline = time.monotonic() + timeout_s
-    while "READY" not in log.read_text(errors="replace"):
+    while word not in log.read_text(errors="replace"):
         if time.monotonic() > deadline:
             raise RuntimeError(f"{log.name} not ready:\n{log.read_text()}")
         time.sleep(0.05)

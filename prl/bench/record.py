@@ -5,29 +5,26 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-from prl.bench.distributed import PRL, _start, _stop, bench_router, lockstep_cycles_per_s
+from prl.bench.distributed import PRL, _start, _stop, _wait_ready, bench_router, lockstep_cycles_per_s
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
 
-def _recorder(endpoint: str, run: str, folder: Path, name: str) -> tuple:
+def _recorder(endpoint: str, run: str, folder: Path, name: str) -> subprocess.Popen:
     log = folder / f"{name}.log"
     proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name)], log)
-    deadline = time.monotonic() + 20
-    while "RECORDING" not in log.read_text(errors="replace"):
-        if time.monotonic() > deadline:
-            raise RuntimeError(log.read_text())
-        time.sleep(0.05)
-    return proc, log
+    _wait_ready(log, 20, "RECORDING")
+    return proc
 
 
 def recorder_throughput(endpoint: str, folder: Path, count: int) -> dict[str, float]:
     """A flood of `count` valid messages: publisher rate, recorder rate, and whether all were recorded."""
-    rec, _ = _recorder(endpoint, "flood", folder, "flood-rec")
+    rec = _recorder(endpoint, "flood", folder, "flood-rec")
     start = time.monotonic()
     flood = _start([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
     flood.wait(600)
@@ -51,7 +48,7 @@ def bench_record(count: int = 50_000, cycles: int = 500) -> dict[str, float]:
     with bench_router() as (endpoint, folder):
         figures = recorder_throughput(endpoint, folder, count)
         plain = lockstep_cycles_per_s(endpoint, folder, cycles, None)
-        rec, _ = _recorder(endpoint, "bench", folder, "lockstep-rec")
+        rec = _recorder(endpoint, "bench", folder, "lockstep-rec")
         try:
             recorded = lockstep_cycles_per_s(endpoint, folder, cycles, None)
         finally:
