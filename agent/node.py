@@ -22,23 +22,23 @@ import numpy as np
 
 from agent.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from agent.labels import load_labels
-from agent.policy import PolicyLabels, PolicyPair
+from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation
+from common.observation import ALIGN, MOVE, Observation, single
 from common.rng import make_rng
 
 STATS_INTERVAL_S = 1.0
 ASYNC_BEACON_MAX_AGE = 2  # cycles: an older peer beacon no longer counts towards M_n
 
 
-def observation(msg: Sensors, phase: str) -> Observation:
-    """The Observation (A = 1) that a sensor message carries."""
-    return Observation(phase=phase, step=msg.step, episode=np.array([msg.episode]), own_pos=msg.own_pos[None],
-                       uav_pos=msg.uav_pos[None], uav_seen=msg.uav_seen[None], target_pos=msg.target_pos[None],
-                       target_values=msg.target_values[None])
+def observation(msg: Sensors, phase: str, k: int) -> Observation:
+    """The Observation (A = 1) that UAV k's sensor message carries (a listing of UAV k itself is ignored)."""
+    peers = msg.uav_ids != k - 1
+    return single(phase, msg.step, msg.episode, msg.own_pos, msg.uav_ids[peers], msg.uav_pos[peers],
+                  msg.target_ids, msg.target_pos, msg.target_values)
 
 
 class AgentNode:
@@ -190,29 +190,25 @@ class AgentNode:
 
     # -- the three steps of a cycle ------------------------------------------------------------------
     def _decide_move(self, msg: Sensors) -> None:
-        destination = self.pair.decide_move(observation(msg, MOVE))[0]
+        destination = self.pair.decide_move(observation(msg, MOVE, self.k))[0]
         self.node.publish(keys.cmd(self.node.run, self.k), Command, msg.step, msg.sim_time, phase=MOVE,
                           destination=destination, aim=-1)
         self._moved_at = msg.step
         self.last_step = msg.step
 
     def _decide_align(self, msg: Sensors) -> None:
-        aim = int(self.pair.decide_align(observation(msg, ALIGN))[0])
+        aim = int(self.pair.decide_align(observation(msg, ALIGN, self.k))[0])
         run, p = self.node.run, self.pair
         self.node.publish(keys.cmd(run, self.k), Command, msg.step, msg.sim_time, phase=ALIGN,
                           destination=msg.own_pos, aim=aim)
         self.node.publish(keys.beacon(run, self.k), Beacon, msg.step, msg.sim_time, pos=msg.own_pos, aim=aim,
-                          tracked=p.tracked[0])
+                          tracked=p.target_ids[0, p.tracked[0]])
         self.last_step = msg.step
 
     def _finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
-        peer_tracked = np.zeros((1, self.n, self.scenario.world.n_targets), dtype=bool)
-        peer_heard = np.zeros((1, self.n), dtype=bool)
-        for k in heard_peers:
-            peer_tracked[0, k - 1] = self.beacons[k].tracked
-            peer_heard[0, k - 1] = True
-        reward = float(self.pair.receive_reward(peer_tracked, peer_heard)[0])
         p = self.pair
+        beacons = [self.beacons[k].tracked for k in heard_peers]        # ids unique: checked when decoded
+        reward = float(p.receive_reward(announced_counts(p.target_ids, beacons, self.scenario.world.n_targets))[0])
         self.node.publish(keys.learning(self.node.run, self.k), Learning, msg.step, msg.sim_time, mode=self.mode,
                           reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],
                           td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))

@@ -9,8 +9,11 @@ paper's "overall learning procedure":
 2. `decide_align`: at the new location, score every target with the sensor rule base (s1 potential
    of the targets in the camera cone aimed at it, s2 UAV potential near it), finish the previous
    cycle's TD update of the sensor policy, pick the target to align the camera with.
-3. `receive_reward`: from the own tracked set and the peers' announced tracked sets (M_n), compute
-   the common reward that both policies learn from in the next cycle's updates.
+3. `receive_reward`: from the own tracked set and how many peers announce each of its targets
+   (M_n), compute the common reward that both policies learn from in the next cycle's updates.
+
+Targets and peers come in the observation's slots (what the UAV senses); empty slots are never
+chosen and contribute nothing, so a UAV's decisions do not depend on how its row was padded.
 """
 
 from __future__ import annotations
@@ -27,14 +30,15 @@ from common.geometry import (
     candidate_points,
     distances,
     fov_sets,
+    ordered_sum,
     potential,
     reward,
     squared_distances,
 )
-from common.observation import ALIGN, MOVE, Observation
+from common.observation import ALIGN, EMPTY, MOVE, Observation
 
 FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
-"""Called with (policy name, first input, second input) for every candidate scored; for calibration."""
+"""Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
 
 N_MOVES = 8
 NOISE_PER_CYCLE = 6  # per phase: explore?, random action, tie-break
@@ -48,17 +52,29 @@ class PolicyLabels:
     sensor: Labels
 
 
-def select(values: np.ndarray, epsilon: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Epsilon-greedy choice over candidates (A, C) from three uniforms per UAV (A, 3).
+def select(values: np.ndarray, valid: np.ndarray, epsilon: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Epsilon-greedy choice among the valid candidates (A, C) from three uniforms per UAV (A, 3).
 
-    With probability epsilon a uniformly random candidate, else the best one, ties broken uniformly.
+    With probability epsilon a uniformly random valid candidate, else the best one, ties broken uniformly.
+    A UAV with no valid candidate gets slot 0.
     """
-    count = values.shape[-1]
-    ties = values == values.max(axis=-1, keepdims=True)
+    best = np.where(valid, values, -np.inf).max(axis=-1, keepdims=True)
+    ties = valid & (values == best)
     rank = (u[:, 2] * ties.sum(axis=-1)).astype(np.int64)
     greedy = (ties.cumsum(axis=-1) > rank[:, None]).argmax(axis=-1)
-    explore = np.minimum((u[:, 1] * count).astype(np.int64), count - 1)
+    count = valid.sum(axis=-1)
+    explore_rank = np.minimum((u[:, 1] * count).astype(np.int64), count - 1)
+    explore = (valid.cumsum(axis=-1) > explore_rank[:, None]).argmax(axis=-1)
     return np.where(u[:, 0] < epsilon, explore, greedy)
+
+
+def announced_counts(target_ids: np.ndarray, beacons: list[np.ndarray], n_targets: int) -> np.ndarray:
+    """How many of the heard beacons' tracked lists (target indices, each without repeats) hold the target in
+    each slot (A, K) of target_ids; the peer part of M_n."""
+    announced = np.zeros(n_targets, dtype=np.int64)
+    for tracked in beacons:
+        announced[tracked] += 1
+    return np.where(target_ids != EMPTY, announced[np.maximum(target_ids, 0)], 0)
 
 
 class PolicyPair:
@@ -78,10 +94,11 @@ class PolicyPair:
         self.learning = True
         self.charges = np.asarray(scenario.world.charges, dtype=float)
         self.last_reward = np.zeros(size)
-        self.tracked = np.zeros((size, scenario.world.n_targets), dtype=bool)
-        self.aim = np.zeros(size, dtype=np.int64)
-        self._target_dist = np.zeros((size, scenario.world.n_targets))
-        self._target_values = np.zeros((size, scenario.world.n_targets))
+        self.aim = np.full(size, EMPTY, dtype=np.int64)        # target index each camera is aligned with
+        self.target_ids = np.full((size, 1), EMPTY, dtype=np.int64)  # the align phase's target slots
+        self.tracked = np.zeros((size, 1), dtype=bool)         # (A, K) which slots the camera holds
+        self._target_dist = np.zeros((size, 1))
+        self._target_values = np.zeros((size, 1))
         self._noise = np.zeros((size, NOISE_PER_CYCLE))
         self.on_features: FeatureHook | None = None
 
@@ -96,55 +113,71 @@ class PolicyPair:
         self._noise = np.stack([rng.random(NOISE_PER_CYCLE) for rng in self.rngs])
         candidates = candidate_points(obs.own_pos, m.move_step, w.arena_side, N_MOVES)
         x1 = potential(candidates, obs.target_pos, obs.target_values, m.d_floor)
-        x2 = potential(candidates, obs.uav_pos, self.charges * obs.uav_seen, m.d_floor)
+        x2 = potential(candidates, obs.uav_pos, self._peer_charges(obs), m.d_floor)
         if self.on_features:
-            self.on_features("motion", x1, x2)
+            self.on_features("motion", x1.ravel(), x2.ravel())
         phi = firing_strengths(x1, x2, self.labels.motion)
-        choice = self._learn_and_choose(self.motion, phi, obs.episode, self._noise[:, 0:3])
+        valid = np.ones(x1.shape, dtype=bool)
+        choice = self._learn_and_choose(self.motion, phi, valid, obs.episode, self._noise[:, 0:3])
         return candidates[np.arange(self.size), choice]
 
     def decide_align(self, obs: Observation) -> np.ndarray:
-        """Phase 2: the target index (A,) each UAV aligns its camera with; sets the tracked sets."""
+        """Phase 2: the target index (A,) each UAV aligns its camera with (EMPTY if it senses none); sets the
+        tracked sets."""
         assert obs.phase == ALIGN
         w, m = self.scenario.world, self.scenario.model
+        seen = obs.target_seen
         views = fov_sets(obs.own_pos, obs.target_pos, obs.target_pos, w.half_fov_rad, w.camera_range)
+        views &= seen[:, None, :]
         d2 = squared_distances(obs.own_pos[:, None, :], obs.target_pos)[:, 0, :]
         closeness = obs.target_values / np.maximum(d2, m.d_floor * m.d_floor)
-        s1 = (views * closeness[:, None, :]).sum(axis=-1)
-        s2 = potential(obs.target_pos, obs.uav_pos, self.charges * obs.uav_seen, m.d_floor)
+        s1 = ordered_sum(views * closeness[:, None, :])
+        s2 = potential(obs.target_pos, obs.uav_pos, self._peer_charges(obs), m.d_floor)
         if self.on_features:
-            self.on_features("sensor", s1, s2)
-        phi = firing_strengths(s1, s2, self.labels.sensor)
-        choice = self._learn_and_choose(self.sensor, phi, obs.episode, self._noise[:, 3:6])
-        self.aim = choice
-        self.tracked = views[np.arange(self.size), choice]
+            self.on_features("sensor", s1[seen], s2[seen])
+        phi = np.where(seen[..., None], firing_strengths(s1, s2, self.labels.sensor), 0.0)
+        choice = self._learn_and_choose(self.sensor, phi, seen, obs.episode, self._noise[:, 3:6])
+        rows = np.arange(self.size)
+        self.aim = obs.target_ids[rows, choice]
+        self.target_ids = obs.target_ids
+        self.tracked = views[rows, choice]
         self._target_dist = distances(obs.own_pos, obs.target_pos)
         self._target_values = obs.target_values
-        return choice
+        return self.aim
 
-    def receive_reward(self, peer_tracked: np.ndarray, peer_heard: np.ndarray) -> np.ndarray:
-        """Phase 3: the common reward (A,) from the own view and the peers' beacons (A, N, T), (A, N)."""
+    def tracked_targets(self, n_targets: int) -> np.ndarray:
+        """The tracked sets as (A, n_targets) booleans by target index (what a beacon announces)."""
+        out = np.zeros((self.size, n_targets), dtype=bool)
+        rows = np.nonzero(self.tracked)
+        out[rows[0], self.target_ids[rows]] = True
+        return out
+
+    def receive_reward(self, peer_counts: np.ndarray) -> np.ndarray:
+        """Phase 3: the common reward (A,) given how many heard peers announce each tracked slot's target (A, K)."""
         m = self.scenario.model
-        heard = peer_tracked & peer_heard[:, :, None]
-        multiplicity = self.tracked.astype(np.int64) + heard.sum(axis=1)
+        multiplicity = self.tracked.astype(np.int64) + peer_counts
         r = reward(self.tracked, self._target_dist, self._target_values, multiplicity, m.d_floor, m.reward_exponent)
         self.last_reward = r
         if self.learning:
             self.epsilon = self.epsilon * self.scenario.learning.epsilon_decay
         return r
 
-    def _learn_and_choose(self, learner: TDLambda, phi: np.ndarray, episode: np.ndarray,
+    def _peer_charges(self, obs: Observation) -> np.ndarray:
+        return np.where(obs.uav_seen, self.charges[obs.uav_ids], 0.0)
+
+    def _learn_and_choose(self, learner: TDLambda, phi: np.ndarray, valid: np.ndarray, episode: np.ndarray,
                           u: np.ndarray) -> np.ndarray:
         values = learner.values(phi)
         if self.learning:
             lc = self.scenario.learning
             new_episode = learner.pending & (episode != learner.episode)
-            learner.update(self.last_reward, values.max(axis=-1), lc.alpha, lc.gamma, self.lam)
+            best = np.where(valid.any(axis=-1), np.where(valid, values, -np.inf).max(axis=-1), 0.0)
+            learner.update(self.last_reward, best, lc.alpha, lc.gamma, self.lam)
             learner.reset_traces(new_episode)
             values = learner.values(phi)
             epsilon = self.epsilon
         else:
             epsilon = np.zeros(self.size)
-        choice = select(values, epsilon, u)
+        choice = select(values, valid, epsilon, u)
         learner.remember(phi[np.arange(self.size), choice], episode)
         return choice

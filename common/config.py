@@ -48,6 +48,9 @@ class WorldConfig:
     flee_speed_per_s: float = _f(0.06 / 1.2, "fleeing speed of a target, arena units per simulated second", 0.0)
     camera_fov_deg: float = _f(60.0, "full opening angle of the pan camera, degrees", 0.0, 360.0, lo_open=True)
     camera_range: float = _f(math.inf, "camera range, arena units; inf = unlimited", 0.0, lo_open=True)
+    sensing_range: float = _f(math.inf, "a UAV senses targets and peers within this distance only: the neighbourhood "
+                              "of its potentials and its align candidates; inf = the whole arena (the paper)",
+                              0.0, lo_open=True)
     step_s: float = _f(1.2, "simulated seconds per decision cycle", 0.0, lo_open=True)
     substeps: int = _f(4, "integration substeps per cycle", 1, 1000)
     rerandomize_s: float = _f(60.0, "all UAVs and targets are re-placed at random every this many simulated seconds", 0.0, lo_open=True)
@@ -329,6 +332,9 @@ def _check_consistency(s: Scenario, where: str) -> None:
     if s.world.uav_values and len(s.world.uav_values) != s.world.n_uavs:
         raise ScenarioError(f"{where}: world.uav_values: has {len(s.world.uav_values)} entries, "
                             f"world.n_uavs is {s.world.n_uavs}")
+    if s.world.camera_range > s.world.sensing_range:
+        raise ScenarioError(f"{where}: world.camera_range: {s.world.camera_range} is beyond world.sensing_range "
+                            f"{s.world.sensing_range}; a camera sees only what the UAV senses")
     if s.model.calibration_low_pct >= s.model.calibration_high_pct:
         raise ScenarioError(f"{where}: model.calibration_low_pct: must be below model.calibration_high_pct")
 

@@ -2,8 +2,9 @@
 
 Every function works on arrays with any number of leading batch axes (runs, UAVs), so the
 in-process runner computes a whole team, or many runs, in one pass, and an agent node computes
-its single UAV with the same code. Reductions always run over the last, contiguous axis, so a
-batched result is bit-for-bit the result of the same computation done alone.
+its single UAV with the same code. Sums over sources run in order (`ordered_sum`), so padding slots
+that contribute exactly zero, wherever they sit, leave a result unchanged to the last bit: a batched
+result, padded to the widest UAV, is the result of the same UAV computed alone.
 """
 
 from __future__ import annotations
@@ -12,6 +13,11 @@ import numpy as np
 
 FOV_COS_TOLERANCE = 1e-12
 """Relative slack on the cone test, so a target at exactly the cone edge counts as inside."""
+
+
+def ordered_sum(x: np.ndarray) -> np.ndarray:
+    """Sum over the last axis strictly left to right (numpy's own sum regroups by length)."""
+    return np.cumsum(x, axis=-1)[..., -1]
 
 
 def squared_distances(points: np.ndarray, sources: np.ndarray) -> np.ndarray:
@@ -32,7 +38,7 @@ def potential(points: np.ndarray, sources: np.ndarray, charges: np.ndarray, d_fl
     `charges` (..., S) may be zero for sources to leave out (the UAV itself, unseen peers).
     """
     d2 = np.maximum(squared_distances(points, sources), d_floor * d_floor)
-    return (charges[..., None, :] / d2).sum(axis=-1)
+    return ordered_sum(charges[..., None, :] / d2)
 
 
 def fov_sets(origin: np.ndarray, aims: np.ndarray, points: np.ndarray,
@@ -64,7 +70,7 @@ def reward(tracked: np.ndarray, distances: np.ndarray, values: np.ndarray, multi
     `tracked`, `distances`, `values` and `multiplicity` (M_n, UAVs whose view holds n) are (..., T).
     """
     share = values / (np.maximum(multiplicity, 1) * np.maximum(distances, d_floor) ** exponent)
-    return np.where(tracked, share, 0.0).sum(axis=-1)
+    return ordered_sum(np.where(tracked, share, 0.0))
 
 
 def candidate_points(origin: np.ndarray, radius: float, arena_side: float, count: int = 8) -> np.ndarray:

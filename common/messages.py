@@ -18,7 +18,7 @@ import numpy as np
 
 from common.errors import PrlError
 
-VERSION = 1
+VERSION = 2
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256
 
@@ -45,22 +45,33 @@ class Limits:
 
 @dataclass(frozen=True)
 class Spec:
-    """How one field is typed, shaped and bounded. `shape` entries: an int, "N" (UAVs) or "T" (targets)."""
+    """How one field is typed, shaped and bounded.
+
+    `shape` entries: an int, "N" (UAVs) or "T" (targets), or a variable length "n" (at most N) or "t"
+    (at most T) that every field of the message using the same letter must share.
+    """
 
     kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int)
     shape: tuple[int | str, ...] = ()
     lo: float | str | None = None   # a number, or "arena" for 0..arena_side positions
     hi: float | str | None = None
     choices: tuple[str, ...] = ()
+    increasing: bool = False        # a list of ids: strictly increasing (so no id twice)
 
     def bounds(self, limits: Limits) -> tuple[float | None, float | None]:
-        resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1}
+        resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1, "N-1": limits.n_uavs - 1}
         lo = resolve.get(self.lo, self.lo) if isinstance(self.lo, str) else self.lo
         hi = resolve.get(self.hi, self.hi) if isinstance(self.hi, str) else self.hi
         return lo, hi
 
-    def dims(self, limits: Limits) -> tuple[int, ...]:
-        return tuple(limits.n_uavs if d == "N" else limits.n_targets if d == "T" else int(d) for d in self.shape)
+    def dims(self, limits: Limits, lengths: dict[str, int]) -> tuple[int, ...]:
+        """The exact shape, with variable lengths taken from `lengths` (letter -> length)."""
+        fixed = {"N": limits.n_uavs, "T": limits.n_targets}
+        return tuple(fixed[d] if d in fixed else lengths[d] if isinstance(d, str) else int(d) for d in self.shape)
+
+
+VARIABLE = {"n": "N", "t": "T"}
+"""Variable length letters and the fixed size that bounds them."""
 
 
 INT = Spec("int", lo=0)
@@ -115,7 +126,8 @@ class Message:
         extra = [k for k in data if k not in specs]
         if extra:
             raise MessageError(f"{cls.TYPE}: unknown field {str(extra[0])[:40]!r}")
-        values = {name: _check(data[name], spec, limits, f"{cls.TYPE}.{name}") for name, spec in specs.items()}
+        lengths: dict[str, int] = {}
+        values = {name: _check(data[name], spec, limits, f"{cls.TYPE}.{name}", lengths) for name, spec in specs.items()}
         values.pop("v")
         return cls(**values)
 
@@ -154,7 +166,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _check(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
+def _check(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str, int]) -> Any:
     if spec.kind == "counts":
         if not isinstance(value, dict) or len(value) > 4096:
             raise MessageError(f"{label}: expected a map of counts")
@@ -162,11 +174,27 @@ def _check(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
             if not isinstance(k, str) or len(k) > MAX_KEY_LEN or isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise MessageError(f"{label}: expected str -> non-negative int")
         return dict(value)
-    dims = spec.dims(limits)
+    _bind_length(value, spec, limits, label, lengths)
+    dims = spec.dims(limits, lengths)
     if not dims:
         return _scalar(value, spec, limits, label)
     flat = _array(value, dims, label)
-    return _vector(flat, spec, limits, label).reshape(dims)
+    array = _vector(flat, spec, limits, label).reshape(dims)
+    if spec.increasing and np.any(np.diff(array) <= 0):
+        raise MessageError(f"{label}: ids must be strictly increasing")
+    return array
+
+
+def _bind_length(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str, int]) -> None:
+    """The first field with a variable length letter fixes it for the message, within its bound."""
+    if not spec.shape or spec.shape[0] not in VARIABLE or spec.shape[0] in lengths:
+        return
+    letter = spec.shape[0]
+    bound = limits.n_uavs if VARIABLE[letter] == "N" else limits.n_targets
+    if not isinstance(value, list) or len(value) > bound:
+        got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
+        raise MessageError(f"{label}: expected a list of at most {bound}, got {got}")
+    lengths[letter] = len(value)
 
 
 _ELEMENT_TYPES = {"float": (float, int), "int": (int,), "bool": (bool,)}
@@ -255,22 +283,26 @@ def _schema(spec: Spec) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Sensors(Message):
-    """world -> agent k: what UAV k senses at the start of a phase (the agent's Observation)."""
+    """world -> agent k: what UAV k senses at the start of a phase (the agent's Observation): the peers and
+    targets within its sensing range, by index (id - 1), ascending."""
 
     phase: str
     mode: str
     episode: int
     own_pos: np.ndarray        # (2,)
-    uav_pos: np.ndarray        # (N, 2)
-    uav_seen: np.ndarray       # (N,) bool, own slot False
-    target_pos: np.ndarray     # (T, 2)
-    target_values: np.ndarray  # (T,)
+    uav_ids: np.ndarray        # (n,) sensed peers (never UAV k itself)
+    uav_pos: np.ndarray        # (n, 2)
+    target_ids: np.ndarray     # (t,) sensed targets
+    target_pos: np.ndarray     # (t, 2)
+    target_values: np.ndarray  # (t,)
     team: np.ndarray           # (N,) bool: UAVs whose agents take part in this cycle (lockstep waits for them)
 
     TYPE = "Sensors"
-    SPECS = {"phase": PHASE, "mode": MODE, "episode": INT, "own_pos": POS, "uav_pos": Spec("float", ("N", 2), 0.0, "arena"),
-             "uav_seen": Spec("bool", ("N",)), "target_pos": Spec("float", ("T", 2), 0.0, "arena"),
-             "target_values": Spec("float", ("T",), lo=0.0), "team": Spec("bool", ("N",))}
+    SPECS = {"phase": PHASE, "mode": MODE, "episode": INT, "own_pos": POS,
+             "uav_ids": Spec("int", ("n",), 0, "N-1", increasing=True), "uav_pos": Spec("float", ("n", 2), 0.0, "arena"),
+             "target_ids": Spec("int", ("t",), 0, "T-1", increasing=True),
+             "target_pos": Spec("float", ("t", 2), 0.0, "arena"), "target_values": Spec("float", ("t",), lo=0.0),
+             "team": Spec("bool", ("N",))}
 
 
 @dataclass(frozen=True)
@@ -287,14 +319,14 @@ class Command(Message):
 
 @dataclass(frozen=True)
 class Beacon(Message):
-    """agent k -> peers: its pose, aligned target and tracked set after the align phase."""
+    """agent k -> peers: its pose, aligned target (-1: none sensed) and tracked targets after the align phase."""
 
     pos: np.ndarray        # (2,)
     aim: int
-    tracked: np.ndarray    # (T,) bool
+    tracked: np.ndarray    # (t,) indices of the targets its camera holds, ascending
 
     TYPE = "Beacon"
-    SPECS = {"pos": POS, "aim": Spec("int", lo=0, hi="T-1"), "tracked": Spec("bool", ("T",))}
+    SPECS = {"pos": POS, "aim": Spec("int", lo=-1, hi="T-1"), "tracked": Spec("int", ("t",), 0, "T-1", increasing=True)}
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """What a UAV senses in one phase of a cycle, batched over UAVs (leading axis A).
 
 This is exactly what the world's sensor message carries to one agent; the in-process runner
-stacks the observations of many UAVs (of many runs) along the leading axis. Ids are 1-based;
-array slots are by index (id - 1).
+stacks the observations of many UAVs (of many runs) along the leading axis. A UAV senses the
+targets and peers within the scenario's `sensing_range` (all of them when it is unlimited), so
+each row lists them in slots: `*_ids` gives the index (id - 1) of what is in a slot, -1 an empty
+slot. Rows are padded to the widest UAV; an empty slot contributes exactly nothing, wherever it is.
 """
 
 from __future__ import annotations
@@ -13,21 +15,48 @@ import numpy as np
 
 MOVE, ALIGN = "move", "align"
 PHASES = (MOVE, ALIGN)
+EMPTY = -1
 
 
 @dataclass(frozen=True)
 class Observation:
-    """One phase's sensing of A UAVs."""
+    """One phase's sensing of A UAVs: M peer slots and K target slots per UAV."""
 
     phase: str
     step: int                 # cycle index t (0-based)
     episode: np.ndarray       # (A,) re-randomisation count; a change resets the TD traces
     own_pos: np.ndarray       # (A, 2) GPS position of the sensing UAV
-    uav_pos: np.ndarray       # (A, N, 2) positions of all UAVs by index (own slot included)
-    uav_seen: np.ndarray      # (A, N) bool: the UAV senses that peer (own slot False)
-    target_pos: np.ndarray    # (A, T, 2) target positions by target index
-    target_values: np.ndarray  # (A, T) target values (from the camera's colour segmentation)
+    uav_ids: np.ndarray       # (A, M) index of the peer in each slot, EMPTY if none (never the UAV itself)
+    uav_pos: np.ndarray       # (A, M, 2) peer positions (any finite value in an empty slot)
+    target_ids: np.ndarray    # (A, K) index of the target in each slot, EMPTY if none
+    target_pos: np.ndarray    # (A, K, 2) target positions
+    target_values: np.ndarray  # (A, K) target values (the camera's colour segmentation), 0 in an empty slot
 
     @property
     def size(self) -> int:
         return self.own_pos.shape[0]
+
+    @property
+    def uav_seen(self) -> np.ndarray:
+        """(A, M) the slot holds a sensed peer."""
+        return self.uav_ids != EMPTY
+
+    @property
+    def target_seen(self) -> np.ndarray:
+        """(A, K) the slot holds a sensed target."""
+        return self.target_ids != EMPTY
+
+
+def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np.ndarray, uav_pos: np.ndarray,
+           target_ids: np.ndarray, target_pos: np.ndarray, target_values: np.ndarray) -> Observation:
+    """One UAV's observation (A = 1) from its sensed lists; an empty list becomes one empty slot."""
+    uav_ids, uav_pos = _at_least_one(uav_ids, uav_pos, own_pos)
+    target_ids, target_pos, target_values = _at_least_one(target_ids, target_pos, own_pos, target_values)
+    return Observation(phase, step, np.array([episode]), own_pos[None], uav_ids[None], uav_pos[None],
+                       target_ids[None], target_pos[None], target_values[None])
+
+
+def _at_least_one(ids: np.ndarray, pos: np.ndarray, own_pos: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
+    if len(ids):
+        return (ids, pos, *values)
+    return (np.array([EMPTY]), own_pos[None].copy(), *(np.zeros(1) for _ in values))

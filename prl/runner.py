@@ -15,7 +15,7 @@ import numpy as np
 
 from agent.policy import PolicyLabels, PolicyPair
 from common.config import Scenario
-from common.observation import ALIGN, MOVE
+from common.observation import ALIGN, EMPTY, MOVE
 from common.rng import make_rng
 from world.dynamics import World
 from world.sensors import ground_truth, observe
@@ -77,15 +77,27 @@ class Team:
         destinations = self.agents.decide_move(observe(self.world, MOVE))
         self.world.move(destinations.reshape(b, n, 2))
         aims = self.agents.decide_align(observe(self.world, ALIGN))
-        beacons = self.agents.tracked.reshape(b, n, -1)
-        peer_tracked = np.repeat(beacons, n, axis=0)                     # what every UAV hears
-        peer_heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & self._beacons_arriving()
-        rewards = self.agents.receive_reward(peer_tracked, peer_heard)
+        rewards = self.agents.receive_reward(self._peer_counts())
         _, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
         return rewards.reshape(b, n)
 
+    def _peer_counts(self) -> np.ndarray:
+        """How many peers' beacons, of those reaching each UAV, announce each of its target slots (A, K)."""
+        b, n, a = self.runs, self.uavs, self.agents
+        beacons = a.tracked_targets(self.scenario.world.n_targets).reshape(b, n, -1)   # (B, N, T)
+        ids = np.maximum(a.target_ids, 0)
+        run = np.repeat(np.arange(b), n)[:, None]
+        arriving = self._beacons_arriving()
+        if arriving is True:     # every peer is heard: the team's count less the UAV's own
+            counts = beacons.sum(axis=1)[run, ids] - a.tracked
+        else:
+            heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & arriving                  # (A, N)
+            announced = beacons.transpose(0, 2, 1)[run, ids]                              # (A, K, N)
+            counts = (announced & heard[:, None, :]).sum(axis=-1)
+        return np.where(a.target_ids != EMPTY, counts, 0)
+
     def _beacons_arriving(self) -> np.ndarray | bool:
-        """Which peer beacons reach each UAV (A, N): the link's loss and communication range."""
+        """Which peer beacons reach each UAV (A, N): the link's loss and communication range; True if all."""
         link, n = self.scenario.link, self.uavs
         arriving: np.ndarray | bool = True
         if self.link_rngs is not None:
@@ -105,8 +117,9 @@ class Team:
     def snapshot(self, run: int = 0) -> Snapshot:
         n, s = self.uavs, self.world.state
         sl = slice(run * n, (run + 1) * n)
+        tracked = self.agents.tracked_targets(self.scenario.world.n_targets)[sl]
         return Snapshot(s.uav_pos[run].copy(), s.target_pos[run].copy(), self.world.target_values.copy(),
-                        self.agents.aim[sl].copy(), self.agents.tracked[sl].copy(), s.step)
+                        self.agents.aim[sl].copy(), tracked, s.step)
 
     def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50) -> Trace:
         """Run `steps` cycles, recording every cycle's metrics."""

@@ -3,7 +3,13 @@ and runs batched side by side equal the same runs computed alone (one model, any
 
 import numpy as np
 
+from agent.labels import load_labels
+from agent.policy import PolicyPair, announced_counts
+from common.config import load_scenario
+from common.observation import ALIGN, MOVE, single
+from common.rng import make_rng
 from prl.runner import Team, Trace, train_and_test
+from world.sensors import listing, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
 
@@ -53,3 +59,36 @@ def test_test_phase_is_deterministic_and_greedy(paper, labels):
     b = train_and_test(paper, labels, [1], [0.0], 100, 60)
     assert np.array_equal(a.test_reward, b.test_reward)
     assert np.array_equal(a.q_motion, b.q_motion)
+
+
+def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
+    """The agent node's path (one UAV, its own listing, its peers' beacons) equals the batched team, bit for bit,
+    when rows are padded to the widest UAV and some UAVs sense nothing at all."""
+    s = load_scenario("team10").replace(**{"world.sensing_range": 0.9, "world.camera_range": 0.7})
+    labels, n, lam = load_labels(s), s.world.n_uavs, 0.5
+    team = Team(s, labels, [5], [lam])
+    alone = [PolicyPair(s, labels, np.array([lam]), [make_rng(5, "agent", k)]) for k in range(1, n + 1)]
+    world, empty_rows, padded_rows = team.world, 0, 0
+    for _ in range(150):
+        world.begin_cycle()
+        obs = observe(world, MOVE)
+        destinations = team.agents.decide_move(obs)
+        for k, pair in enumerate(alone):
+            assert np.array_equal(pair.decide_move(single(MOVE, obs.step, **listing(obs, k)))[0], destinations[k])
+        world.move(destinations.reshape(1, n, 2))
+        obs = observe(world, ALIGN)
+        aims = team.agents.decide_align(obs)
+        empty_rows += int((~obs.target_seen).all(axis=1).sum())
+        padded_rows += int((~obs.target_seen).any(axis=1).sum())
+        for k, pair in enumerate(alone):
+            assert pair.decide_align(single(ALIGN, obs.step, **listing(obs, k)))[0] == aims[k]
+        rewards = team.agents.receive_reward(team._peer_counts())
+        beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
+        for k, pair in enumerate(alone):
+            heard = [b for j, b in enumerate(beacons) if j != k]
+            assert pair.receive_reward(announced_counts(pair.target_ids, heard, s.world.n_targets))[0] == rewards[k]
+    for k, pair in enumerate(alone):
+        assert np.array_equal(pair.motion.q[0], team.agents.motion.q[k])
+        assert np.array_equal(pair.sensor.q[0], team.agents.sensor.q[k])
+    assert empty_rows > 0 and padded_rows > empty_rows
+    assert team.agents.sensor.q.any() and team.agents.motion.q.any()

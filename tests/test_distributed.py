@@ -144,9 +144,9 @@ def _valid_examples() -> list[dict]:
     z2, z6 = np.array([1.0, 1.0]), np.zeros(6)
     return [m.to_dict() for m in (
         Command(**head, sender="agent-1", phase="move", destination=z2, aim=-1),
-        Beacon(**head, sender="agent-2", pos=z2, aim=0, tracked=np.zeros(6, dtype=bool)),
-        Sensors(**head, sender="world", phase="move", mode="train", episode=0, own_pos=z2, uav_pos=np.ones((3, 2)),
-                uav_seen=np.array([False, True, True]), target_pos=np.ones((6, 2)), target_values=z6,
+        Beacon(**head, sender="agent-2", pos=z2, aim=0, tracked=np.array([0, 3])),
+        Sensors(**head, sender="world", phase="move", mode="train", episode=0, own_pos=z2, uav_ids=np.array([1, 2]),
+                uav_pos=np.ones((2, 2)), target_ids=np.arange(6), target_pos=np.ones((6, 2)), target_values=z6,
                 team=np.ones(3, dtype=bool)),
         Status(**head, sender="world", state="running", clock="lockstep", train_steps=1, test_steps=1,
                start_time=1.0, step_s=1.2))]

@@ -77,3 +77,32 @@ def test_candidates_on_circle_and_clamped():
     assert np.allclose(np.hypot(*(c - 1.0).T), 0.1)
     corner = candidate_points(np.array([0.0, 2.0]), 0.1, 2.0)
     assert corner.min() >= 0.0 and corner.max() <= 2.0
+
+
+@pytest.mark.parametrize("centres,points", [(5, 7), (400, 900)])   # brute force, then the k-d tree
+def test_within_lists_exactly_the_points_in_range(centres, points):
+    from common.neighbours import within
+    rng = np.random.default_rng(centres)
+    c, p = rng.uniform(0, 10, (centres, 2)), rng.uniform(0, 10, (points, 2))
+    ids = within(c[None], p[None], 1.3)
+    d = np.hypot(c[:, None, 0] - p[None, :, 0], c[:, None, 1] - p[None, :, 1])
+    for row, expected in zip(ids, d <= 1.3):
+        assert row[row >= 0].tolist() == np.nonzero(expected)[0].tolist()
+        assert (row[(row >= 0).sum():] == -1).all()            # filled slots first, ascending, then padding
+    assert within(c[None], p[None], math.inf).tolist() == [list(range(points))] * centres
+    twice = within(np.stack([c, c[::-1]]), np.stack([p, p]), 1.3)                 # runs side by side
+    assert np.array_equal(twice[:centres], ids) and np.array_equal(twice[centres:][::-1][:, :ids.shape[1]], ids)
+
+
+def test_within_pads_an_empty_neighbourhood_to_one_empty_slot():
+    from common.neighbours import within
+    assert within(np.zeros((1, 2, 2)), np.full((1, 3, 2), 5.0), 1.0).tolist() == [[-1], [-1]]
+
+
+@pytest.mark.parametrize("size", [10, 800])   # brute force, then the k-d tree
+def test_nearest_is_the_closest_source(size):
+    from common.neighbours import nearest
+    rng = np.random.default_rng(size)
+    pts, src = rng.uniform(0, 5, (2, size * 2, 2)), rng.uniform(0, 5, (2, size, 2))
+    d2 = ((pts[:, :, None, :] - src[:, None, :, :]) ** 2).sum(-1)
+    assert np.array_equal(nearest(pts, src), d2.argmin(-1))

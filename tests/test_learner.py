@@ -61,9 +61,22 @@ def test_traces_reset_at_rerandomisation(paper, labels):
 def test_select_breaks_ties_uniformly_and_explores():
     values = np.array([[1.0, 3.0, 3.0, 0.0, 3.0]] * 3000)
     u = np.random.default_rng(0).random((3000, 3))
-    greedy = select(values, np.zeros(3000), u)
+    valid = np.ones(values.shape, dtype=bool)
+    greedy = select(values, valid, np.zeros(3000), u)
     counts = np.bincount(greedy, minlength=5)
     assert counts[[0, 3]].sum() == 0
     assert all(900 < c < 1100 for c in counts[[1, 2, 4]])
-    explored = select(values, np.ones(3000), u)
+    explored = select(values, valid, np.ones(3000), u)
     assert all(c > 450 for c in np.bincount(explored, minlength=5))
+
+
+def test_select_never_picks_an_empty_slot():
+    values = np.array([[9.0, 3.0, 3.0, 0.0, 9.0]] * 3000)
+    valid = np.array([[False, True, True, True, False]] * 3000)
+    u = np.random.default_rng(1).random((3000, 3))
+    greedy = np.bincount(select(values, valid, np.zeros(3000), u), minlength=5)
+    assert greedy[[0, 3, 4]].sum() == 0 and all(1300 < c < 1700 for c in greedy[[1, 2]])
+    explored = np.bincount(select(values, valid, np.ones(3000), u), minlength=5)
+    assert explored[[0, 4]].sum() == 0 and all(850 < c < 1150 for c in explored[1:4])
+    none_valid = select(values, np.zeros_like(valid), np.full(3000, 0.5), u)
+    assert (none_valid == 0).all()

@@ -36,18 +36,29 @@ def arr(elements, shape, dtype=float):
         lambda xs: np.array(xs, dtype=dtype).reshape(shape))
 
 
+def ids(bound):
+    """A strictly increasing id list (numpy int64) with fewer than `bound` entries allowed."""
+    return st.sets(st.integers(0, bound - 1), max_size=bound).map(lambda xs: np.array(sorted(xs), dtype=np.int64))
+
+
+@st.composite
+def sensors(draw):
+    uav_ids, target_ids = draw(ids(N)), draw(ids(T))
+    return Sensors(**{k: draw(v) for k, v in header.items()}, phase=draw(st.sampled_from(["move", "align"])),
+                   mode=draw(st.sampled_from(["train", "test"])), episode=draw(st.integers(0, 10**6)),
+                   own_pos=draw(arr(coord, (2,))), uav_ids=uav_ids, uav_pos=draw(arr(coord, (len(uav_ids), 2))),
+                   target_ids=target_ids, target_pos=draw(arr(coord, (len(target_ids), 2))),
+                   target_values=draw(arr(nonneg, (len(target_ids),))), team=draw(arr(st.booleans(), (N,), bool)))
+
+
 header = dict(run=st.just("r1"), sender=st.sampled_from(["world", "agent-2"]), step=st.integers(0, 2**40),
               seq=st.integers(0, 2**40), sim_time=nonneg, wall_time=nonneg)
 
 STRATEGIES = {
-    Sensors: st.builds(Sensors, **header, phase=st.sampled_from(["move", "align"]), mode=st.sampled_from(["train", "test"]),
-                       episode=st.integers(0, 10**6), own_pos=arr(coord, (2,)), uav_pos=arr(coord, (N, 2)),
-                       uav_seen=arr(st.booleans(), (N,), bool), target_pos=arr(coord, (T, 2)),
-                       target_values=arr(nonneg, (T,)), team=arr(st.booleans(), (N,), bool)),
+    Sensors: sensors(),
     Command: st.builds(Command, **header, phase=st.sampled_from(["move", "align"]), destination=arr(coord, (2,)),
                        aim=st.integers(-1, T - 1)),
-    Beacon: st.builds(Beacon, **header, pos=arr(coord, (2,)), aim=st.integers(0, T - 1),
-                      tracked=arr(st.booleans(), (T,), bool)),
+    Beacon: st.builds(Beacon, **header, pos=arr(coord, (2,)), aim=st.integers(-1, T - 1), tracked=ids(T)),
     Learning: st.builds(Learning, **header, mode=st.sampled_from(["train", "test"]), reward=nonneg,
                         epsilon=st.floats(0, 1), q_sensor=arr(finite, (4,)), q_motion=arr(finite, (4,)),
                         td_sensor=finite, td_motion=finite),
@@ -105,7 +116,7 @@ def valid_command(**changes):
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"v": 2}, "Command.v"),
+    ({"v": 1}, "Command.v"),
     ({"destination": [1.0, 2.5]}, "out of range"),
     ({"destination": [1.0]}, "length 2"),
     ({"destination": [1.0, math.nan]}, "finite"),
@@ -120,6 +131,34 @@ def valid_command(**changes):
 def test_wrong_messages_are_rejected_with_a_reason(changes, message):
     with pytest.raises(MessageError, match=message):
         Command.decode(valid_command(**changes), LIMITS)
+
+
+def valid_sensors(**changes):
+    base = Sensors(run="r1", sender="world", step=3, seq=0, sim_time=3.6, wall_time=1.0, phase="move", mode="train",
+                   episode=0, own_pos=np.array([1.0, 1.0]), uav_ids=np.array([0, 2]), uav_pos=np.ones((2, 2)),
+                   target_ids=np.array([1, 4, 5]), target_pos=np.ones((3, 2)), target_values=np.ones(3),
+                   team=np.ones(N, dtype=bool)).to_dict()
+    base.update(changes)
+    return msgpack.packb(base)
+
+
+@pytest.mark.parametrize("changes,message", [
+    ({"uav_ids": [2, 0]}, "strictly increasing"),
+    ({"target_ids": [1, 1, 5]}, "strictly increasing"),
+    ({"uav_ids": [0, 1, 2, 2]}, "at most 3"),
+    ({"uav_pos": [[1.0, 1.0]]}, "uav_pos: expected a list of length 2"),
+    ({"target_values": [1.0, 1.0]}, "length 3"),
+    ({"target_ids": [1, 4, 6]}, "out of range"),
+    ({"uav_ids": [-1, 0]}, "out of range"),
+])
+def test_wrong_sensor_listings_are_rejected(changes, message):
+    with pytest.raises(MessageError, match=message):
+        Sensors.decode(valid_sensors(**changes), LIMITS)
+
+
+def test_an_empty_listing_is_valid():
+    msg = Sensors.decode(valid_sensors(uav_ids=[], uav_pos=[], target_ids=[], target_pos=[], target_values=[]), LIMITS)
+    assert msg.uav_ids.shape == (0,) and msg.target_pos.shape == (0, 2)
 
 
 def test_missing_field_and_oversized_payloads():

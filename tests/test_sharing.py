@@ -12,8 +12,9 @@ def two_uavs_one_target(paper):
     s = paper.replace(**{"world.n_uavs": 2, "world.target_values": [3.0]})
     uav_pos = np.array([[0.5, 1.0], [1.5, 1.0]])
     obs = Observation(phase=ALIGN, step=0, episode=np.zeros(2, dtype=np.int64), own_pos=uav_pos.copy(),
-                      uav_pos=np.stack([uav_pos, uav_pos]), uav_seen=np.array([[False, True], [True, False]]),
-                      target_pos=np.array([[[1.0, 1.0]]] * 2), target_values=np.array([[3.0]] * 2))
+                      uav_ids=np.array([[1], [0]]), uav_pos=uav_pos[[[1], [0]]],
+                      target_ids=np.array([[0], [0]]), target_pos=np.array([[[1.0, 1.0]]] * 2),
+                      target_values=np.array([[3.0]] * 2))
     return s, obs
 
 
@@ -22,10 +23,9 @@ def test_shared_target_halves_each_reward(paper, labels):
     pair = PolicyPair(s, labels, np.zeros(2), [make_rng(0, "agent", k) for k in (1, 2)])
     pair.decide_align(obs)
     assert pair.tracked.tolist() == [[True], [True]]
-    beacons = np.repeat(pair.tracked[None], 2, axis=0)            # each hears both beacons
-    shared = pair.receive_reward(beacons, obs.uav_seen)
+    shared = pair.receive_reward(np.array([[1], [1]]))            # each hears the other's beacon
     assert shared == pytest.approx([3.0 / (2 * 0.5)] * 2)         # V / (M d), M = 2, d = 0.5
-    alone = pair.receive_reward(beacons, np.zeros((2, 2), dtype=bool))   # no beacon heard
+    alone = pair.receive_reward(np.array([[0], [0]]))              # no beacon heard
     assert alone == pytest.approx([3.0 / 0.5] * 2)
 
 

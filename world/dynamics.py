@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.config import WorldConfig
-from common.geometry import squared_distances
+from common.neighbours import nearest
 
 MAX_MOVE_SLACK = 1e-6
 """Relative slack on the actuator limit, so a command exactly `move_step` away is never rescaled."""
@@ -78,11 +78,10 @@ class World:
 
     def _move_targets(self, dt: float, turn: np.ndarray) -> None:
         cfg, s = self.config, self.state
-        d2 = squared_distances(s.target_pos, s.uav_pos)            # (B, T, N)
-        nearest = d2.argmin(axis=-1)
-        nearest_d = np.sqrt(np.take_along_axis(d2, nearest[..., None], axis=-1)[..., 0])
-        threat = np.take_along_axis(s.uav_pos, nearest[..., None].repeat(2, axis=-1), axis=1)
+        closest = nearest(s.target_pos, s.uav_pos)                 # (B, T)
+        threat = np.take_along_axis(s.uav_pos, closest[..., None].repeat(2, axis=-1), axis=1)
         away = s.target_pos - threat
+        nearest_d = np.sqrt(away[..., 0] * away[..., 0] + away[..., 1] * away[..., 1])
         fleeing = (nearest_d < cfg.flee_distance) & (nearest_d > 0.0)
         flee_heading = np.arctan2(away[..., 1], away[..., 0])
         heading = np.where(fleeing, flee_heading, s.target_heading + turn)

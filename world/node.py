@@ -31,7 +31,7 @@ from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
 from world.dynamics import World
-from world.sensors import ground_truth
+from world.sensors import ground_truth, listing, observe
 
 STATS_INTERVAL_S = 1.0
 STATUS_INTERVAL_S = 1.0
@@ -234,18 +234,14 @@ class WorldNode:
         return t * self.scenario.world.step_s
 
     def _publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
-        s = self.world.state
-        seen = ~np.eye(self.n, dtype=bool)
+        obs = observe(self.world, phase)
         in_team = np.array([k in team for k in range(1, self.n + 1)])
         for k in range(1, self.n + 1):
             self.node.publish(keys.sensors(self.node.run, k), Sensors, t, self._sim_time(t), phase=phase,
-                              mode=self.mode, episode=int(s.episode[0]), own_pos=s.uav_pos[0, k - 1],
-                              uav_pos=s.uav_pos[0], uav_seen=seen[k - 1], target_pos=s.target_pos[0],
-                              target_values=self.world.target_values, team=in_team)
+                              mode=self.mode, team=in_team, **listing(obs, k - 1))
 
     def _publish_state(self, t: int) -> None:
-        active = self.aims >= 0
-        tracked, rewards = ground_truth(self.world, self.scenario, np.maximum(self.aims, 0)[None], active[None])
+        tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
         s = self.world.state
         self.reward_sums[self.mode] += float(rewards.sum())
         self.reward_counts[self.mode] += self.n

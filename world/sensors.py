@@ -1,47 +1,69 @@
 """Simulated sensors (GPS, laser range finder, colour camera) and the world's ground truth.
 
 `observe` gives every UAV of every run its observation, stacked along the leading axis in the
-order (run, UAV); `ground_truth` computes what each UAV's camera really holds and its reward, for
-the world-state message and for checking the agents' own reward computation.
+order (run, UAV): the targets and peers within the sensing range, in slots. `ground_truth` computes
+what each UAV's camera really holds and its reward, for the world-state message and for checking
+the agents' own reward computation.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
 from common.config import Scenario
 from common.geometry import distances, fov_sets, reward
-from common.observation import Observation
+from common.neighbours import within
+from common.observation import EMPTY, Observation
 from world.dynamics import World
 
 
 def observe(world: World, phase: str) -> Observation:
-    """Every UAV's observation of the current state, A = B * N slots in (run, UAV) order."""
-    s, n, t = world.state, world.config.n_uavs, world.config.n_targets
-    b = world.batch
-    uav_pos = np.repeat(s.uav_pos, n, axis=0)                         # (B*N, N, 2)
-    seen = np.tile(~np.eye(n, dtype=bool), (b, 1))                    # own slot False
-    target_pos = np.repeat(s.target_pos, n, axis=0)
+    """Every UAV's observation of the current state, A = B * N rows in (run, UAV) order."""
+    s, cfg = world.state, world.config
+    n, r = cfg.n_uavs, cfg.sensing_range
+    uav_ids = within(s.uav_pos, s.uav_pos, r)                                    # (A, M)
+    uav_ids[uav_ids == np.tile(np.arange(n), world.batch)[:, None]] = EMPTY     # never the UAV itself
+    target_ids = within(s.uav_pos, s.target_pos, r)                              # (A, K)
+    run = np.repeat(np.arange(world.batch), n)[:, None]
+    target_values = np.where(target_ids != EMPTY, world.target_values[target_ids], 0.0)
     return Observation(
-        phase=phase, step=s.step, episode=np.repeat(s.episode, n),
-        own_pos=s.uav_pos.reshape(b * n, 2).copy(), uav_pos=uav_pos, uav_seen=seen,
-        target_pos=target_pos, target_values=np.broadcast_to(world.target_values, (b * n, t)).copy(),
+        phase=phase, step=s.step, episode=np.repeat(s.episode, n), own_pos=s.uav_pos.reshape(-1, 2).copy(),
+        uav_ids=uav_ids, uav_pos=s.uav_pos[run, uav_ids], target_ids=target_ids,
+        target_pos=s.target_pos[run, target_ids], target_values=target_values,
     )
 
 
-def ground_truth(world: World, scenario: Scenario, aims: np.ndarray,
-                 active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Tracked sets (B, N, T) and rewards (B, N) when UAV k of run b aims at target aims[b, k].
+def listing(obs: Observation, row: int) -> dict[str, Any]:
+    """What one UAV's sensor message carries from its row of a batched observation: the filled slots only."""
+    peers, targets = obs.uav_seen[row], obs.target_seen[row]
+    return {"episode": int(obs.episode[row]), "own_pos": obs.own_pos[row], "uav_ids": obs.uav_ids[row, peers],
+            "uav_pos": obs.uav_pos[row, peers], "target_ids": obs.target_ids[row, targets],
+            "target_pos": obs.target_pos[row, targets], "target_values": obs.target_values[row, targets]}
 
-    UAVs where `active` (B, N) is False (no aim this cycle) track nothing and get no reward.
+
+def ground_truth(world: World, scenario: Scenario, aims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tracked sets (B, N, T) and rewards (B, N) when UAV k of run b aims at target index aims[b, k].
+
+    A UAV whose aim is EMPTY (no aim this cycle) tracks nothing and gets no reward.
     """
     s, w, m = world.state, scenario.world, scenario.model
-    aim_pos = np.take_along_axis(s.target_pos, aims[..., None].repeat(2, axis=-1), axis=1)  # (B, N, 2)
-    targets = s.target_pos[:, None, :, :]                                                    # (B, 1, T, 2)
-    tracked = fov_sets(s.uav_pos, aim_pos[..., None, :], targets, w.half_fov_rad, w.camera_range)[..., 0, :]
-    if active is not None:
-        tracked = tracked & active[..., None]
-    multiplicity = np.broadcast_to(tracked.sum(axis=1, keepdims=True), tracked.shape)
-    rewards = reward(tracked, distances(s.uav_pos, targets), world.target_values, multiplicity,
+    b, n, t = world.batch, w.n_uavs, w.n_targets
+    in_range = within(s.uav_pos, s.target_pos, w.camera_range)                                # (A, K)
+    run = np.repeat(np.arange(b), n)[:, None]
+    own = s.uav_pos.reshape(-1, 1, 2)
+    aim_pos = s.target_pos[run, np.maximum(aims.reshape(-1, 1), 0)]                          # (A, 1, 2)
+    points = s.target_pos[run, in_range]                                                      # (A, K, 2)
+    seen = fov_sets(own[:, 0], aim_pos, points, w.half_fov_rad, w.camera_range)[:, 0]
+    seen &= (in_range != EMPTY) & (aims.reshape(-1, 1) != EMPTY)
+    tracked = np.zeros((b * n, t), dtype=bool)
+    rows = np.nonzero(seen)
+    tracked[rows[0], in_range[rows]] = True
+    tracked = tracked.reshape(b, n, t)
+    counts = tracked.sum(axis=1)                                                             # (B, T) M_n
+    multiplicity = counts[run, in_range]
+    rewards = reward(seen, distances(own[:, 0], points), world.target_values[in_range], multiplicity,
                      m.d_floor, m.reward_exponent)
-    return tracked, rewards
+    return tracked, rewards.reshape(b, n)
+
