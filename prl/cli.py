@@ -452,8 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(core)
     core.add_argument("--seconds", type=float, default=2.0, help="time per measurement")
     core.add_argument("--batch", type=int, default=64, help="runs computed side by side in the batched measurement")
-    core.add_argument("--scaled", nargs="*", default=["team10", "team30"], metavar="SCENARIO",
-                      help="larger teams measured as one run each (default team10 team30)")
+    core.add_argument("--scaled", nargs="*", default=["team10", "team30", "team300", "team1000"], metavar="SCENARIO",
+                      help="larger teams measured as one run each (default team10 team30 team300 team1000)")
     core.set_defaults(fn=cmd_bench_core)
     lock = bench_sub.add_parser("lockstep", help="bare router round trip, then lockstep cycles/s with 3 agents")
     lock.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenarios to run (default paper; "

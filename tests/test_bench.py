@@ -10,7 +10,7 @@ from cluster import PRL
 
 
 @pytest.mark.parametrize("name,args,expected", [
-    ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10"], "team10_10x20_decisions_per_s"),
+    ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10", "team300"], "team300_300x600_decisions_per_s"),
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
     ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
