@@ -70,7 +70,7 @@ class AgentNode:
         run = node.run
         node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
         node.subscribe(keys.sensors(run, k), Sensors)
-        node.subscribe(keys.all_uavs(run, "beacon"), Beacon)
+        node.subscribe(keys.all_uavs(run, "beacon"), Beacon, remote_only=True)   # not its own
         node.subscribe(keys.world_status(run), Status)
         node.announce()
 

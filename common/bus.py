@@ -170,8 +170,9 @@ class Node:
         return msg
 
     # -- subscribing -----------------------------------------------------------------------------
-    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True) -> None:
-        """Deliver valid `cls` messages on `key_expr` to the inbox; drop, count and log the rest."""
+    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True, remote_only: bool = False) -> None:
+        """Deliver valid `cls` messages on `key_expr` to the inbox; drop, count and log the rest. With
+        `remote_only`, this session's own puts on the key are not delivered back to it."""
         def on_sample(sample: Any) -> None:
             key = str(sample.key_expr)
             try:
@@ -195,7 +196,8 @@ class Node:
                     return
             self.inbox.put(Received(key, msg))
 
-        self._declared.append(self.session.declare_subscriber(key_expr, on_sample))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._declared.append(self.session.declare_subscriber(key_expr, _direct(on_sample), allowed_origin=origin))
 
     def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> None:
         """Call on_sample(key, payload) for every sample on `key_expr`, undecoded (the recorder)."""
@@ -282,6 +284,12 @@ class Node:
                 pass
         self._declared.clear()
         self.session.close()
+
+
+def _direct(callback: Callable[[Any], None]) -> Any:
+    """Run `callback` on zenoh's receiving thread (zenoh-python's default hands every sample to an extra
+    Python thread first: one more thread wake-up per message). Our callbacks only decode and enqueue."""
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 MAX_LOG_KEY = 120
