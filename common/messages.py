@@ -103,13 +103,26 @@ class Message:
 
     @classmethod
     def specs(cls) -> dict[str, Spec]:
-        return {**HEADER, **cls.SPECS}
+        """Every field's spec, header first (built once per class)."""
+        cached = cls.__dict__.get("_specs")
+        if cached is None:
+            cached = {**HEADER, **cls.SPECS}
+            cls._specs = cached
+        return cached
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        cached = cls.__dict__.get("_field_names")
+        if cached is None:
+            cached = tuple(f.name for f in fields(cls))
+            cls._field_names = cached
+        return cached
 
     def to_dict(self) -> dict[str, Any]:
         """Plain Python values (lists, not arrays), the form sent as msgpack and recorded as JSON."""
         out: dict[str, Any] = {"v": VERSION}
-        for f in fields(self):
-            out[f.name] = _plain(getattr(self, f.name))
+        for name in self.field_names():
+            out[name] = _plain(getattr(self, name))
         return out
 
     def encode(self) -> bytes:
@@ -134,13 +147,17 @@ class Message:
     @classmethod
     def decode(cls, payload: bytes, limits: Limits) -> Any:
         """Strictly decode a msgpack payload; raises MessageError naming what is wrong."""
+        return cls.from_dict(cls.unpack(payload), limits)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> Any:
+        """The msgpack payload as plain Python values, not yet checked (`from_dict` checks them)."""
         if len(payload) > MAX_MESSAGE_BYTES:
             raise MessageError(f"{cls.TYPE}: {len(payload)} bytes is over the {MAX_MESSAGE_BYTES} byte limit")
         try:
-            data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+            return msgpack.unpackb(payload, raw=False, strict_map_key=True)
         except (ValueError, TypeError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
             raise MessageError(f"{cls.TYPE}: not a msgpack map ({type(exc).__name__})") from None
-        return cls.from_dict(data, limits)
 
     @classmethod
     def json_schema(cls) -> dict[str, Any]:
@@ -179,10 +196,10 @@ def _check(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str
     if not dims:
         return _scalar(value, spec, limits, label)
     flat = _array(value, dims, label)
-    array = _vector(flat, spec, limits, label).reshape(dims)
-    if spec.increasing and np.any(np.diff(array) <= 0):
+    array = _vector(flat, spec, limits, label)
+    if spec.increasing and any(a >= b for a, b in zip(flat, flat[1:])):   # numbers: checked by _vector
         raise MessageError(f"{label}: ids must be strictly increasing")
-    return array
+    return array.reshape(dims)
 
 
 def _bind_length(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str, int]) -> None:
@@ -223,15 +240,21 @@ def _vector(flat: list[Any], spec: Spec, limits: Limits, label: str) -> np.ndarr
 
 def _array(value: Any, dims: tuple[int, ...], label: str) -> list[Any]:
     """Flatten a nested list of exactly the shape `dims`."""
-    if not dims:
-        return [value]
-    if not isinstance(value, list) or len(value) != dims[0]:
-        got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
-        raise MessageError(f"{label}: expected a list of length {dims[0]}, got {got}")
+    if type(value) is not list or len(value) != dims[0]:
+        _wrong_length(value, dims[0], label)
+    if len(dims) == 1:
+        return value
+    if len(dims) == 2 and all(type(item) is list and len(item) == dims[1] for item in value):
+        return [x for item in value for x in item]
     out: list[Any] = []
     for item in value:
         out.extend(_array(item, dims[1:], label))
     return out
+
+
+def _wrong_length(value: Any, length: int, label: str) -> None:
+    got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
+    raise MessageError(f"{label}: expected a list of length {length}, got {got}")
 
 
 def _scalar(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
