@@ -34,6 +34,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from agent.labels import calibration_path
@@ -152,7 +153,7 @@ class McapLog:
         channel = self.channel(topic, schema_name, schema)
         seq = self.sequence[topic] if sequence is None else sequence
         self.sequence[topic] += 1
-        data = json.dumps(content, separators=(",", ":"), allow_nan=False).encode()
+        data = orjson.dumps(content)
         self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
                                 sequence=seq & 0xFFFFFFFF)
         if self.live is not None:
@@ -326,7 +327,8 @@ class Recorder:
         try:
             if cls is None:
                 raise MessageError("not a prl message key")
-            msg = cls.decode(payload, self.limits)
+            content = cls.unpack(payload)
+            msg = cls.from_dict(content, self.limits)     # checked; `content` is recorded as it was sent
             if msg.run != self.run:
                 raise MessageError(f"run {msg.run!r} is not this run")
         except MessageError as exc:
@@ -336,7 +338,7 @@ class Recorder:
         self.recorded += 1
         self.sim_time = max(self.sim_time, msg.sim_time)
         log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
-        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), msg.to_dict(), log_time,
+        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), content, log_time,
                         publish_time, msg.seq)
         if isinstance(msg, WorldState):
             self._record_scene(msg, log_time, publish_time)

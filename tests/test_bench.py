@@ -14,7 +14,7 @@ from cluster import PRL
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
     ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
-    ("record", ["--messages", "300", "--cycles", "20"], "lockstep3_recording_slowdown_pct"),
+    ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
 ])
 def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     result = subprocess.run([*PRL, "bench", name, *args], cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -22,5 +22,10 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     reports = list((tmp_path / "logs" / "bench").glob(f"{name}-*.json"))
     assert len(reports) == 1
     data = json.loads(reports[0].read_text())
-    assert data["figures"][expected] > 0 or expected.endswith("_pct")
+    figures = data["figures"]
+    assert expected in figures
+    if name == "record":     # a niced recorder still records everything, of the flood and of the missions
+        assert figures["record_lost_messages"] == 0 and figures["lockstep3_recorded_lost_messages"] == 0
+    else:
+        assert figures[expected] > 0
     assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]

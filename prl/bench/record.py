@@ -10,7 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-from prl.bench.distributed import PRL, _start, _stop, _wait_ready, bench_router, lockstep_cycles_per_s
+import numpy as np
+
+from prl.bench.distributed import PRL, _start, _wait_ready, bench_router, lockstep_cycles_per_s
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
@@ -44,17 +46,38 @@ def recorder_throughput(endpoint: str, folder: Path, count: int) -> dict[str, fl
             "record_publisher_wall_s": sent_s}
 
 
-def bench_record(count: int = 50_000, cycles: int = 500) -> dict[str, float]:
+def _lost(folder: Path) -> int:
+    """Messages the publishers reported sending that a stopped recorder's MCAP file does not hold."""
+    contents = read_mcap(next(folder.glob("*.mcap")))
+    counts = [json.loads(v) for v in contents.metadata_named("prl.counts").values()]
+    return sum(max((row["reported"] or 0) - row["recorded"], 0) + len(row["gaps"]) for row in counts)
+
+
+def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int) -> dict[str, float]:
+    """Lockstep runs without and with a recorder, interleaved `repeats` times (the machine's noise drifts):
+    the median rates, the median of the pairs' slowdowns, and what the recorders lost."""
+    plain, recorded, lost = [], [], 0
+    for i in range(repeats):
+        plain.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
+        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}")
+        try:
+            recorded.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
+        finally:
+            rec.send_signal(signal.SIGINT)
+            rec.wait(120)
+        lost += _lost(folder / f"lockstep-rec-{i}")
+    slowdowns = [100 * (p / r - 1) for p, r in zip(plain, recorded)]
+    return {"lockstep3_cycles_per_s_without_recorder": float(np.median(plain)),
+            "lockstep3_cycles_per_s_with_recorder": float(np.median(recorded)),
+            "lockstep3_recording_slowdown_pct": float(np.median(slowdowns)),
+            "lockstep3_recording_slowdown_max_pct": max(slowdowns),
+            "lockstep3_recorded_lost_messages": lost}
+
+
+def bench_record(count: int = 50_000, cycles: int = 500, repeats: int = 3) -> dict[str, float]:
     with bench_router() as (endpoint, folder):
         figures = recorder_throughput(endpoint, folder, count)
-        plain = lockstep_cycles_per_s(endpoint, folder, cycles, None)
-        rec = _recorder(endpoint, "bench", folder, "lockstep-rec")
-        try:
-            recorded = lockstep_cycles_per_s(endpoint, folder, cycles, None)
-        finally:
-            _stop([rec])
-    figures.update({"lockstep3_cycles_per_s_without_recorder": plain, "lockstep3_cycles_per_s_with_recorder": recorded,
-                    "lockstep3_recording_slowdown_pct": 100 * (plain / recorded - 1)})
+        figures.update(recording_slowdown(endpoint, folder, cycles, repeats))
     report("record", "prl bench record: recorder throughput without loss, lockstep slowdown", figures,
-           {"messages": count, "cycles": cycles})
+           {"messages": count, "cycles": cycles, "repeats": repeats})
     return figures
