@@ -197,7 +197,7 @@ class Node:
             self.inbox.put(Received(key, msg))
 
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self._declared.append(self.session.declare_subscriber(key_expr, _direct(on_sample), allowed_origin=origin))
+        self._declared.append(self.session.declare_subscriber(key_expr, direct(on_sample), allowed_origin=origin))
 
     def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> None:
         """Call on_sample(key, payload) for every sample on `key_expr`, undecoded (the recorder)."""
@@ -286,7 +286,7 @@ class Node:
         self.session.close()
 
 
-def _direct(callback: Callable[[Any], None]) -> Any:
+def direct(callback: Callable[[Any], None]) -> Any:
     """Run `callback` on zenoh's receiving thread (zenoh-python's default hands every sample to an extra
     Python thread first: one more thread wake-up per message). Our callbacks only decode and enqueue."""
     return zenoh.handlers.Callback(callback, indirect=False)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from common.bus import load_config
+from common.bus import direct, load_config
 from common.config import load_scenario
 from prl.bench.report import report
 from prl.supervisor import free_port
@@ -56,7 +56,7 @@ def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 40
         _wait_ready(folder / "echo.log")
         got = threading.Event()
         with zenoh.open(load_config("client", connect=[endpoint])) as session:
-            sub = session.declare_subscriber("bench/pong", lambda _: got.set())
+            sub = session.declare_subscriber("bench/pong", direct(lambda _: got.set()))   # as our nodes do
             pub = session.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK,
                                             express=True)
             payload, rtts = b"x" * size, []
@@ -101,7 +101,7 @@ def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> di
                 got.clear()
                 session.put("thr/count", b"?")
                 got.wait(1.0)
-                arrived = int(answer[-1]) if answer else 0
+                arrived = int(answer[-1].split()[0]) if answer else 0
                 if arrived >= count:
                     break
                 time.sleep(0.1)
@@ -110,6 +110,49 @@ def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> di
     finally:
         _stop([echo])
     return {f"oneway_{size}B_msgs_per_s": count / elapsed, f"oneway_{size}B_lost": count - arrived}
+
+
+def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_s: float = 0.001) -> dict[str, float]:
+    """CPU per message when messages are `gap_s` apart (lockstep traffic, not a flood): the publishing process's
+    (its pacing loop's own cost measured alone and taken off) and the receiving process's."""
+    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "iso"], folder / "echo-iso.log")
+    try:
+        _wait_ready(folder / "echo-iso.log")
+        answer: list[bytes] = []
+        got = threading.Event()
+        with zenoh.open(load_config("client", connect=[endpoint])) as session:
+            reply = session.declare_subscriber("iso/pong", lambda s: (answer.append(s.payload.to_bytes()), got.set()))
+            pub = session.declare_publisher("iso/sink", congestion_control=zenoh.CongestionControl.BLOCK)
+            deadline = time.monotonic() + 10
+            while not pub.matching_status and time.monotonic() < deadline:
+                time.sleep(0.05)
+
+            def echo_cpu_s() -> float:
+                got.clear()
+                session.put("iso/count", b"?")
+                if not got.wait(2.0):
+                    raise RuntimeError("echo did not answer within 2 s")
+                return float(answer[-1].split()[1])
+
+            def paced(put: bool) -> float:
+                start = time.process_time()
+                for _ in range(count):
+                    if put:
+                        pub.put(b"x" * 300)
+                    time.sleep(gap_s)
+                return time.process_time() - start
+
+            loop_s = paced(False)
+            before = echo_cpu_s()
+            with_puts_s = paced(True)
+            time.sleep(0.2)
+            received_s = echo_cpu_s() - before
+            reply.undeclare()
+            pub.undeclare()
+    finally:
+        _stop([echo])
+    return {"isolated_put_cpu_us": 1e6 * (with_puts_s - loop_s) / count,
+            "isolated_delivery_cpu_us": 1e6 * received_s / count}
 
 
 def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> float:
@@ -170,6 +213,7 @@ def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
         figures = round_trip_us(endpoint, folder, count)
         for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
             figures.update(one_way_throughput(endpoint, folder, flood, size))
+        figures.update(isolated_message_cpu_us(endpoint, folder, min(count, 1000)))
     report("zenoh", "prl bench zenoh: the bare router limit on this machine (loopback)", figures,
            {"round_trips": count, "flood": flood})
     return figures

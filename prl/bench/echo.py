@@ -1,24 +1,27 @@
 """A zenoh echo process for the benchmarks: every sample on `{prefix}/ping` comes back on `{prefix}/pong`;
-samples on `{prefix}/sink` are counted, and a sample on `{prefix}/count` is answered on pong with that count."""
+samples on `{prefix}/sink` are counted, and a sample on `{prefix}/count` is answered on pong with that count
+and this process's CPU seconds so far."""
 
 from __future__ import annotations
 
 import sys
 import threading
+import time
 
 import zenoh
 
-from common.bus import load_config, open_session
+from common.bus import direct, load_config, open_session
 from prl.lifecycle import stop_on_signals
 
 
 def main(endpoint: str, prefix: str, stop: threading.Event) -> int:
     session = open_session(load_config("client", connect=[endpoint]), "echo", stop)
     pub = session.declare_publisher(f"{prefix}/pong", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-    sub = session.declare_subscriber(f"{prefix}/ping", lambda sample: pub.put(sample.payload))
+    sub = session.declare_subscriber(f"{prefix}/ping", direct(lambda sample: pub.put(sample.payload)))
     received = [0]
     sink = session.declare_subscriber(f"{prefix}/sink", lambda _: received.__setitem__(0, received[0] + 1))
-    count = session.declare_subscriber(f"{prefix}/count", lambda _: pub.put(str(received[0]).encode()))
+    count = session.declare_subscriber(f"{prefix}/count",
+                                       lambda _: pub.put(f"{received[0]} {time.process_time()}".encode()))
     print("READY", flush=True)
     try:
         stop.wait(600)
