@@ -26,6 +26,10 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     assert expected in figures
     if name == "record":     # a niced recorder still records everything, of the flood and of the missions
         assert figures["record_lost_messages"] == 0 and figures["lockstep3_recorded_lost_messages"] == 0
+    elif name == "lockstep":  # the parts of a cycle are disjoint intervals within it
+        parts = [figures[f"lockstep3_{p}_us"] for p in ("sense_move", "wait_move", "fly_sense_align", "wait_align",
+                                                         "ground_truth")]
+        assert all(p > 0 for p in parts) and sum(parts) <= figures["lockstep3_cycle_us"]
     else:
         assert figures[expected] > 0
     assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]

@@ -55,6 +55,7 @@ class WorldNode:
         self.world = self._new_world("world")
         self.mode = "train"
         self.aims = np.full(self.n, -1, dtype=np.int64)
+        self.phase_times = PhaseTimes()
         self.reward_sums = {"train": 0.0, "test": 0.0}
         self.reward_counts = {"train": 0, "test": 0}
         self._last_stats = self._last_status = 0.0
@@ -156,18 +157,25 @@ class WorldNode:
         return True
 
     def _lockstep_cycle(self, t: int, next_tick: float) -> float:
+        self.phase_times.start()
+        lap = self.phase_times.lap
         self.world.begin_cycle()
         expected = set(self.live)
         self._publish_sensors(t, MOVE, expected)
+        lap("sense_move")
         moves = self._gather(t, MOVE, expected)
+        lap("wait_move")
         pos = self.world.state.uav_pos[0]
         destinations = np.array([moves[k].destination if k in moves else pos[k - 1] for k in range(1, self.n + 1)])
         active = np.array([k in moves for k in range(1, self.n + 1)])
         self.world.move(destinations[None], active[None])
         self._publish_sensors(t, ALIGN, expected)
+        lap("fly_sense_align")
         aligns = self._gather(t, ALIGN, expected)
+        lap("wait_align")
         self.aims[:] = [aligns[k].aim if k in aligns else -1 for k in range(1, self.n + 1)]
         self._publish_state(t)
+        lap("ground_truth")
         return next_tick
 
     def _async_cycle(self, t: int, next_tick: float) -> float:
@@ -285,11 +293,35 @@ class WorldNode:
         wall = time.monotonic() - self._mission_start
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
                   "mission_wall_s": wall}
+        if self.phase_times.cycles:
+            result["lockstep_phase_us"] = self.phase_times.means_us()
         if self.latencies_s:
             result.update({"async_latency_p50_ms": 1e3 * float(np.percentile(self.latencies_s, 50)),
                            "async_latency_p99_ms": 1e3 * float(np.percentile(self.latencies_s, 99)),
                            "async_decisions_per_s": {str(k): n / wall for k, n in sorted(self.decisions.items())}})
         (self.out / "world-result.json").write_text(json.dumps(result) + "\n")
+
+
+class PhaseTimes:
+    """Wall time spent in each part of a lockstep cycle, summed over cycles: where the cycle time goes."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.cycles = 0
+        self._last = 0.0
+
+    def start(self) -> None:
+        self.cycles += 1
+        self._last = time.perf_counter()
+
+    def lap(self, part: str) -> None:
+        """Charge the time since the start or the previous lap to `part`."""
+        now = time.perf_counter()
+        self.sums[part] = self.sums.get(part, 0.0) + now - self._last
+        self._last = now
+
+    def means_us(self) -> dict[str, float]:
+        return {part: 1e6 * total / self.cycles for part, total in self.sums.items()}
 
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",

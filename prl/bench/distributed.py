@@ -156,7 +156,14 @@ def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_
 
 
 def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> float:
-    """Run a lockstep mission of `cycles` training cycles with every agent as its own process."""
+    """Run a lockstep mission of `cycles` training cycles with every agent as its own process: cycles/s."""
+    result = lockstep_mission(endpoint, folder, cycles, scenario)
+    return result["steps"] / result["mission_wall_s"]
+
+
+def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> dict:
+    """Run a lockstep mission of `cycles` training cycles with every agent as its own process: the world's result
+    (steps, wall time, the mean time of each part of a cycle)."""
     args = ([scenario] if scenario else []) + ["--set", "run.clock=lockstep", "--set", "run.test_steps=0",
                                               "--steps", str(cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
@@ -167,8 +174,7 @@ def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: st
         world.wait(600)
     finally:
         _stop(agents + [world])
-    result = json.loads((out / "world-result.json").read_text())
-    return result["steps"] / result["mission_wall_s"]
+    return json.loads((out / "world-result.json").read_text())
 
 
 @contextmanager
@@ -226,10 +232,13 @@ def bench_distributed(cycles: int = 500, scenarios: list[str] | None = None) -> 
         figures = round_trip_us(endpoint, folder)
         for scenario in scenarios:
             n = load_scenario(scenario).world.n_uavs
-            rate = lockstep_cycles_per_s(endpoint, folder, cycles, scenario)
+            result = lockstep_mission(endpoint, folder, cycles, scenario)
+            rate = result["steps"] / result["mission_wall_s"]
             figures[f"lockstep{n}_cycles_per_s"] = rate
             figures[f"lockstep{n}_cycle_us"] = 1e6 / rate
             figures[f"lockstep{n}_cycle_over_rtt"] = 1e6 / rate / figures["rtt_p50_us"]
+            for part, us in result["lockstep_phase_us"].items():    # the world's view of where a cycle goes
+                figures[f"lockstep{n}_{part}_us"] = us
     report("lockstep", "prl bench lockstep: world + one agent process per UAV through one router (loopback)",
            figures, {"cycles": cycles, "scenarios": scenarios})
     return figures
