@@ -133,7 +133,7 @@ class Node:
         self.role, self.ident = role, ident
         self.sender = f"{role}-{ident}" if role != "world" else "world"
         self.limits = limits
-        self.inbox: queue.Queue[Received] = queue.Queue()
+        self.inbox: queue.SimpleQueue[Received] = queue.SimpleQueue()   # C: no Python-level locking
         self.msgs_in = 0
         self.msgs_out = 0
         self.dropped = 0

@@ -190,7 +190,7 @@ class Recorder:
         self.run = node.run
         self.mcap = McapLog(path, live)
         self.limits = Limits.of(scenario)
-        self.raw: queue.Queue[tuple[str, bytes, float]] = queue.Queue()
+        self.raw: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
         self.reported: dict[str, dict[str, int]] = {}      # sender incarnation -> its last `sent`
         self.incarnation: dict[str, int] = defaultdict(int)
