@@ -4,8 +4,9 @@ sequence numbers, validated subscriptions that drop and count bad input, livelin
 
 Configs come only from the json5 files in deploy/zenoh (shipped as `prl.zenoh_configs`) plus endpoint
 overrides; multicast scouting and gossip stay off and clients listen nowhere. Received messages are
-decoded on zenoh's callback threads and handed to the node's own thread through a queue, which the
-node reads with deadlines, so no zenoh call ever blocks shutdown.
+decoded on zenoh's receiving threads and handed to the node's own thread through a queue, which the
+node reads with deadlines, so no zenoh call ever blocks shutdown. The recorder instead polls zenoh's
+own FIFO of undecoded samples, so no Python thread wakes per message.
 """
 
 from __future__ import annotations
@@ -199,11 +200,21 @@ class Node:
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._declared.append(self.session.declare_subscriber(key_expr, direct(on_sample), allowed_origin=origin))
 
-    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> None:
-        """Call on_sample(key, payload) for every sample on `key_expr`, undecoded (the recorder)."""
-        def callback(sample: Any) -> None:
-            on_sample(str(sample.key_expr), sample.payload.to_bytes())
-        self._declared.append(self.session.declare_subscriber(key_expr, callback))
+    def subscribe_polled(self, key_expr: str, capacity: int) -> Callable[[], tuple[str, bytes] | None]:
+        """Queue every sample on `key_expr`, undecoded, in zenoh's own FIFO of `capacity` samples (no Python
+        thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the function
+        that takes the next one as (key, payload), or None when there is none (the recorder)."""
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        self._declared.append(sub)
+        fifo = sub.handler
+
+        def take() -> tuple[str, bytes] | None:
+            try:
+                sample = fifo.try_recv()
+            except zenoh.ZError:        # undeclared and emptied
+                return None
+            return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
+        return take
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""

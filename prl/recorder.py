@@ -57,6 +57,8 @@ from prl.scene import frame_transform, scene_update
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FLUSH_INTERVAL_S = 0.5
+POLL_S = 0.01            # the recorder's main loop looks for new samples this often when idle
+FIFO_CAPACITY = 1 << 20  # samples zenoh queues for the recorder before it holds back their senders
 CHUNK_SIZE = 256 * 1024
 STALL_AFTER_S = 3.0
 QUIET_S = 0.3
@@ -190,7 +192,7 @@ class Recorder:
         self.run = node.run
         self.mcap = McapLog(path, live)
         self.limits = Limits.of(scenario)
-        self.raw: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
+        self.events: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()   # liveliness changes
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
         self.reported: dict[str, dict[str, int]] = {}      # sender incarnation -> its last `sent`
         self.incarnation: dict[str, int] = defaultdict(int)
@@ -203,7 +205,7 @@ class Recorder:
         self.recorded = 0
         self.running = False
         self.started = time.time()
-        node.subscribe_raw(keys.everything(self.run), lambda key, payload: self.raw.put((key, payload, time.time())))
+        self.take_sample = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
         node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
         node.announce()
         self._write_run_metadata()
@@ -244,17 +246,8 @@ class Recorder:
         last_flush = last_info = last_stats = time.monotonic()
         self._query_world_info()
         while not self.stop.is_set():
-            try:
-                item = self.raw.get(timeout=0.05)
-            except queue.Empty:
-                item = None
-            if item is not None:
-                self._handle(*item)
-                while True:
-                    try:
-                        self._handle(*self.raw.get_nowait())
-                    except queue.Empty:
-                        break
+            if not self._drain():
+                self.stop.wait(POLL_S)
             now = time.monotonic()
             if self.world_info is None and now - last_info >= INFO_RETRY_S:
                 last_info = now
@@ -273,19 +266,17 @@ class Recorder:
         """After a stop request, keep recording until nothing has arrived for `quiet_s` (the publishers'
         final stats may still be on their way)."""
         deadline = time.monotonic() + limit_s
-        while time.monotonic() < deadline:
-            try:
-                self._handle(*self.raw.get(timeout=quiet_s))
-            except queue.Empty:
-                return
+        last_arrival = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - last_arrival < quiet_s:
+            if self._drain():
+                last_arrival = time.monotonic()
+            else:
+                time.sleep(POLL_S)
 
     def finish(self) -> dict[str, Any]:
         """Record what is still queued, compare counts, write the summary; returns the comparison."""
-        while True:
-            try:
-                self._handle(*self.raw.get_nowait())
-            except queue.Empty:
-                break
+        while self._drain():
+            pass
         if self.pending:
             self.start_time = self.start_time or self.started
             self._replay_pending()
@@ -293,6 +284,21 @@ class Recorder:
         self.mcap.writer.add_metadata("prl.counts", {k: json.dumps(v) for k, v in comparison.items()})
         self.mcap.finish()
         return comparison
+
+    def _drain(self, limit: int = 10_000) -> int:
+        """Record the liveliness changes and up to `limit` samples waiting; returns how many there were."""
+        count = 0
+        while True:
+            try:
+                self._handle(*self.events.get_nowait())
+            except queue.Empty:
+                break
+            count += 1
+        now = time.time()      # arrival times are those of the drain, at most POLL_S late
+        while count < limit and (sample := self.take_sample()) is not None:
+            self._handle(*sample, now)
+            count += 1
+        return count
 
     def _handle(self, key: str, payload: bytes, arrival: float) -> None:
         if self.start_time is None:
@@ -373,7 +379,7 @@ class Recorder:
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key) or ("", "?", "?")
-        self.raw.put((ALIVE_EVENT, json.dumps(
+        self.events.put((ALIVE_EVENT, json.dumps(
             {"key": key, "role": parsed[1], "id": parsed[2], "alive": alive}).encode(), time.time()))
 
     def _note_stats(self, msg: NodeStats) -> None:
