@@ -246,8 +246,8 @@ def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
 
 def test_async_mission_under_link_impairment_completes_and_learns(tmp_path, paper, labels):
     """20 % loss on every UAV link plus 20 % more on beacons, 10 +- 5 ms delay (half a 24 ms tick), beacons
-    heard within 1.2 units; a faster epsilon decay keeps the mission short."""
-    steps, test_steps = 700, 150
+    heard within 1.2 units; a faster epsilon decay keeps the mission short (1000 cycles: see the slowed-agent test)."""
+    steps, test_steps = 1000, 150
     args = ["--set", "run.clock=async", "--set", "run.time_scale=50", "--set", f"run.test_steps={test_steps}",
             "--steps", str(steps), "--seed", "5", "--set", "learning.epsilon_decay=0.996",
             "--set", "link.loss=0.2", "--set", "link.beacon_loss=0.2", "--set", "link.delay_s=0.01",
