@@ -10,6 +10,7 @@ generate the JSON schema the recorder writes to MCAP.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
@@ -140,9 +141,21 @@ class Message:
         if extra:
             raise MessageError(f"{cls.TYPE}: unknown field {str(extra[0])[:40]!r}")
         lengths: dict[str, int] = {}
-        values = {name: _check(data[name], spec, limits, f"{cls.TYPE}.{name}", lengths) for name, spec in specs.items()}
+        values = {name: check(data[name], lengths) for name, check in cls.checkers(limits).items()}
         values.pop("v")
         return cls(**values)
+
+    @classmethod
+    def checkers(cls, limits: Limits) -> dict[str, Checker]:
+        """Every field's checker for a run's limits (built once per class and limits)."""
+        compiled = cls.__dict__.get("_checkers")
+        if compiled is None:
+            compiled = cls._checkers = {}
+        checkers = compiled.get(limits)
+        if checkers is None:
+            checkers = compiled[limits] = {name: _checker(spec, limits, f"{cls.TYPE}.{name}")
+                                           for name, spec in cls.specs().items()}
+        return checkers
 
     @classmethod
     def decode(cls, payload: bytes, limits: Limits) -> Any:
@@ -183,57 +196,68 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _check(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str, int]) -> Any:
+Checker = Callable[[Any, dict[str, int]], Any]
+"""Checks one field's value (the message's variable lengths so far in the dict) and returns it as stored."""
+
+
+def _checker(spec: Spec, limits: Limits, label: str) -> Checker:
+    """The checker of one field, with its bounds and fixed sizes resolved once."""
     if spec.kind == "counts":
-        if not isinstance(value, dict) or len(value) > 4096:
-            raise MessageError(f"{label}: expected a map of counts")
-        for k, v in value.items():
-            if not isinstance(k, str) or len(k) > MAX_KEY_LEN or isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise MessageError(f"{label}: expected str -> non-negative int")
-        return dict(value)
-    _bind_length(value, spec, limits, label, lengths)
-    dims = spec.dims(limits, lengths)
-    if not dims:
-        return _scalar(value, spec, limits, label)
-    flat = _array(value, dims, label)
-    array = _vector(flat, spec, limits, label)
-    if spec.increasing and any(a >= b for a, b in zip(flat, flat[1:])):   # numbers: checked by _vector
-        raise MessageError(f"{label}: ids must be strictly increasing")
-    return array.reshape(dims)
+        return lambda value, lengths: _counts(value, label)
+    lo, hi = spec.bounds(limits)
+    if not spec.shape:
+        return lambda value, lengths: _scalar(value, spec, lo, hi, label)
+    if spec.kind not in _ELEMENT_TYPES:
+        raise ValueError(f"{label}: unsupported array kind {spec.kind}")
+    letter = spec.shape[0] if spec.shape[0] in VARIABLE else None
+    bound = limits.n_uavs if VARIABLE.get(letter) == "N" else limits.n_targets
+    fixed = spec.dims(limits, {letter: 0} if letter else {})
+    allowed, dtype = _ELEMENT_TYPES[spec.kind], _DTYPES[spec.kind]
+
+    def check(value: Any, lengths: dict[str, int]) -> Any:
+        dims = fixed
+        if letter is not None:
+            n = lengths.get(letter)
+            if n is None:       # the first field with this letter fixes its length for the message
+                if not isinstance(value, list) or len(value) > bound:
+                    got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
+                    raise MessageError(f"{label}: expected a list of at most {bound}, got {got}")
+                n = lengths[letter] = len(value)
+            dims = (n, *fixed[1:])
+        flat = _array(value, dims, label)
+        array = _vector(flat, spec.kind, allowed, dtype, lo, hi, label)
+        if spec.increasing and any(a >= b for a, b in zip(flat, flat[1:])):   # numbers: checked by _vector
+            raise MessageError(f"{label}: ids must be strictly increasing")
+        return array.reshape(dims) if len(dims) > 1 else array
+    return check
 
 
-def _bind_length(value: Any, spec: Spec, limits: Limits, label: str, lengths: dict[str, int]) -> None:
-    """The first field with a variable length letter fixes it for the message, within its bound."""
-    if not spec.shape or spec.shape[0] not in VARIABLE or spec.shape[0] in lengths:
-        return
-    letter = spec.shape[0]
-    bound = limits.n_uavs if VARIABLE[letter] == "N" else limits.n_targets
-    if not isinstance(value, list) or len(value) > bound:
-        got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
-        raise MessageError(f"{label}: expected a list of at most {bound}, got {got}")
-    lengths[letter] = len(value)
+def _counts(value: Any, label: str) -> dict[str, int]:
+    if not isinstance(value, dict) or len(value) > 4096:
+        raise MessageError(f"{label}: expected a map of counts")
+    for k, v in value.items():
+        if not isinstance(k, str) or len(k) > MAX_KEY_LEN or isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise MessageError(f"{label}: expected str -> non-negative int")
+    return dict(value)
 
 
 _ELEMENT_TYPES = {"float": (float, int), "int": (int,), "bool": (bool,)}
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
 
 
-def _vector(flat: list[Any], spec: Spec, limits: Limits, label: str) -> np.ndarray:
+def _vector(flat: list[Any], kind: str, allowed: tuple[type, ...], dtype: Any, lo: float | None, hi: float | None,
+            label: str) -> np.ndarray:
     """Check the elements of an array field in one pass (exact types, finiteness, range)."""
-    if spec.kind not in _ELEMENT_TYPES:
-        raise MessageError(f"{label}: unsupported array kind {spec.kind}")
-    allowed = _ELEMENT_TYPES[spec.kind]
     if not all(type(x) in allowed for x in flat):
         bad = next(x for x in flat if type(x) not in allowed)
-        raise MessageError(f"{label}: expected {spec.kind} elements, got {type(bad).__name__}")
-    if spec.kind == "float" and not all(math.isfinite(x) for x in flat):
+        raise MessageError(f"{label}: expected {kind} elements, got {type(bad).__name__}")
+    if kind == "float" and not all(math.isfinite(x) for x in flat):
         raise MessageError(f"{label}: must be finite")
-    if spec.kind != "bool" and flat:
-        lo, hi = spec.bounds(limits)
+    if kind != "bool" and flat:
         if (lo is not None and min(flat) < lo) or (hi is not None and max(flat) > hi):
             raise MessageError(f"{label}: value out of range [{lo}, {hi}]")
     try:
-        return np.array(flat, dtype=_DTYPES[spec.kind])
+        return np.array(flat, dtype=dtype)
     except OverflowError:
         raise MessageError(f"{label}: integer out of range") from None
 
@@ -257,7 +281,7 @@ def _wrong_length(value: Any, length: int, label: str) -> None:
     raise MessageError(f"{label}: expected a list of length {length}, got {got}")
 
 
-def _scalar(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
+def _scalar(value: Any, spec: Spec, lo: float | None, hi: float | None, label: str) -> Any:
     kind = spec.kind
     if kind == "bool":
         if not isinstance(value, bool):
@@ -275,7 +299,6 @@ def _scalar(value: Any, spec: Spec, limits: Limits, label: str) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise MessageError(f"{label}: must be finite")
-    lo, hi = spec.bounds(limits)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise MessageError(f"{label}: {value!r} out of range [{lo}, {hi}]")
     return value
