@@ -9,9 +9,11 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -78,79 +80,88 @@ def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 40
     return {"rtt_p50_us": float(np.percentile(rtts, 50)), "rtt_p99_us": float(np.percentile(rtts, 99))}
 
 
-def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> dict[str, float]:
-    """`count` puts of `size` bytes with BLOCK congestion control to the echo process: msgs/s and how many arrived."""
-    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "thr"], folder / "echo-thr.log")
+@dataclass
+class Sink:
+    """A publisher to an echo process's sink, and a way to ask the echo what it has received."""
+
+    pub: Any
+    ask: Callable[[float], tuple[int, float] | None]   # (samples received, echo CPU seconds), None on timeout
+
+
+@contextmanager
+def echo_sink(endpoint: str, folder: Path, prefix: str) -> Iterator[Sink]:
+    """An echo process counting what arrives on `{prefix}/sink`, and a BLOCK publisher to it once it matches."""
+    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, prefix], folder / f"echo-{prefix}.log")
     try:
-        _wait_ready(folder / "echo-thr.log")
+        _wait_ready(folder / f"echo-{prefix}.log")
         answer: list[bytes] = []
         got = threading.Event()
         with zenoh.open(load_config("client", connect=[endpoint])) as session:
-            reply = session.declare_subscriber("thr/pong", lambda s: (answer.append(s.payload.to_bytes()), got.set()))
-            pub = session.declare_publisher("thr/sink", congestion_control=zenoh.CongestionControl.BLOCK)
+            reply = session.declare_subscriber(f"{prefix}/pong",
+                                               lambda s: (answer.append(s.payload.to_bytes()), got.set()))
+            pub = session.declare_publisher(f"{prefix}/sink", congestion_control=zenoh.CongestionControl.BLOCK)
             deadline = time.monotonic() + 10
             while not pub.matching_status and time.monotonic() < deadline:
                 time.sleep(0.05)
-            payload = b"x" * size
-            start = time.perf_counter()
-            for _ in range(count):
-                pub.put(payload)
-            elapsed = time.perf_counter() - start
-            arrived = 0
-            for _ in range(50):    # ask for the count until every put has arrived (bounded: 5 s)
+
+            def ask(timeout_s: float) -> tuple[int, float] | None:
                 got.clear()
-                session.put("thr/count", b"?")
-                got.wait(1.0)
-                arrived = int(answer[-1].split()[0]) if answer else 0
-                if arrived >= count:
-                    break
-                time.sleep(0.1)
-            reply.undeclare()
-            pub.undeclare()
+                session.put(f"{prefix}/count", b"?")
+                if not got.wait(timeout_s):
+                    return None
+                count, cpu = answer[-1].split()
+                return int(count), float(cpu)
+
+            try:
+                yield Sink(pub, ask)
+            finally:
+                reply.undeclare()
+                pub.undeclare()
     finally:
         _stop([echo])
+
+
+def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> dict[str, float]:
+    """`count` puts of `size` bytes with BLOCK congestion control to the echo process: msgs/s and how many arrived."""
+    with echo_sink(endpoint, folder, "thr") as sink:
+        payload = b"x" * size
+        start = time.perf_counter()
+        for _ in range(count):
+            sink.pub.put(payload)
+        elapsed = time.perf_counter() - start
+        arrived = 0
+        for _ in range(50):    # ask for the count until every put has arrived (bounded: 5 s)
+            answer = sink.ask(1.0)
+            arrived = answer[0] if answer else arrived
+            if arrived >= count:
+                break
+            time.sleep(0.1)
     return {f"oneway_{size}B_msgs_per_s": count / elapsed, f"oneway_{size}B_lost": count - arrived}
 
 
 def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_s: float = 0.001) -> dict[str, float]:
     """CPU per message when messages are `gap_s` apart (lockstep traffic, not a flood): the publishing process's
     (its pacing loop's own cost measured alone and taken off) and the receiving process's."""
-    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "iso"], folder / "echo-iso.log")
-    try:
-        _wait_ready(folder / "echo-iso.log")
-        answer: list[bytes] = []
-        got = threading.Event()
-        with zenoh.open(load_config("client", connect=[endpoint])) as session:
-            reply = session.declare_subscriber("iso/pong", lambda s: (answer.append(s.payload.to_bytes()), got.set()))
-            pub = session.declare_publisher("iso/sink", congestion_control=zenoh.CongestionControl.BLOCK)
-            deadline = time.monotonic() + 10
-            while not pub.matching_status and time.monotonic() < deadline:
-                time.sleep(0.05)
+    with echo_sink(endpoint, folder, "iso") as sink:
+        def paced(put: bool) -> float:
+            start = time.process_time()
+            for _ in range(count):
+                if put:
+                    sink.pub.put(b"x" * 300)
+                time.sleep(gap_s)
+            return time.process_time() - start
 
-            def echo_cpu_s() -> float:
-                got.clear()
-                session.put("iso/count", b"?")
-                if not got.wait(2.0):
-                    raise RuntimeError("echo did not answer within 2 s")
-                return float(answer[-1].split()[1])
+        def echo_cpu_s() -> float:
+            answer = sink.ask(2.0)
+            if answer is None:
+                raise RuntimeError("echo did not answer within 2 s")
+            return answer[1]
 
-            def paced(put: bool) -> float:
-                start = time.process_time()
-                for _ in range(count):
-                    if put:
-                        pub.put(b"x" * 300)
-                    time.sleep(gap_s)
-                return time.process_time() - start
-
-            loop_s = paced(False)
-            before = echo_cpu_s()
-            with_puts_s = paced(True)
-            time.sleep(0.2)
-            received_s = echo_cpu_s() - before
-            reply.undeclare()
-            pub.undeclare()
-    finally:
-        _stop([echo])
+        loop_s = paced(False)
+        before = echo_cpu_s()
+        with_puts_s = paced(True)
+        time.sleep(0.2)
+        received_s = echo_cpu_s() - before
     return {"isolated_put_cpu_us": 1e6 * (with_puts_s - loop_s) / count,
             "isolated_delivery_cpu_us": 1e6 * received_s / count}
 
