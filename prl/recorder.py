@@ -155,7 +155,7 @@ class McapLog:
         channel = self.channel(topic, schema_name, schema)
         seq = self.sequence[topic] if sequence is None else sequence
         self.sequence[topic] += 1
-        data = orjson.dumps(content)
+        data = orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)   # numpy scalars in derived content too
         self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
                                 sequence=seq & 0xFFFFFFFF)
         if self.live is not None:

@@ -278,3 +278,14 @@ def test_live_view_serves_the_channels_on_loopback(tmp_path):
         data = websocket_advertisements(port)
     assert b"101 Switching Protocols" in data and b"serverInfo" in data
     assert b'"advertise"' in data and b"/scene" in data and b"prl/live1/world/state" in data
+
+
+def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
+    import numpy as np
+
+    from prl.recorder import McapLog
+    log = McapLog(tmp_path / "x.mcap", None)
+    log.write("/t", "prl.X", b"{}", {"a": np.float64(1.5), "b": np.int64(2), "c": np.arange(2)}, 1, 1)
+    log.finish()
+    contents = read_mcap(tmp_path / "x.mcap")
+    assert [json.loads(m.data) for m in contents.messages] == [{"a": 1.5, "b": 2, "c": [0, 1]}]
