@@ -156,13 +156,14 @@ def cmd_record(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run
     from prl import recorder
+    from prl.lifecycle import lower_cpu_priority
 
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out)
     live_host = args.foxglove_host if args.foxglove is not None else None
     certs = _certs(args)
-    os.nice(args.nice)
+    lower_cpu_priority(args.priority)
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
                                                                   live_host, args.foxglove or 0, certs))
 
@@ -332,7 +333,7 @@ def cmd_bench_async(args: argparse.Namespace) -> int:
 def cmd_bench_record(args: argparse.Namespace) -> int:
     from prl.bench.record import bench_record
 
-    bench_record(args.messages, args.cycles, args.repeats)
+    bench_record(args.messages, args.cycles, args.repeats, args.priority)
     return 0
 
 
@@ -426,9 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
     rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
-    rec.add_argument("--nice", type=int, default=10, choices=range(0, 20), metavar="0..19",
-                     help="lower the recorder's CPU priority by this much, so on a shared machine it records from "
-                          "the mission's idle time instead of slowing it (it queues, never drops; default 10)")
+    rec.add_argument("--priority", choices=("idle", "low", "normal"), default="low",
+                     help="the recorder's CPU priority on a machine it shares with the mission: low (default, nice 10: "
+                          "it queues what it cannot write yet, never dropping it), idle (only CPU time nothing else "
+                          "wants: slows the mission least, but on a saturated machine the last messages of a "
+                          "stopping mission can miss it) or normal")
     rec.set_defaults(fn=cmd_record)
 
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")
@@ -476,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     recb.add_argument("--messages", type=int, default=50_000, help="messages in the flood")
     recb.add_argument("--cycles", type=int, default=500, help="lockstep cycles with and without the recorder")
     recb.add_argument("--repeats", type=int, default=3, help="pairs of lockstep runs without and with the recorder")
+    recb.add_argument("--priority", choices=("idle", "low", "normal"), default="low", help="the recorder's priority")
     recb.set_defaults(fn=cmd_bench_record)
     return parser
 

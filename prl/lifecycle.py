@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 import threading
@@ -21,3 +22,12 @@ def stop_on_signals() -> threading.Event:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     return stop
+
+
+def lower_cpu_priority(priority: str) -> None:
+    """Lower this process's CPU priority before it starts threads (they inherit it): "idle" runs it only on CPU
+    time nothing else wants (Linux SCHED_IDLE; nice 19 where that is not available), "low" is nice 10."""
+    if priority == "idle" and hasattr(os, "SCHED_IDLE"):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    elif priority in ("idle", "low"):
+        os.nice(19 if priority == "idle" else 10)

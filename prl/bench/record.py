@@ -17,16 +17,17 @@ from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
 
-def _recorder(endpoint: str, run: str, folder: Path, name: str) -> subprocess.Popen:
+def _recorder(endpoint: str, run: str, folder: Path, name: str, priority: str) -> subprocess.Popen:
     log = folder / f"{name}.log"
-    proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name)], log)
+    proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name),
+                   "--priority", priority], log)
     _wait_ready(log, 20, "RECORDING")
     return proc
 
 
-def recorder_throughput(endpoint: str, folder: Path, count: int) -> dict[str, float]:
+def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) -> dict[str, float]:
     """A flood of `count` valid messages: publisher rate, recorder rate, and whether all were recorded."""
-    rec = _recorder(endpoint, "flood", folder, "flood-rec")
+    rec = _recorder(endpoint, "flood", folder, "flood-rec", priority)
     start = time.monotonic()
     flood = _start([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
     flood.wait(600)
@@ -53,13 +54,13 @@ def _lost(folder: Path) -> int:
     return sum(max((row["reported"] or 0) - row["recorded"], 0) + len(row["gaps"]) for row in counts)
 
 
-def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int) -> dict[str, float]:
+def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, priority: str) -> dict[str, float]:
     """Lockstep runs without and with a recorder, interleaved `repeats` times (the machine's noise drifts):
     the median rates, the median of the pairs' slowdowns, and what the recorders lost."""
     plain, recorded, lost = [], [], 0
     for i in range(repeats):
         plain.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
-        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}")
+        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority)
         try:
             recorded.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
         finally:
@@ -74,10 +75,10 @@ def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int) -
             "lockstep3_recorded_lost_messages": lost}
 
 
-def bench_record(count: int = 50_000, cycles: int = 500, repeats: int = 3) -> dict[str, float]:
+def bench_record(count: int = 50_000, cycles: int = 500, repeats: int = 3, priority: str = "low") -> dict[str, float]:
     with bench_router() as (endpoint, folder):
-        figures = recorder_throughput(endpoint, folder, count)
-        figures.update(recording_slowdown(endpoint, folder, cycles, repeats))
-    report("record", "prl bench record: recorder throughput without loss, lockstep slowdown", figures,
-           {"messages": count, "cycles": cycles, "repeats": repeats})
+        figures = recorder_throughput(endpoint, folder, count, priority)
+        figures.update(recording_slowdown(endpoint, folder, cycles, repeats, priority))
+    report("record", f"prl bench record: recorder throughput without loss, lockstep slowdown (priority {priority})",
+           figures, {"messages": count, "cycles": cycles, "repeats": repeats, "priority": priority})
     return figures
