@@ -430,8 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--priority", choices=("idle", "low", "normal"), default="low",
                      help="the recorder's CPU priority on a machine it shares with the mission: low (default, nice 10: "
                           "it queues what it cannot write yet, never dropping it), idle (only CPU time nothing else "
-                          "wants: slows the mission least, but on a saturated machine it can miss what nodes send "
-                          "as they start) or normal")
+                          "wants: slows the mission least, but on a saturated machine it can be starved past its zenoh "
+                          "lease and miss messages) or normal")
     rec.set_defaults(fn=cmd_record)
 
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")
