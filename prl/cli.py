@@ -156,16 +156,15 @@ def cmd_record(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run
     from prl import recorder
-    from prl.lifecycle import lower_cpu_priority
 
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out)
     live_host = args.foxglove_host if args.foxglove is not None else None
     certs = _certs(args)
-    lower_cpu_priority(args.priority)
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
-                                                                  live_host, args.foxglove or 0, certs))
+                                                                  live_host, args.foxglove or 0, certs,
+                                                                  args.priority))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -428,10 +427,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
     rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
     rec.add_argument("--priority", choices=("idle", "low", "normal"), default="low",
-                     help="the recorder's CPU priority on a machine it shares with the mission: low (default, nice 10: "
-                          "it queues what it cannot write yet, never dropping it), idle (only CPU time nothing else "
-                          "wants: slows the mission least, but on a saturated machine it can be starved past its zenoh "
-                          "lease and miss messages) or normal")
+                     help="the CPU priority of the recording thread (zenoh's threads keep theirs): low (default, "
+                          "nice 10), idle (Linux SCHED_IDLE: only CPU time nothing else wants) or normal; it queues "
+                          "what it cannot write yet, never dropping it")
     rec.set_defaults(fn=cmd_record)
 
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")

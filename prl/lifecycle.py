@@ -24,10 +24,11 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def lower_cpu_priority(priority: str) -> None:
-    """Lower this process's CPU priority before it starts threads (they inherit it): "idle" runs it only on CPU
-    time nothing else wants (Linux SCHED_IDLE; nice 19 where that is not available), "low" is nice 10."""
+def lower_thread_priority(priority: str) -> None:
+    """Lower the calling thread's CPU priority (threads it starts later inherit it; others keep theirs): "idle"
+    runs it only on CPU time nothing else wants (Linux SCHED_IDLE; nice 19 where that is not available), "low"
+    is nice 10, "normal" changes nothing."""
     if priority == "idle" and hasattr(os, "SCHED_IDLE"):
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     elif priority in ("idle", "low"):
-        os.nice(19 if priority == "idle" else 10)
+        os.nice(19 if priority == "idle" else 10)   # Linux: per thread

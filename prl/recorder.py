@@ -53,6 +53,7 @@ from common.messages import (
     Status,
     WorldState,
 )
+from prl.lifecycle import lower_thread_priority
 from prl.scene import frame_transform, scene_update
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
@@ -444,11 +445,12 @@ def default_path(out: Path, run: str) -> Path:
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
-         live_host: str | None = None, live_port: int = 8765, certs: Path | None = None) -> int:
+         live_host: str | None = None, live_port: int = 8765, certs: Path | None = None, priority: str = "low") -> int:
     from rich.console import Console
 
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="recorder"), "recorder",
                            stop)
+    lower_thread_priority(priority)   # this thread records; zenoh's threads, already started, keep the lease alive
     node = Node(session, run, "recorder", 0, Limits.of(scenario))
     path = default_path(out, run)
     live = None

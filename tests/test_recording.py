@@ -293,7 +293,7 @@ def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
 
 @pytest.mark.parametrize("priority,expected", [("idle", "idle"), ("low", "nice 10"), ("normal", "nice 0")])
 def test_recorder_priority_choices_set_the_process_scheduling(priority, expected):
-    code = ("import os; from prl.lifecycle import lower_cpu_priority as lower; lower(%r); "
+    code = ("import os; from prl.lifecycle import lower_thread_priority as lower; lower(%r); "
             "print('idle' if os.sched_getscheduler(0) == os.SCHED_IDLE else f'nice {os.nice(0)}')" % priority)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == expected, out.stderr
