@@ -240,6 +240,7 @@ class Recorder:
                     self.mcap.writer.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
                     if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
                         self.start_time = float(info["start_time"])
+                        self._replay_pending()     # now, in arrival order, not at the end of the file
                     self.log.info("world info received (world host %s)", info.get("host"))
 
     # -- the loop -----------------------------------------------------------------------------------

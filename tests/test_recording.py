@@ -297,3 +297,27 @@ def test_recorder_priority_choices_set_the_process_scheduling(priority, expected
             "print('idle' if os.sched_getscheduler(0) == os.SCHED_IDLE else f'nice {os.nice(0)}')" % priority)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == expected, out.stderr
+
+
+@pytest.mark.parametrize("priority", ["low", "idle"])
+def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority):
+    """31 processes of a lockstep team30 mission on 2 cores starve a low-priority recorder, which must still hold
+    everything (a recorder lowered as a whole process was starved past its zenoh lease and lost messages), and
+    count it right (stats that came before the world's start time were once replayed out of order)."""
+    with cluster(tmp_path) as c:
+        c.router()
+        args = ["team30", "--run", "sat", "--connect", c.endpoint]
+        rec = c.start("recorder", "record", *args, "--out", str(tmp_path / "rec"), "--priority", priority)
+        c.wait_for_log("recorder", "RECORDING", 20)
+        mission = [*args, "--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", "60"]
+        world = c.start("world", "world", *mission)
+        agents = [c.start(f"agent-{k}", "agent", *mission, "--uav", str(k)) for k in range(1, 31)]
+        assert c.wait(world, 240) == 0
+        for agent in agents:
+            assert c.wait(agent, 30) == 0
+        rec.send_signal(signal.SIGINT)
+        assert c.wait(rec, 60) == 0
+    contents = read_mcap(next((tmp_path / "rec").glob("*.mcap")))
+    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
+    short = {k: row for k, row in counts.items() if row["reported"] != row["recorded"] or row["gaps"]}
+    assert len(counts) > 30 * 4 and not short, short
