@@ -35,7 +35,7 @@ from common.geometry import (
     reward,
     squared_distances,
 )
-from common.observation import ALIGN, EMPTY, MOVE, Observation
+from common.observation import ALIGN, EMPTY, MOVE, Observation, by_index
 
 FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
 """Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
@@ -147,10 +147,7 @@ class PolicyPair:
 
     def tracked_targets(self, n_targets: int) -> np.ndarray:
         """The tracked sets as (A, n_targets) booleans by target index (what a beacon announces)."""
-        out = np.zeros((self.size, n_targets), dtype=bool)
-        rows = np.nonzero(self.tracked)
-        out[rows[0], self.target_ids[rows]] = True
-        return out
+        return by_index(self.tracked, self.target_ids, n_targets)
 
     def receive_reward(self, peer_counts: np.ndarray) -> np.ndarray:
         """Phase 3: the common reward (A,) given how many heard peers announce each tracked slot's target (A, K)."""

@@ -60,3 +60,12 @@ def _at_least_one(ids: np.ndarray, pos: np.ndarray, own_pos: np.ndarray, *values
     if len(ids):
         return (ids, pos, *values)
     return (np.array([EMPTY]), own_pos[None].copy(), *(np.zeros(1) for _ in values))
+
+
+def by_index(held: np.ndarray, ids: np.ndarray, width: int) -> np.ndarray:
+    """Slot flags (A, K) as flags by index (A, width): row a, column ids[a, k] is set where held[a, k] is
+    (held slots are never empty)."""
+    out = np.zeros((held.shape[0], width), dtype=bool)
+    rows = np.nonzero(held)
+    out[rows[0], ids[rows]] = True
+    return out

@@ -15,7 +15,7 @@ import numpy as np
 from common.config import Scenario
 from common.geometry import distances, fov_sets, reward
 from common.neighbours import within
-from common.observation import EMPTY, Observation
+from common.observation import EMPTY, Observation, by_index
 from world.dynamics import World
 
 
@@ -57,13 +57,9 @@ def ground_truth(world: World, scenario: Scenario, aims: np.ndarray) -> tuple[np
     points = s.target_pos[run, in_range]                                                      # (A, K, 2)
     seen = fov_sets(own[:, 0], aim_pos, points, w.half_fov_rad, w.camera_range)[:, 0]
     seen &= (in_range != EMPTY) & (aims.reshape(-1, 1) != EMPTY)
-    tracked = np.zeros((b * n, t), dtype=bool)
-    rows = np.nonzero(seen)
-    tracked[rows[0], in_range[rows]] = True
-    tracked = tracked.reshape(b, n, t)
+    tracked = by_index(seen, in_range, t).reshape(b, n, t)
     counts = tracked.sum(axis=1)                                                             # (B, T) M_n
     multiplicity = counts[run, in_range]
     rewards = reward(seen, distances(own[:, 0], points), world.target_values[in_range], multiplicity,
                      m.d_floor, m.reward_exponent)
     return tracked, rewards.reshape(b, n)
-
