@@ -9,6 +9,7 @@ generate the JSON schema the recorder writes to MCAP.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -103,21 +104,15 @@ class Message:
     TYPE: ClassVar[str] = ""
 
     @classmethod
+    @functools.cache
     def specs(cls) -> dict[str, Spec]:
         """Every field's spec, header first (built once per class)."""
-        cached = cls.__dict__.get("_specs")
-        if cached is None:
-            cached = {**HEADER, **cls.SPECS}
-            cls._specs = cached
-        return cached
+        return {**HEADER, **cls.SPECS}
 
     @classmethod
+    @functools.cache
     def field_names(cls) -> tuple[str, ...]:
-        cached = cls.__dict__.get("_field_names")
-        if cached is None:
-            cached = tuple(f.name for f in fields(cls))
-            cls._field_names = cached
-        return cached
+        return tuple(f.name for f in fields(cls))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain Python values (lists, not arrays), the form sent as msgpack and recorded as JSON."""
@@ -146,16 +141,10 @@ class Message:
         return cls(**values)
 
     @classmethod
+    @functools.cache
     def checkers(cls, limits: Limits) -> dict[str, Checker]:
         """Every field's checker for a run's limits (built once per class and limits)."""
-        compiled = cls.__dict__.get("_checkers")
-        if compiled is None:
-            compiled = cls._checkers = {}
-        checkers = compiled.get(limits)
-        if checkers is None:
-            checkers = compiled[limits] = {name: _checker(spec, limits, f"{cls.TYPE}.{name}")
-                                           for name, spec in cls.specs().items()}
-        return checkers
+        return {name: _checker(spec, limits, f"{cls.TYPE}.{name}") for name, spec in cls.specs().items()}
 
     @classmethod
     def decode(cls, payload: bytes, limits: Limits) -> Any:
