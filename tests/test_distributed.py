@@ -104,8 +104,9 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
 def test_async_team_learns_with_a_slowed_agent(tmp_path, paper, labels):
     """Agent 3 waits 50 ms before each decision, twice a 24 ms tick; a faster epsilon decay keeps it short.
     1000 cycles: after 700, a few runs in a hundred had not learned yet (in-process, 60 seeds: 3 % below the
-    threshold at 700 cycles, none at 1000), and async timing makes each run different."""
-    steps, test_steps = 1000, 150
+    threshold at 700 cycles, none at 1000), and async timing makes each run different. A 400-cycle test averages
+    out more of that: four runs on 2026-12-16 scored 7.10-7.55 (2.03-2.16x)."""
+    steps, test_steps = 1000, 400
     args = ["--set", "run.clock=async", "--set", "run.time_scale=50", "--set", f"run.test_steps={test_steps}",
             "--steps", str(steps), "--seed", "2", "--set", "learning.epsilon_decay=0.996"]
     with cluster(tmp_path) as c:
