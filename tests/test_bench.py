@@ -12,7 +12,7 @@ from cluster import PRL
 @pytest.mark.parametrize("name,args,expected", [
     ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10", "team300"], "team300_300x600_decisions_per_s"),
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
-    ("lockstep", ["--cycles", "20"], "lockstep3_cycle_over_rtt"),
+    ("lockstep", ["--cycles", "300"], "lockstep3_cycle_over_rtt"),   # long enough for CPU samples mid-mission
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
 ])
@@ -30,6 +30,36 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
         parts = [figures[f"lockstep3_{p}_us"] for p in ("sense_move", "wait_move", "fly_sense_align", "wait_align",
                                                          "ground_truth")]
         assert all(p > 0 for p in parts) and sum(parts) <= figures["lockstep3_cycle_us"]
+        cores = data["machine"]["cores"]   # no process, nor all of them, can use more than the machine's cores
+        cpu = [figures[f"lockstep3_cpu_{p}_us"] for p in ("world", "agent_mean", "agent_max", "router")]
+        assert all(0 < us <= cores * figures["lockstep3_cycle_us"] for us in cpu), cpu
+        assert 0 < figures["lockstep3_cores_busy"] <= cores * 1.05
     else:
         assert figures[expected] > 0
     assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]
+
+
+def test_cpu_sampler_counts_only_the_middle_of_a_mission_and_whole_processes_as_cores():
+    from prl.bench.cpu import CpuSampler
+    sampler = CpuSampler({"world": "/proc/1/stat", "main": "/proc/1/task/1/stat"})
+    # 1 s apart; the world uses 0.5 s of CPU per second, half of it on its main thread; the first and last
+    # samples are within the margins of a mission from t=0 to t=10 and must not count
+    sampler.samples = [(0.1, {"world": 0.0, "main": 0.0})] + [
+        (float(t), {"world": 0.5 * t + (5.0 if t > 9 else 0.0), "main": 0.25 * t}) for t in range(1, 11)]
+    figures = sampler.per_cycle_us(0.0, 10.0, cycles_per_s=100.0)
+    assert figures == pytest.approx({"world": 5000.0, "main": 2500.0, "cores_busy": 0.5})
+    assert sampler.per_cycle_us(0.0, 1.0, 100.0) == {}         # no samples well inside a 1 s mission
+
+
+def test_cpu_of_a_process_grows_with_its_work_and_is_none_once_it_is_gone():
+    import os
+    import time
+
+    from prl.bench.cpu import cpu_s, stat_file
+    before = cpu_s(stat_file(os.getpid()))
+    deadline = time.process_time() + 0.3
+    while time.process_time() < deadline:
+        pass
+    assert before is not None and cpu_s(stat_file(os.getpid())) >= before + 0.2
+    assert cpu_s(stat_file(os.getpid(), os.getpid())) > 0
+    assert cpu_s(stat_file(2 ** 22 + 7)) is None       # above Linux's largest pid

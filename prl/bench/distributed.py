@@ -20,6 +20,7 @@ import zenoh
 
 from common.bus import direct, load_config
 from common.config import load_scenario
+from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
 from prl.supervisor import free_port
 
@@ -166,45 +167,56 @@ def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_
             "isolated_delivery_cpu_us": 1e6 * received_s / count}
 
 
-def lockstep_cycles_per_s(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> float:
-    """Run a lockstep mission of `cycles` training cycles with every agent as its own process: cycles/s."""
-    result = lockstep_mission(endpoint, folder, cycles, scenario)
-    return result["steps"] / result["mission_wall_s"]
-
-
-def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | None) -> dict:
+def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | None,
+                     watch: dict[str, str] | None = None) -> dict:
     """Run a lockstep mission of `cycles` training cycles with every agent as its own process: the world's result
-    (steps, wall time, the mean time of each part of a cycle)."""
+    (steps, wall time, the mean time of each part of a cycle) and `cpu_per_cycle_us`: each process's CPU per cycle
+    (theirs and those of `watch`, name -> `stat_file`, e.g. the router's) and `cores_busy`, from /proc samples in the
+    middle of the mission."""
     args = ([scenario] if scenario else []) + ["--set", "run.clock=lockstep", "--set", "run.test_steps=0",
                                               "--steps", str(cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
     world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
     n = load_scenario(scenario).world.n_uavs
     agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in range(1, n + 1)]
+    stats = {"world": stat_file(world.pid), **{f"agent-{k}": stat_file(a.pid) for k, a in enumerate(agents, 1)}}
     try:
-        world.wait(600)
+        with CpuSampler({**stats, **(watch or {})}) as sampler:
+            world.wait(600)
+            end = time.monotonic()
     finally:
         _stop(agents + [world])
-    return json.loads((out / "world-result.json").read_text())
+    result = json.loads((out / "world-result.json").read_text())
+    wall = result["mission_wall_s"]
+    result["cpu_per_cycle_us"] = sampler.per_cycle_us(end - wall, end, result["steps"] / wall)
+    return result
+
+
+@dataclass
+class BenchRouter:
+    endpoint: str
+    folder: Path          # scratch folder of the benchmark, removed after it
+    pid: int
 
 
 @contextmanager
-def bench_router() -> Iterator[tuple[str, Path]]:
-    """A router on a free 127.0.0.1 port and a scratch folder for one benchmark: (endpoint, folder)."""
+def bench_router() -> Iterator[BenchRouter]:
+    """A router on a free 127.0.0.1 port and a scratch folder for one benchmark."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
         try:
             _wait_ready(folder / "router.log")
-            yield endpoint, folder
+            yield BenchRouter(endpoint, folder, router.pid)
         finally:
             _stop([router])
 
 
 def bench_async(cycles: int = 600, time_scale: float = 40.0) -> dict[str, float]:
     """An async paper mission: each agent's sustained decision rate and the sensor-to-command latency."""
-    with bench_router() as (endpoint, folder):
+    with bench_router() as router:
+        endpoint, folder = router.endpoint, router.folder
         args = ["--set", "run.clock=async", "--set", f"run.time_scale={time_scale}", "--set", "run.test_steps=0",
                 "--steps", str(cycles), "--run", "bench-async", "--connect", endpoint]
         out = folder / "async"
@@ -226,7 +238,8 @@ def bench_async(cycles: int = 600, time_scale: float = 40.0) -> dict[str, float]
 
 def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
     """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
-    with bench_router() as (endpoint, folder):
+    with bench_router() as router:
+        endpoint, folder = router.endpoint, router.folder
         figures = round_trip_us(endpoint, folder, count)
         for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
             figures.update(one_way_throughput(endpoint, folder, flood, size))
@@ -236,20 +249,33 @@ def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
     return figures
 
 
+def cpu_figures(prefix: str, per_cycle: dict[str, float]) -> dict[str, float]:
+    """Figures from a mission's CPU per cycle: the world's, the agents' mean and largest, the router's, cores busy."""
+    if not per_cycle:
+        return {}
+    agents = [us for name, us in per_cycle.items() if name.startswith("agent-")]
+    figures = {f"{prefix}_cpu_world_us": per_cycle["world"], f"{prefix}_cpu_agent_mean_us": float(np.mean(agents)),
+               f"{prefix}_cpu_agent_max_us": max(agents), f"{prefix}_cores_busy": per_cycle["cores_busy"]}
+    if "router" in per_cycle:
+        figures[f"{prefix}_cpu_router_us"] = per_cycle["router"]
+    return figures
+
+
 def bench_distributed(cycles: int = 500, scenarios: list[str] | None = None) -> dict[str, float]:
     """Lockstep cycles/s for each scenario (one agent process per UAV), after the bare round trip."""
     scenarios = scenarios or ["paper"]
-    with bench_router() as (endpoint, folder):
-        figures = round_trip_us(endpoint, folder)
+    with bench_router() as router:
+        figures = round_trip_us(router.endpoint, router.folder)
         for scenario in scenarios:
             n = load_scenario(scenario).world.n_uavs
-            result = lockstep_mission(endpoint, folder, cycles, scenario)
+            result = lockstep_mission(router.endpoint, router.folder, cycles, scenario, {"router": stat_file(router.pid)})
             rate = result["steps"] / result["mission_wall_s"]
             figures[f"lockstep{n}_cycles_per_s"] = rate
             figures[f"lockstep{n}_cycle_us"] = 1e6 / rate
             figures[f"lockstep{n}_cycle_over_rtt"] = 1e6 / rate / figures["rtt_p50_us"]
             for part, us in result["lockstep_phase_us"].items():    # the world's view of where a cycle goes
                 figures[f"lockstep{n}_{part}_us"] = us
+            figures.update(cpu_figures(f"lockstep{n}", result["cpu_per_cycle_us"]))
     report("lockstep", "prl bench lockstep: world + one agent process per UAV through one router (loopback)",
            figures, {"cycles": cycles, "scenarios": scenarios})
     return figures

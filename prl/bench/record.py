@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from prl.bench.distributed import PRL, _start, _wait_ready, bench_router, lockstep_cycles_per_s
+from prl.bench.cpu import stat_file
+from prl.bench.distributed import PRL, _start, _wait_ready, bench_router, lockstep_mission
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
@@ -56,29 +57,40 @@ def _lost(folder: Path) -> int:
 
 def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, priority: str) -> dict[str, float]:
     """Lockstep runs without and with a recorder, interleaved `repeats` times (the machine's noise drifts):
-    the median rates, the median of the pairs' slowdowns, and what the recorders lost."""
+    the median rates, the median of the pairs' slowdowns, what the recorders lost, and the medians of the
+    recorder's CPU per cycle (all of it, and its main thread's: the recording, while zenoh's threads receive) and
+    of the cores the mission kept busy without and with it."""
     plain, recorded, lost = [], [], 0
     for i in range(repeats):
-        plain.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
+        plain.append(lockstep_mission(endpoint, folder, cycles, None))
         rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority)
         try:
-            recorded.append(lockstep_cycles_per_s(endpoint, folder, cycles, None))
+            recorded.append(lockstep_mission(endpoint, folder, cycles, None, {
+                "recorder": stat_file(rec.pid), "recorder_main_thread": stat_file(rec.pid, rec.pid)}))
         finally:
             rec.send_signal(signal.SIGINT)
             rec.wait(120)
         lost += _lost(folder / f"lockstep-rec-{i}")
-    slowdowns = [100 * (p / r - 1) for p, r in zip(plain, recorded)]
-    return {"lockstep3_cycles_per_s_without_recorder": float(np.median(plain)),
-            "lockstep3_cycles_per_s_with_recorder": float(np.median(recorded)),
-            "lockstep3_recording_slowdown_pct": float(np.median(slowdowns)),
-            "lockstep3_recording_slowdown_max_pct": max(slowdowns),
-            "lockstep3_recorded_lost_messages": lost}
+    plain_rates, recorded_rates = ([r["steps"] / r["mission_wall_s"] for r in runs] for runs in (plain, recorded))
+    slowdowns = [100 * (p / r - 1) for p, r in zip(plain_rates, recorded_rates)]
+    figures = {"lockstep3_cycles_per_s_without_recorder": float(np.median(plain_rates)),
+               "lockstep3_cycles_per_s_with_recorder": float(np.median(recorded_rates)),
+               "lockstep3_recording_slowdown_pct": float(np.median(slowdowns)),
+               "lockstep3_recording_slowdown_max_pct": max(slowdowns),
+               "lockstep3_recorded_lost_messages": lost}
+    cpu = {"lockstep3_recorder_cpu_us": [r["cpu_per_cycle_us"].get("recorder") for r in recorded],
+           "lockstep3_recorder_main_thread_cpu_us": [r["cpu_per_cycle_us"].get("recorder_main_thread")
+                                                     for r in recorded],
+           "lockstep3_cores_busy_without_recorder": [r["cpu_per_cycle_us"].get("cores_busy") for r in plain],
+           "lockstep3_cores_busy_with_recorder": [r["cpu_per_cycle_us"].get("cores_busy") for r in recorded]}
+    figures.update({name: float(np.median(values)) for name, values in cpu.items() if None not in values})
+    return figures
 
 
 def bench_record(count: int = 50_000, cycles: int = 500, repeats: int = 3, priority: str = "low") -> dict[str, float]:
-    with bench_router() as (endpoint, folder):
-        figures = recorder_throughput(endpoint, folder, count, priority)
-        figures.update(recording_slowdown(endpoint, folder, cycles, repeats, priority))
+    with bench_router() as router:
+        figures = recorder_throughput(router.endpoint, router.folder, count, priority)
+        figures.update(recording_slowdown(router.endpoint, router.folder, cycles, repeats, priority))
     report("record", f"prl bench record: recorder throughput without loss, lockstep slowdown (priority {priority})",
            figures, {"messages": count, "cycles": cycles, "repeats": repeats, "priority": priority})
     return figures

@@ -1,0 +1,65 @@
+"""CPU time of a mission's processes, sampled from /proc while it runs (Linux): where a cycle's CPU goes."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+TICKS_PER_S = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+MARGIN_S = 0.25     # samples this close to the mission's start or end are left out (start-up, shutdown)
+
+
+def stat_file(pid: int, thread: int | None = None) -> str:
+    """The /proc stat file of a process (all its threads), or of one of its threads (the main one: `thread=pid`)."""
+    return f"/proc/{pid}/stat" if thread is None else f"/proc/{pid}/task/{thread}/stat"
+
+
+def cpu_s(stat: str) -> float | None:
+    """User + system CPU seconds so far in a /proc stat file, or None if its process is gone."""
+    try:
+        with open(stat, "rb") as f:
+            fields = f.read().rpartition(b")")[2].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S      # utime, stime (fields 14, 15 of stat)
+
+
+@dataclass
+class CpuSampler:
+    """Samples the CPU seconds of named processes (or threads: name -> `stat_file`) every `interval_s` on a thread
+    of its own."""
+
+    stats: dict[str, str]
+    interval_s: float = 0.1
+    samples: list[tuple[float, dict[str, float | None]]] = field(default_factory=list)
+    _stop: threading.Event = field(default_factory=threading.Event)
+
+    def __enter__(self) -> CpuSampler:
+        self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append((time.monotonic(), {name: cpu_s(stat) for name, stat in self.stats.items()}))
+            self._stop.wait(self.interval_s)
+
+    def per_cycle_us(self, start: float, end: float, cycles_per_s: float) -> dict[str, float]:
+        """Each one's CPU per cycle (µs) between the first and last sample well inside [start, end] (monotonic times
+        of the mission), and `cores_busy`: all processes together in cores; empty if that window is too short."""
+        inside = [(t, cpu) for t, cpu in self.samples if start + MARGIN_S <= t <= end - MARGIN_S
+                  and all(v is not None for v in cpu.values())]
+        if len(inside) < 2 or inside[-1][0] - inside[0][0] < 2 * self.interval_s:
+            return {}
+        (t0, first), (t1, last) = inside[0], inside[-1]
+        span = t1 - t0
+        used = {name: last[name] - first[name] for name in self.stats}     # type: ignore[operator]
+        out = {name: 1e6 * s / (span * cycles_per_s) for name, s in used.items()}
+        out["cores_busy"] = sum(s for name, s in used.items() if "/task/" not in self.stats[name]) / span
+        return out
