@@ -129,12 +129,12 @@ class Message:
         if not isinstance(data, dict):
             raise MessageError(f"{cls.TYPE}: expected a map, got {type(data).__name__}")
         specs = cls.specs()
-        missing = [k for k in specs if k not in data]
-        if missing:
-            raise MessageError(f"{cls.TYPE}: missing field {missing[0]!r}")
-        extra = [k for k in data if k not in specs]
-        if extra:
-            raise MessageError(f"{cls.TYPE}: unknown field {str(extra[0])[:40]!r}")
+        if data.keys() != specs.keys():
+            missing = [k for k in specs if k not in data]
+            if missing:
+                raise MessageError(f"{cls.TYPE}: missing field {missing[0]!r}")
+            extra = next(k for k in data if k not in specs)
+            raise MessageError(f"{cls.TYPE}: unknown field {str(extra)[:40]!r}")
         lengths: dict[str, int] = {}
         values = {name: check(data[name], lengths) for name, check in cls.checkers(limits).items()}
         values.pop("v")
@@ -230,17 +230,17 @@ def _counts(value: Any, label: str) -> dict[str, int]:
     return dict(value)
 
 
-_ELEMENT_TYPES = {"float": (float, int), "int": (int,), "bool": (bool,)}
+_ELEMENT_TYPES = {"float": frozenset((float, int)), "int": frozenset((int,)), "bool": frozenset((bool,))}
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
 
 
-def _vector(flat: list[Any], kind: str, allowed: tuple[type, ...], dtype: Any, lo: float | None, hi: float | None,
+def _vector(flat: list[Any], kind: str, allowed: frozenset[type], dtype: Any, lo: float | None, hi: float | None,
             label: str) -> np.ndarray:
     """Check the elements of an array field in one pass (exact types, finiteness, range)."""
-    if not all(type(x) in allowed for x in flat):
+    if not allowed.issuperset(map(type, flat)):
         bad = next(x for x in flat if type(x) not in allowed)
         raise MessageError(f"{label}: expected {kind} elements, got {type(bad).__name__}")
-    if kind == "float" and not all(math.isfinite(x) for x in flat):
+    if kind == "float" and not all(map(math.isfinite, flat)):
         raise MessageError(f"{label}: must be finite")
     if kind != "bool" and flat:
         if (lo is not None and min(flat) < lo) or (hi is not None and max(flat) > hi):
