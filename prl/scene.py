@@ -8,6 +8,7 @@ Every field the official schema requires is written, empty arrays included.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -21,20 +22,18 @@ UAV_COLOURS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 
 BLUE, RED, GREY = (0.12, 0.35, 0.95), (0.9, 0.15, 0.15), (0.2, 0.2, 0.2)
 
 Primitives = list[dict[str, Any]] | None
-# Built once and shared by every scene (each scene is serialised as soon as it is built; nothing changes them).
 IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-_COLOURS: dict[tuple[tuple[float, float, float], float], dict[str, float]] = {}
+"""Shared by every scene, as the colours are (each scene is serialised as soon as it is built; nothing changes
+them)."""
 
 
 def stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
+@functools.cache
 def _colour(rgb: tuple[float, float, float], a: float = 1.0) -> dict[str, float]:
-    colour = _COLOURS.get((rgb, a))
-    if colour is None:
-        colour = _COLOURS[(rgb, a)] = {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": a}
-    return colour
+    return {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": a}
 
 
 def _point(x: float, y: float, z: float = 0.0) -> dict[str, float]:
@@ -42,7 +41,7 @@ def _point(x: float, y: float, z: float = 0.0) -> dict[str, float]:
 
 
 def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> dict[str, Any]:
-    return {"position": {"x": x, "y": y, "z": z}, "orientation": IDENTITY}
+    return {"position": _point(x, y, z), "orientation": IDENTITY}
 
 
 def _entity(ident: str, timestamp: dict[str, int], cubes: Primitives = None, spheres: Primitives = None,
