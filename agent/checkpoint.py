@@ -1,4 +1,9 @@
-"""A UAV's learned rule bases on disk: JSON, q-values at full float precision, loadable by an agent."""
+"""A UAV's learned rule bases on disk: JSON, q-values at full float precision, loadable by an agent.
+
+A checkpoint carries its identity: the UAV, the run, the seed, lambda, the cycle and the fingerprint of the
+resolved scenario (with that scenario's canonical TOML, so a mismatch can name the fields that differ).
+`check_fits` refuses one that does not belong to the mission loading it.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +12,23 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from common.config import Scenario, scenario_differences
 from common.errors import CheckpointError
 
 FORMAT = "prl-checkpoint"
-VERSION = 1
+VERSION = 2
 VECTORS = ("q_motion", "q_sensor", "trace_motion", "trace_sensor")
 
 
 @dataclass(frozen=True)
 class Checkpoint:
-    """Everything an agent needs to carry on learning where it stopped."""
+    """Everything an agent needs to carry on learning where it stopped, and whose learning it is."""
 
     uav: int
+    run: str
     scenario: str
+    fingerprint: str
+    scenario_toml: str
     seed: int
     td_lambda: float
     step: int
@@ -28,6 +37,17 @@ class Checkpoint:
     q_sensor: tuple[float, ...]
     trace_motion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     trace_sensor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def of(cls, scenario: Scenario, uav: int, run: str, step: int, epsilon: float, q_motion: tuple[float, ...],
+           q_sensor: tuple[float, ...], trace_motion: tuple[float, ...] = (0.0,) * 4,
+           trace_sensor: tuple[float, ...] = (0.0,) * 4) -> Checkpoint:
+        """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them."""
+        return cls(uav=uav, run=run, scenario=scenario.name, fingerprint=scenario.fingerprint,
+                   scenario_toml=scenario.canonical_toml(), seed=scenario.run.seed,
+                   td_lambda=scenario.learning.td_lambda, step=step, epsilon=epsilon,
+                   q_motion=tuple(map(float, q_motion)), q_sensor=tuple(map(float, q_sensor)),
+                   trace_motion=tuple(map(float, trace_motion)), trace_sensor=tuple(map(float, trace_sensor)))
 
 
 def checkpoint_name(uav: int) -> str:
@@ -60,3 +80,17 @@ def load_checkpoint(path: Path) -> Checkpoint:
     if any(len(getattr(ckpt, name)) != 4 for name in VECTORS):
         raise CheckpointError(f"{path}: q-values and traces must have 4 entries each")
     return ckpt
+
+
+def check_fits(ckpt: Checkpoint, path: Path, scenario: Scenario, uav: int, run: str) -> None:
+    """Refuse (CheckpointError naming every field with both values) a checkpoint of another UAV, run or
+    scenario than the one loading it."""
+    name = Path(path).name
+    problems = [f"{what} {here!r} here, {there!r} in the checkpoint"
+                for what, here, there in (("uav", uav, ckpt.uav), ("run", run, ckpt.run))
+                if here != there]
+    if ckpt.fingerprint != scenario.fingerprint:
+        problems += [f"scenario {d}" for d in scenario_differences(scenario, ckpt.scenario_toml, "the checkpoint")] \
+            or [f"scenario fingerprint {scenario.fingerprint} here, {ckpt.fingerprint} in the checkpoint"]
+    if problems:
+        raise CheckpointError(f"{name}: does not fit this mission: " + "; ".join(problems) + f" ({path})")

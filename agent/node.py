@@ -20,18 +20,19 @@ from typing import Any
 
 import numpy as np
 
-from agent.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, save_checkpoint
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
 from common.bus import Node, Received, load_config, open_session
-from common.config import Scenario
+from common.config import Scenario, check_same_scenario
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
 from common.observation import ALIGN, MOVE, Observation, single
 from common.rng import make_rng
 
 STATS_INTERVAL_S = 1.0
 ASYNC_BEACON_MAX_AGE = 2  # cycles: an older peer beacon no longer counts towards M_n
+WORLD_INFO_TIMEOUT_S = 0.5
 
 
 def observation(msg: Sensors, phase: str, k: int) -> Observation:
@@ -102,6 +103,8 @@ class AgentNode:
         if isinstance(msg, Beacon):
             self._store_beacon(item)
         elif isinstance(msg, Status):
+            if msg.fingerprint != self.scenario.fingerprint:
+                await_world_scenario(self.node, self.scenario, f"agent {self.k}", self.stop, self.log)
             if msg.state == "done":
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
@@ -132,6 +135,7 @@ class AgentNode:
                                [make_rng(self.scenario.run.seed, "test-agent", self.k)])
         self.pair.motion.q, self.pair.sensor.q = q_motion.copy(), q_sensor.copy()
         self.pair.learning = False
+        self.pair.epsilon = np.zeros(1)        # greedy: what it acts with is what it reports
         self.log.info("test phase: learning off, greedy")
 
     # -- lockstep: move, align, wait for the peers' beacons, reward ---------------------------------
@@ -222,10 +226,8 @@ class AgentNode:
         if self.checkpoint_path is None or self.mode != "train":
             return
         p, s = self.pair, self.scenario
-        save_checkpoint(Checkpoint(uav=self.k, scenario=s.name, seed=s.run.seed, td_lambda=s.learning.td_lambda,
-                                   step=self.cycles, epsilon=float(p.epsilon[0]), q_motion=tuple(p.motion.q[0]),
-                                   q_sensor=tuple(p.sensor.q[0]), trace_motion=tuple(p.motion.trace[0]),
-                                   trace_sensor=tuple(p.sensor.trace[0])), self.checkpoint_path)
+        save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, float(p.epsilon[0]), p.motion.q[0],
+                                      p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0]), self.checkpoint_path)
 
     def publish_final_stats(self) -> None:
         """Last NodeStats before closing, so the recorder can compare complete counts."""
@@ -245,14 +247,36 @@ class AgentNode:
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
          log: Any, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
     labels = load_labels(scenario)             # bad input fails here, before the router is contacted
-    resume = load_checkpoint(checkpoint) if checkpoint is not None and checkpoint.is_file() else None
+    resume = None
+    if checkpoint is not None and checkpoint.is_file():
+        resume = load_checkpoint(checkpoint)
+        check_fits(resume, checkpoint, scenario, k, run)
     config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
     session = open_session(config, f"agent {k}", stop)
     node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
-    agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
     try:
+        if not await_world_scenario(node, scenario, f"agent {k}", stop, log):
+            return 0
+        agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
         agent.run()
-    finally:
         agent.publish_final_stats()
+    finally:
         node.close()
     return 0
+
+
+def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: Any) -> bool:
+    """Wait for the world's info (it may start later) and refuse to join another scenario's mission
+    (MismatchError naming every differing field); False if stopped first."""
+    waited = False
+    while not stop.is_set():
+        info = node.query_json(keys.world_info(node.run), WORLD_INFO_TIMEOUT_S)
+        if info is not None:
+            check_same_scenario(scenario, str(info.get("fingerprint")), str(info.get("resolved", "")), "the world",
+                                who)
+            return True
+        if not waited:
+            log.info("waiting for the world of run %s to answer", node.run)
+            waited = True
+        stop.wait(WORLD_INFO_TIMEOUT_S)
+    return False

@@ -110,6 +110,14 @@ def open_session(config: zenoh.Config, what: str, stop: threading.Event, attempt
     raise ConnectError(f"{what}: could not reach the zenoh router after {attempts} attempts")
 
 
+def try_open(config: zenoh.Config) -> Any | None:
+    """A session, or None when the router does not answer yet (readiness of a router is that it accepts one)."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError:
+        return None
+
+
 @dataclass
 class Received:
     """A decoded, validated message and the key it came on."""
@@ -146,7 +154,6 @@ class Node:
         self._wake = threading.Condition(self._lock)
         if self.link is not None and (self.link.delay_s > 0 or self.link.jitter_s > 0):
             threading.Thread(target=self._deliver_delayed, name="prl-delay-line", daemon=True).start()
-        self.started = time.time()
 
     def announce(self) -> None:
         """Declare this node's liveliness token. Call it last, once every subscription is declared: peers
@@ -228,6 +235,18 @@ class Node:
                 query.reply(key, reply())
         self._declared.append(self.session.declare_queryable(key, on_query))
 
+    def query_json(self, key: str, timeout_s: float) -> dict[str, Any] | None:
+        """The first JSON object a queryable on `key` answers within `timeout_s`, or None."""
+        for reply in self.session.get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                try:
+                    answer = json.loads(reply.ok.payload.to_bytes())
+                except ValueError:
+                    continue
+                if isinstance(answer, dict):
+                    return answer
+        return None
+
     def _impair(self, key: str) -> float | None:
         """The link model for one received message on a UAV key: None if it is lost, else its delay (s)."""
         parsed = keys.parse_uav(key)
@@ -277,6 +296,7 @@ class Node:
         """Publish NodeStats; its `sent` counts the messages put on each key before this one."""
         self.publish(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, role=self.role,
                      state=state, msgs_in=self.msgs_in, msgs_out=self.msgs_out, dropped=self.dropped,
+                     link_lost=self.link_lost,
                      steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,
                      sent=dict(self.sent))
 

@@ -8,6 +8,8 @@ fields it changes. Errors name the file, the field and what is wrong.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import math
 import tomllib
 import typing
@@ -16,7 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from common.errors import ScenarioError
+from common.errors import MismatchError, ScenarioError
 
 BUILTIN_PACKAGE = "prl.scenarios"
 DEFAULT_SCENARIO = "paper"
@@ -161,12 +163,27 @@ class Scenario:
 
     def resolved_toml(self) -> str:
         """The effective scenario (file plus overrides) as TOML, every field written out."""
-        lines = [f"# scenario {self.name} from {self.source}, every field resolved"]
+        return f"# scenario {self.name} from {self.source}, every field resolved\n" + self.canonical_toml()
+
+    def canonical_toml(self) -> str:
+        """The resolved fields alone, in a fixed order and form: equal text means an equal scenario."""
+        lines = []
         for section in SECTIONS:
-            lines.append(f"\n[{section}]")
+            lines.append(f"[{section}]")
             for key, value in dataclasses.asdict(getattr(self, section)).items():
-                lines.append(f"{key} = {_toml_value(value)}")
-        return "\n".join(lines) + "\n"
+                lines.append(f"{key} = {toml_value(value)}")
+            lines.append("")
+        return "\n".join(lines)
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """The identity of the resolved scenario: sha256 of its canonical TOML (16 hex digits)."""
+        return hashlib.sha256(self.canonical_toml().encode()).hexdigest()[:16]
+
+    def field_values(self) -> dict[str, Any]:
+        """Every resolved field as `section.field` -> value."""
+        return {f"{section}.{key}": value for section in SECTIONS
+                for key, value in dataclasses.asdict(getattr(self, section)).items()}
 
     @property
     def directory(self) -> Path | None:
@@ -174,16 +191,44 @@ class Scenario:
         return path.parent if path.is_file() else None
 
 
-def _toml_value(value: Any) -> str:
+def toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
         return ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     return str(value)
+
+
+def scenario_differences(here: Scenario, there_toml: str, there: str) -> list[str]:
+    """Every field whose resolved value differs between `here` and the canonical TOML `there_toml`, as
+    "section.field VALUE here, VALUE in THERE" (unparsable text is one difference)."""
+    try:
+        data = tomllib.loads(there_toml)
+        other = {f"{section}.{key}": value for section, fields in data.items() if isinstance(fields, dict)
+                 for key, value in fields.items()}
+    except tomllib.TOMLDecodeError as exc:
+        return [f"the scenario in {there} is not valid TOML ({exc})"]
+    mine = here.field_values()
+    diffs = []
+    for key in sorted(set(mine) | set(other), key=list({**mine, **other}).index):
+        a, b = mine.get(key, "(absent)"), other.get(key, "(absent)")
+        if toml_value(a) != toml_value(b):
+            diffs.append(f"{key} {toml_value(a)} here, {toml_value(b)} in {there}")
+    return diffs
+
+
+def check_same_scenario(here: Scenario, fingerprint: str, there_toml: str, there: str, who: str) -> None:
+    """Refuse to take part (MismatchError naming every differing field with both values) when the scenario
+    fingerprinted `fingerprint` (canonical TOML `there_toml`, held by `there`) is not `here`."""
+    if fingerprint == here.fingerprint:
+        return
+    diffs = scenario_differences(here, there_toml, there) or [
+        f"fingerprint {here.fingerprint} here, {fingerprint} in {there}"]
+    raise MismatchError(f"{who}: does not run the scenario of {there}: " + "; ".join(diffs))
 
 
 def builtin_names() -> list[str]:
@@ -247,6 +292,11 @@ def apply_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
         section, name = _resolve_key(key, scenario.source)
         sections[section][name] = value
     return _build(sections, scenario.name, scenario.source, scenario.text, origin="--set")
+
+
+def resolve_field(key: str) -> str:
+    """The `section.field` a `--set` key names (a bare field name when it is unique); ScenarioError if none."""
+    return ".".join(_resolve_key(key, "--set"))
 
 
 def _resolve_key(key: str, source: str) -> tuple[str, str]:

@@ -15,3 +15,7 @@ class CalibrationError(PrlError):
 
 class CheckpointError(PrlError):
     """A checkpoint file is missing, malformed or does not fit the scenario."""
+
+
+class MismatchError(PrlError):
+    """A process, checkpoint or folder that belongs to another mission than the one it was given."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from common.errors import PrlError
 
-VERSION = 2
+VERSION = 3
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256
 
@@ -304,8 +304,6 @@ def _schema(spec: Spec) -> dict[str, Any]:
         item["minimum"] = spec.lo
     if isinstance(spec.hi, (int, float)):
         item["maximum"] = spec.hi
-    if spec.lo == "arena":
-        item["minimum"] = 0
     for d in reversed(spec.shape):
         arr: dict[str, Any] = {"type": "array", "items": item}
         if isinstance(d, int):
@@ -413,11 +411,12 @@ class Status(Message):
     test_steps: int
     start_time: float          # Unix seconds when the world started: log_time = start_time + sim_time
     step_s: float
+    fingerprint: str           # the world's resolved scenario (Scenario.fingerprint); others must match it
 
     TYPE = "Status"
     SPECS = {"state": Spec("str", choices=("waiting", "running", "done")),
              "clock": Spec("str", choices=("lockstep", "async")), "train_steps": INT, "test_steps": INT,
-             "start_time": NONNEG, "step_s": Spec("float", lo=0.0)}
+             "start_time": NONNEG, "step_s": Spec("float", lo=0.0), "fingerprint": Spec("str")}
 
 
 @dataclass(frozen=True)
@@ -429,13 +428,14 @@ class NodeStats(Message):
     msgs_in: int
     msgs_out: int
     dropped: int
+    link_lost: int             # messages the scenario's link model dropped on receipt ([link] loss)
     steps_per_s: float
     reward: float
     sent: dict[str, int]
 
     TYPE = "NodeStats"
     SPECS = {"role": Spec("str"), "state": Spec("str"), "msgs_in": INT, "msgs_out": INT, "dropped": INT,
-             "steps_per_s": NONNEG, "reward": FINITE, "sent": Spec("counts")}
+             "link_lost": INT, "steps_per_s": NONNEG, "reward": FINITE, "sent": Spec("counts")}
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 MOVE, ALIGN = "move", "align"
-PHASES = (MOVE, ALIGN)
 EMPTY = -1
 
 

@@ -20,6 +20,8 @@ from common.config import (
     field_docs,
     load_scenario,
     parse_override,
+    resolve_field,
+    toml_value,
 )
 from common.errors import PrlError, ScenarioError
 
@@ -36,23 +38,64 @@ def _scenario_args(parser: argparse.ArgumentParser) -> None:
                         help="override a scenario field, e.g. --set world.flee_distance=0.4 (repeatable)")
 
 
-def _load(args: argparse.Namespace, **extra: Any) -> Scenario:
-    overrides = dict(parse_override(a) for a in args.overrides)
-    overrides.update({k: v for k, v in extra.items() if v is not None})
+SHORTCUTS = {"seed": ("--seed", "run.seed"), "lam": ("--lambda", "learning.td_lambda"),
+             "steps": ("--steps", "run.train_steps"), "clock": ("--clock", "run.clock")}
+"""The shortcut options and the scenario fields they are aliases of."""
+
+DISTRIBUTED_ONLY = ("run.clock", "run.time_scale", "run.lockstep_timeout_s", "run.start_timeout_s",
+                    "run.checkpoint_every", "link.delay_s", "link.jitter_s")
+CALIBRATION_ONLY = ("model.calibration_low_pct", "model.calibration_high_pct", "model.calibration_runs",
+                    "model.calibration_steps")
+IGNORED_BY: dict[str, tuple[str, ...]] = {
+    "train": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
+    "experiment table1": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
+    "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
+    "calibrate": DISTRIBUTED_ONLY,
+    "distributed": CALIBRATION_ONLY,
+}
+"""Fields each kind of command cannot honour: overriding one is refused, never silently ignored."""
+
+
+def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
+    """The `--set` assignments and shortcut options, by `section.field`; the same field given twice with
+    different values is refused, naming both."""
+    given: dict[str, tuple[Any, str]] = {}
+
+    def put(key: str, value: Any, where: str) -> None:
+        field = resolve_field(key)
+        if field in given and given[field][0] != value:
+            raise ScenarioError(f"{field}: {given[field][1]} and {where} disagree; give it once")
+        given[field] = (value, where)
+
+    for assignment in args.overrides:
+        put(*parse_override(assignment), f"--set {assignment}")
+    for attr, (flag, field) in SHORTCUTS.items():
+        value = getattr(args, attr, None)
+        if value is not None:
+            put(field, value, f"{flag} {value}")
+    return {field: value for field, (value, _) in given.items()}
+
+
+def _load(args: argparse.Namespace, command: str) -> Scenario:
+    """The scenario with every override applied; refuses a field `command` cannot honour."""
+    overrides = overrides_of(args)
+    ignored = [f for f in overrides if f in IGNORED_BY.get(command, ())]
+    if ignored:
+        raise ScenarioError(f"{', '.join(ignored)}: `prl {command}` cannot honour "
+                            f"{'this field' if len(ignored) == 1 else 'these fields'}; leave "
+                            f"{'it' if len(ignored) == 1 else 'them'} out")
     return load_scenario(args.scenario, overrides)
 
 
-def _mission_args(parser: argparse.ArgumentParser, clock: bool = True) -> None:
-    parser.add_argument("--seed", type=int, help="run.seed")
-    parser.add_argument("--lambda", dest="lam", type=float, help="learning.td_lambda")
-    parser.add_argument("--steps", type=int, help="run.train_steps")
-    if clock:
-        parser.add_argument("--clock", choices=("lockstep", "async"), help="run.clock")
+def _mission_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, help="alias of --set run.seed=N")
+    parser.add_argument("--lambda", dest="lam", type=float, help="alias of --set learning.td_lambda=L")
+    parser.add_argument("--steps", type=int, help="alias of --set run.train_steps=N")
+    parser.add_argument("--clock", choices=("lockstep", "async"), help="alias of --set run.clock=CLOCK")
 
 
 def _load_mission(args: argparse.Namespace) -> Scenario:
-    return _load(args, **{"run.seed": args.seed, "learning.td_lambda": args.lam, "run.train_steps": args.steps,
-                          "run.clock": getattr(args, "clock", None)})
+    return _load(args, "distributed")
 
 
 def _node_args(parser: argparse.ArgumentParser) -> None:
@@ -130,25 +173,29 @@ def _agent_list(text: str, n: int) -> list[int]:
 def cmd_up(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run
+    from prl.mission import claim
     from prl.supervisor import Supervisor, UpOptions, default_run_id
 
     scenario = _load_mission(args)
-    overrides = list(args.overrides)
-    for key, value in (("run.seed", args.seed), ("learning.td_lambda", args.lam), ("run.train_steps", args.steps),
-                       ("run.clock", json.dumps(args.clock) if args.clock else None)):
-        if value is not None:
-            overrides.append(f"{key}={value}")
-    run = check_run(args.run or default_run_id(scenario))
+    overrides = [f"{field}={toml_value(value)}" for field, value in overrides_of(args).items()]
+    if args.run:
+        check_run(args.run)
+    if args.resume and not args.out:
+        raise ScenarioError("--resume: give the mission's folder with --out")
+    run = args.run or default_run_id(scenario)
+    out = Path(args.out or f"logs/runs/{check_run(run)}")
     agents = [] if args.no_agents else _agent_list(args.agents, scenario.world.n_uavs) if args.agents \
         else list(range(1, scenario.world.n_uavs + 1))
-    out = Path(args.out or f"logs/runs/{run}")
+    listen = check_endpoint(args.listen, args.secure) if args.listen else None
+    connect = check_endpoint(args.connect, args.secure) if args.connect else None
+    links = [check_endpoint(e, args.secure) for e in args.link]
+    mission = claim(out, args.run, scenario, args.resume, run)
     certs = (Path(args.certs) if args.certs else out / "certs").resolve() if args.secure else None
-    options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out,
-                        run=run, listen=check_endpoint(args.listen, args.secure) if args.listen else None,
-                        connect=check_endpoint(args.connect, args.secure) if args.connect else None, agents=agents,
-                        start_world=not args.no_world, link=[check_endpoint(e, args.secure) for e in args.link],
-                        max_restarts=args.max_restarts, record=not args.no_record, foxglove_port=args.foxglove,
-                        certs=certs)
+    record = args.record if args.record is not None else not args.no_world
+    options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out, run=mission.run, listen=listen,
+                        connect=connect, agents=agents, start_world=not args.no_world, link=links,
+                        max_restarts=args.max_restarts, record=record, foxglove_port=args.foxglove, certs=certs,
+                        drain_limit_s=args.drain_limit, resumed=mission.resumed)
     return Supervisor(scenario, options).run()
 
 
@@ -164,7 +211,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     certs = _certs(args)
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
                                                                   live_host, args.foxglove or 0, certs,
-                                                                  args.priority))
+                                                                  args.priority, args.drain_limit))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -237,7 +284,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_scenario_show(args: argparse.Namespace) -> int:
-    sys.stdout.write(builtin_text(args.name) if args.name in builtin_names() else Path(args.name).read_text())
+    if args.name in builtin_names():
+        sys.stdout.write(builtin_text(args.name))
+    elif Path(args.name).is_file():
+        sys.stdout.write(Path(args.name).read_text())
+    else:
+        raise ScenarioError(f"{args.name}: neither a built-in scenario ({', '.join(builtin_names())}) nor a file")
     return 0
 
 
@@ -251,7 +303,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from prl.console import progress_bar
     from prl.train import run_train
 
-    scenario = _load(args, **{"run.seed": args.seed, "learning.td_lambda": args.lam, "run.train_steps": args.steps})
+    scenario = _load(args, "train")
     r = scenario.run
     out = Path(args.out or f"logs/train/{scenario.name}-seed{r.seed}-lambda{scenario.learning.td_lambda:g}")
     with progress_bar(r.train_steps + r.test_steps, f"train {scenario.name} seed {r.seed}") as advance:
@@ -266,7 +318,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from prl.calibrate import calibrate, save_calibration
     from prl.console import progress_bar
 
-    scenario = _load(args)
+    scenario = _load(args, "calibrate")
     m = scenario.model
     with progress_bar(m.calibration_steps, f"calibrate {scenario.name} ({m.calibration_runs} random-policy runs)") as adv:
         result = calibrate(scenario, adv)
@@ -287,15 +339,16 @@ def cmd_table1(args: argparse.Namespace) -> int:
     from prl.console import progress_bar
     from prl.experiments.table1 import timed_table1, total_work
 
-    scenario = _load(args)
+    scenario = _load(args, "experiment table1")
     jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/table1/{scenario.name}")
+    steps = scenario.run.train_steps
     reported = [0]
-    with progress_bar(total_work(scenario, args.runs, args.steps, jobs), "table1 (run-cycles)") as advance:
+    with progress_bar(total_work(scenario, args.runs, steps, jobs), "table1 (run-cycles)") as advance:
         def on_progress(done: int, total: int) -> None:
             advance(done - reported[0])
             reported[0] = done
-        _, elapsed = timed_table1(scenario, args.runs, args.steps, jobs, out, on_progress)
+        _, elapsed = timed_table1(scenario, args.runs, steps, jobs, out, on_progress)
     print((out / "table1.md").read_text())
     print(f"{args.runs} runs x 4 columns in {elapsed:.1f} s on {jobs} processes; wrote {out}/")
     return 0
@@ -304,7 +357,7 @@ def cmd_table1(args: argparse.Namespace) -> int:
 def cmd_bench_core(args: argparse.Namespace) -> int:
     from prl.bench.core import bench_core
 
-    bench_core(_load(args), seconds=args.seconds, batch=args.batch, scaled=tuple(args.scaled))
+    bench_core(_load(args, "bench core"), seconds=args.seconds, batch=args.batch, scaled=tuple(args.scaled))
     return 0
 
 
@@ -351,9 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = sub.add_parser("train", help="one training run, then a greedy test, in-process")
     _scenario_args(train)
-    train.add_argument("--seed", type=int, help="run.seed")
-    train.add_argument("--lambda", dest="lam", type=float, help="learning.td_lambda")
-    train.add_argument("--steps", type=int, help="run.train_steps")
+    train.add_argument("--seed", type=int, help="alias of --set run.seed=N")
+    train.add_argument("--lambda", dest="lam", type=float, help="alias of --set learning.td_lambda=L")
+    train.add_argument("--steps", type=int, help="alias of --set run.train_steps=N")
     train.add_argument("--out", help="output folder (default logs/train/SCENARIO-seedN-lambdaL)")
     train.set_defaults(fn=cmd_train)
 
@@ -367,7 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     t1 = exp_sub.add_parser("table1", help="Table 1: before/after learning for lambda 0, 0.5, 0.9")
     _scenario_args(t1)
     t1.add_argument("--runs", type=int, default=30, help="runs per column (default 30)")
-    t1.add_argument("--steps", type=int, default=1500, help="training cycles per run (default 1500)")
+    t1.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
+    t1.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles per run")
     t1.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
     t1.set_defaults(fn=cmd_table1)
@@ -384,7 +438,16 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
-    up.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    up.add_argument("--record", dest="record", action="store_true", default=None,
+                    help="start the recorder (the default where the world runs)")
+    up.add_argument("--no-record", dest="record", action="store_false",
+                    help="do not start the recorder (the default with --no-world: the world's machine records)")
+    up.add_argument("--resume", action="store_true", help="continue the mission in --out (the world from its "
+                    "checkpointed cycle, every agent from its checkpoint); without it a mission is fresh and an "
+                    "--out that holds one is refused")
+    up.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
+                    help="seconds a stopping recorder may take to write what it still holds (default 300); it is "
+                         "killed sooner only if it records nothing for 10 s")
     up.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                     help="serve the mission live to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     up.add_argument("--secure", action="store_true", help="the secure profile: mutual TLS on every link, login and "
@@ -426,6 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
     rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
+    rec.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
+                     help="when stopped, write what is still queued for at most S seconds (default 300), then "
+                          "finish the file and exit 3 if messages were still coming")
     rec.add_argument("--priority", choices=("idle", "low", "normal"), default="low",
                      help="the CPU priority of the recording thread (zenoh's threads keep theirs): low (default, "
                           "nice 10), idle (Linux SCHED_IDLE: only CPU time nothing else wants) or normal; it queues "
@@ -483,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from prl.lifecycle import die_with_parent
+
+    die_with_parent()
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)

@@ -32,3 +32,23 @@ def lower_thread_priority(priority: str) -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     elif priority in ("idle", "low"):
         os.nice(19 if priority == "idle" else 10)   # Linux: per thread
+
+
+PARENT_ENV = "PRL_SUPERVISOR_PID"
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """In a process the supervisor started (its PID in $PRL_SUPERVISOR_PID): get SIGTERM when the supervisor
+    dies, even by SIGKILL (Linux PR_SET_PDEATHSIG), so the node stops as on SIGTERM and nothing outlives it.
+    Checked right after it is set: if the supervisor is already gone, the signal is raised at once."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    if str(os.getppid()) != parent:     # the supervisor died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)

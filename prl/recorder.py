@@ -20,6 +20,7 @@ from __future__ import annotations
 import base64
 import functools
 import json
+import os
 import platform
 import queue
 import socket
@@ -40,7 +41,7 @@ from mcap.writer import CompressionType, Writer
 from agent.labels import calibration_path
 from common import keys
 from common.bus import Node, load_config, open_session
-from common.config import Scenario
+from common.config import Scenario, check_same_scenario
 from common.errors import PrlError
 from common.messages import (
     MESSAGE_TYPES,
@@ -66,6 +67,9 @@ QUIET_S = 0.3
 INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
+DRAIN_LIMIT_S = 300.0
+EXIT_INCOMPLETE = 3      # stopped at the drain limit before writing everything
+WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
 ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key", "role", "id", "alive"],
                 "properties": {"key": {"type": "string"}, "role": {"type": "string"}, "id": {"type": "string"},
                                "alive": {"type": "boolean"}}}
@@ -206,6 +210,7 @@ class Recorder:
         self.recorded = 0
         self.running = False
         self.started = time.time()
+        self.write_delay_s = float(os.environ.get(WRITE_DELAY_ENV, 0) or 0)   # fault injection: a slow disk
         self.take_sample = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
         node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
         node.announce()
@@ -215,6 +220,7 @@ class Recorder:
     def _write_run_metadata(self) -> None:
         s = self.scenario
         meta = {"run": self.run, "scenario": s.name, "source": s.source, "scenario_toml": s.resolved_toml(),
+                "scenario_fingerprint": s.fingerprint,
                 "scenario_file_text": s.text, "seed": str(s.run.seed), "clock": s.run.clock,
                 "git_revision": git_revision(), "recorder_host": socket.gethostname(),
                 "python": platform.python_version(),
@@ -229,19 +235,18 @@ class Recorder:
             self.log.warning("no calibration attachment: %s", exc)
 
     def _query_world_info(self) -> None:
-        for reply in self.node.session.get(keys.world_info(self.run), timeout=0.5):
-            if reply.ok is not None:
-                try:
-                    info = json.loads(reply.ok.payload.to_bytes())
-                except ValueError:
-                    continue
-                if isinstance(info, dict):
-                    self.world_info = info
-                    self.mcap.writer.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
-                    if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
-                        self.start_time = float(info["start_time"])
-                        self._replay_pending()     # now, in arrival order, not at the end of the file
-                    self.log.info("world info received (world host %s)", info.get("host"))
+        """Ask the world for its scenario and start time; refuse (MismatchError) another scenario's mission."""
+        info = self.node.query_json(keys.world_info(self.run), 0.5)
+        if info is None:
+            return
+        self.world_info = info
+        self.mcap.writer.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
+        check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("resolved", "")), "the world",
+                            "recorder")
+        if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
+            self.start_time = float(info["start_time"])
+            self._replay_pending()     # now, in arrival order, not at the end of the file
+        self.log.info("world info received (world host %s)", info.get("host"))
 
     # -- the loop -----------------------------------------------------------------------------------
     def run_until_stopped(self) -> None:
@@ -260,24 +265,38 @@ class Recorder:
                 self._check_stalls()
             if now - last_stats >= STATS_INTERVAL_S:
                 last_stats = now
-                self.node.msgs_in = self.recorded
-                self.node.dropped = self.invalid
-                self.node.publish_stats("recording", 0, self.sim_time, 0.0, 0.0)
+                self._publish_stats("recording")
 
-    def drain_until_quiet(self, quiet_s: float = QUIET_S, limit_s: float = 2.0) -> None:
-        """After a stop request, keep recording until nothing has arrived for `quiet_s` (the publishers'
-        final stats may still be on their way)."""
-        deadline = time.monotonic() + limit_s
-        last_arrival = time.monotonic()
-        while time.monotonic() < deadline and time.monotonic() - last_arrival < quiet_s:
-            if self._drain():
+    def drain_until_quiet(self, limit_s: float, quiet_s: float = QUIET_S) -> bool:
+        """After a stop request, write what is still queued and keep recording until nothing has arrived for
+        `quiet_s` (the publishers' final stats may still be on their way), for at most `limit_s`; publishes its
+        progress in its stats (state "draining"). False if it stopped at the limit with messages still coming."""
+        now = time.monotonic()
+        deadline, last_arrival, last_stats = now + limit_s, now, 0.0
+        while now - last_arrival < quiet_s:
+            if now >= deadline:
+                self.log.error("stopped draining after %.0f s (the drain limit) with messages still arriving: the "
+                               "recording is incomplete", limit_s)
+                return False
+            if self._drain(limit=1000):
                 last_arrival = time.monotonic()
             else:
                 time.sleep(POLL_S)
+            now = time.monotonic()
+            if now - last_stats >= STATS_INTERVAL_S:
+                last_stats = now
+                self._publish_stats("draining")
+        return True
 
-    def finish(self) -> dict[str, Any]:
-        """Record what is still queued, compare counts, write the summary; returns the comparison."""
-        while self._drain():
+    def _publish_stats(self, state: str) -> None:
+        self.node.msgs_in = self.recorded
+        self.node.dropped = self.invalid
+        self.node.publish_stats(state, 0, self.sim_time, 0.0, 0.0)
+
+    def finish(self, drain: bool = True) -> dict[str, Any]:
+        """Record what is still queued (unless `drain` is False: it gave up), compare counts, write the summary;
+        returns the comparison."""
+        while drain and self._drain():
             pass
         if self.pending:
             self.start_time = self.start_time or self.started
@@ -303,6 +322,8 @@ class Recorder:
         return count
 
     def _handle(self, key: str, payload: bytes, arrival: float) -> None:
+        if self.write_delay_s:
+            time.sleep(self.write_delay_s)
         if self.start_time is None:
             self._learn_start_time(key, payload)
             if self.start_time is None:
@@ -446,7 +467,8 @@ def default_path(out: Path, run: str) -> Path:
 
 
 def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
-         live_host: str | None = None, live_port: int = 8765, certs: Path | None = None, priority: str = "low") -> int:
+         live_host: str | None = None, live_port: int = 8765, certs: Path | None = None, priority: str = "low",
+         drain_limit_s: float = DRAIN_LIMIT_S) -> int:
     from rich.console import Console
 
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="recorder"), "recorder",
@@ -462,14 +484,15 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     recorder = Recorder(scenario, node, path, stop, log, live)
     log.info("recording run %s to %s", run, path)
     print(f"RECORDING {path}", flush=True)
+    drained = False
     try:
         recorder.run_until_stopped()
-        recorder.drain_until_quiet()
+        drained = recorder.drain_until_quiet(drain_limit_s)
     finally:
         node.close()
-        comparison = recorder.finish()
+        comparison = recorder.finish(drain=drained)
         if live is not None:
             live.stop()
     clean = print_comparison(comparison, Console(stderr=True, width=160))
     log.info("wrote %s (%s)", path, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
-    return 0
+    return 0 if drained else EXIT_INCOMPLETE

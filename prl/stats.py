@@ -18,9 +18,6 @@ class Estimate:
     def overlaps(self, other: Estimate) -> bool:
         return self.low <= other.high and other.low <= self.high
 
-    def __str__(self) -> str:
-        return f"{self.mean:.3f} ± {(self.high - self.low) / 2:.3f}"
-
 
 def mean_ci(samples: np.ndarray, seed: int = 0, level: float = 0.95) -> Estimate:
     """Mean of `samples` with its percentile-bootstrap confidence interval."""

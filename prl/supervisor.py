@@ -1,11 +1,17 @@
-"""`prl up`: start the router, the world and one agent per UAV as OS processes, watch and restart them,
-show a live status table, and stop everything in order.
+"""`prl up`: start the router, the world, one agent per UAV and the recorder as OS processes, watch and
+restart them, show a live status table, and stop everything in order.
 
-Every process's output goes to {out}/logs/{name}.log. A crashed process is restarted with exponential
-backoff up to `MAX_RESTARTS` times (an agent resumes from its checkpoint); after that the supervisor
-stops everything and exits 1, naming the process. Ctrl-C / SIGTERM stops agents first (they save their
-checkpoints), then the world, then the router, each within `STOP_TIMEOUT_S` or killed and reported.
-When the mission is done it writes summary.json, the same contract as `prl train`.
+Each start of a process logs to its own file, {out}/logs/NAME.log, then NAME.restart1.log, ... Every
+child gets SIGTERM when the supervisor dies, even by SIGKILL (prl.lifecycle.die_with_parent), so nothing
+outlives it. Readiness comes from zenoh itself: the router is ready when the supervisor's session opens,
+the recorder when its liveliness token appears. A crashed process is restarted with exponential backoff up
+to `max_restarts` times (an agent resumes from its checkpoint); after that the supervisor stops everything
+and exits 1. A process that exits 2 refused its configuration (another scenario, a checkpoint that does
+not fit): it is not restarted and the mission stops with exit 2. Stopping signals the agents, then the
+world, each group within `STOP_TIMEOUT_S`; then the recorder, which may take as long as it keeps making
+progress (up to `--drain-limit`); a recorder that has to be killed has its file recovered and its loss
+counted, and `prl up` exits 1. When the mission is done it writes summary.json, the contract of
+`prl train`, with every UAV's final q-values gathered over zenoh (from their Learning messages).
 """
 
 from __future__ import annotations
@@ -22,26 +28,30 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from agent.checkpoint import checkpoint_name, load_checkpoint
 from common import keys
-from common.bus import Node, load_config, open_session
+from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
 from common.errors import PrlError
-from common.messages import Limits, NodeStats, Status
+from common.messages import Learning, Limits, NodeStats, Status
+from prl.procs import Proc
 from prl.train import summary_dict
 
 MAX_RESTARTS = 5
 BACKOFF_START_S = 0.5
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 15.0
+DRAIN_LIMIT_S = 300.0        # default --drain-limit: how long a stopping recorder may take to write its backlog
+DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this long is killed
+DRAIN_REPORT_S = 2.0
+FINAL_LEARNING_WAIT_S = 5.0  # after the mission: how long to wait for every UAV's last Learning message
 PLAIN_STATUS_INTERVAL_S = 5.0
-LOG_TAIL_LINES = 15
+EXIT_REFUSED = 2             # a node's exit status for a configuration it refuses (see prl.cli)
+EXIT_RECORDER_GAVE_UP = 3    # the recorder stopped draining at its limit (prl.recorder)
 
 
 def process_name(role: str, ident: str) -> str:
@@ -53,56 +63,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-@dataclass
-class Proc:
-    """One supervised OS process."""
-
-    name: str
-    argv: list[str]
-    log_path: Path
-    restartable: bool = True
-    popen: subprocess.Popen | None = None
-    restarts: int = 0
-    state: str = "pending"
-    restart_at: float = 0.0
-    log_file: Any = None
-
-    def start(self) -> None:
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.log_file = open(self.log_path, "ab")
-        self.popen = subprocess.Popen(self.argv, stdout=self.log_file, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
-        self.state = "running"
-
-    @property
-    def pid(self) -> int | None:
-        return self.popen.pid if self.popen else None
-
-    def poll(self) -> int | None:
-        return self.popen.poll() if self.popen else None
-
-    def stop(self, timeout_s: float) -> str:
-        """SIGINT, wait, then SIGKILL; returns how it ended."""
-        if self.popen is None or self.popen.poll() is not None:
-            return "not running"
-        self.popen.send_signal(signal.SIGINT)
-        try:
-            self.popen.wait(timeout_s)
-            result = f"stopped (exit {self.popen.returncode})"
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait(5)
-            result = f"KILLED: did not exit within {timeout_s:.0f} s"
-        self.state = "stopped"
-        return result
-
-    def tail(self, lines: int = LOG_TAIL_LINES) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
 
 
 @dataclass
@@ -120,8 +80,8 @@ class UpOptions:
     record: bool = True
     foxglove_port: int | None = None
     certs: Path | None = None
-    foreground_status: bool = True
-    extra_agent_args: dict[int, list[str]] = field(default_factory=dict)
+    drain_limit_s: float = DRAIN_LIMIT_S
+    resumed: bool = False
 
 
 class Supervisor:
@@ -131,9 +91,11 @@ class Supervisor:
         self.stop_event = threading.Event()
         self.procs: dict[str, Proc] = {}
         self.stats: dict[str, NodeStats] = {}
+        self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
         self.alive: set[str] = set()
         self.world_state = "starting"
         self.failed: str | None = None
+        self.exit_code = 0
         scheme = "tls" if options.certs is not None else "tcp"
         self.endpoint = options.connect or options.listen or f"{scheme}/127.0.0.1:{free_port()}"
 
@@ -148,72 +110,89 @@ class Supervisor:
         return argv
 
     def _plan(self) -> None:
-        logs, run = self.opt.out / "logs", self.opt.run
+        logs, run, out = self.opt.out / "logs", self.opt.run, self.opt.out
         secure = ["--secure", str(self.opt.certs)] if self.opt.certs is not None else []
         common = [*self._scenario_argv(), "--run", run, "--connect", self.endpoint, *secure]
         if not self.opt.connect:
             links = [arg for ep in self.opt.link for arg in ("--connect", ep)]
-            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links, *secure),
-                                        logs / "router.log")
+            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links, *secure), logs)
         if self.opt.record:
             live = ["--foxglove", str(self.opt.foxglove_port)] if self.opt.foxglove_port is not None else []
-            self.procs["recorder"] = Proc("recorder", self._cli("record", *common, "--out", str(self.opt.out), *live),
-                                          logs / "recorder.log")
+            self.procs["recorder"] = Proc("recorder", self._cli(
+                "record", *common, "--out", str(out), "--drain-limit", str(self.opt.drain_limit_s), *live), logs)
         if self.opt.start_world:
-            world_ckpt = self.opt.out / "checkpoints" / "world.ckpt.json"
-            self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(self.opt.out),
-                                                          "--checkpoint", str(world_ckpt)), logs / "world.log")
+            self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(out), "--checkpoint",
+                                                          str(out / "checkpoints" / "world.ckpt.json")), logs)
         for k in self.opt.agents:
-            ckpt = self.opt.out / "checkpoints" / checkpoint_name(k)
+            ckpt = out / "checkpoints" / f"uav-{k}.ckpt.json"
             self.procs[f"agent-{k}"] = Proc(f"agent-{k}", self._cli(
-                "agent", *common, "--uav", str(k), "--checkpoint", str(ckpt), *self.opt.extra_agent_args.get(k, [])),
-                logs / f"agent-{k}.log")
+                "agent", *common, "--uav", str(k), "--checkpoint", str(ckpt)), logs)
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
         if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
             self._make_certs()
         self._plan()
-        stale = self.opt.out / "checkpoints" / "world.ckpt.json"
-        if stale.is_file():   # a fresh mission; only a restarted world resumes
-            stale.unlink()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop_event.set())
-        self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan], scenario {self.scenario.name}, "
-                           f"clock {self.scenario.run.clock}, router {self.endpoint}, output {self.opt.out}")
+        how = "resuming" if self.opt.resumed else "fresh"
+        self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
+                           f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
+                           f"router {self.endpoint}, output {self.opt.out}")
         node = None
         try:
-            if "router" in self.procs:
-                self.procs["router"].start()
-                self._wait_ready(self.procs["router"])
-            config = load_config("client", connect=[self.endpoint], certs=self.opt.certs, identity="supervisor")
-            session = open_session(config, "supervisor", self.stop_event)
-            node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
-            node.subscribe(keys.all_stats(self.opt.run), NodeStats)
-            node.subscribe(keys.world_status(self.opt.run), Status)
-            node.watch_liveliness(f"{keys.PREFIX}/{self.opt.run}/alive/**", self._on_alive)
-            node.announce()
+            node = self._connect()
+            if node is None:
+                return 130
             if "recorder" in self.procs:
                 self.procs["recorder"].start()
-                self._wait_ready(self.procs["recorder"], "RECORDING")
-                for line in self.procs["recorder"].tail(20).splitlines():
-                    if line.startswith("LIVE "):
-                        self.console.print(f"prl up: live view on {line[5:]}")
-            for name, proc in self.procs.items():
+                self._await_alive(self.procs["recorder"])
+                if self.opt.foxglove_port is not None:
+                    self.console.print(f"prl up: live view on ws://127.0.0.1:{self.opt.foxglove_port}")
+            for proc in self.procs.values():
                 if proc.state == "pending":
                     proc.start()
             self._watch(node)
+            if self._mission_complete():
+                self._await_final_learning(node)
         finally:
             self._shutdown(node)
-        if self.failed:
-            self.console.print(f"[red]prl up: {self.failed} failed permanently[/red]; its log "
-                               f"({self.procs[self.failed].log_path}) ends with:\n{self.procs[self.failed].tail()}")
-            return 1
-        if self.world_state == "done":
-            self._summarise()
+        return self._report()
+
+    def _connect(self) -> Node | None:
+        """Start the router (if this mission has its own) and open the supervisor's session: the router is ready
+        when that session opens. Subscribes to stats, status and learning, and watches liveliness."""
+        config = load_config("client", connect=[self.endpoint], certs=self.opt.certs, identity="supervisor")
+        router = self.procs.get("router")
+        if router is None:
+            session = open_session(config, "supervisor", self.stop_event)
         else:
-            self.console.print("prl up: stopped before the mission finished")
-        return 0
+            router.start()
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while (session := try_open(config)) is None:
+                if router.poll() is not None:
+                    raise PrlError(f"router exited with {router.poll()} at start:\n{router.tail()}")
+                if time.monotonic() > deadline:
+                    raise PrlError(f"router not ready after {READY_TIMEOUT_S:.0f} s:\n{router.tail()}")
+                if self.stop_event.wait(0.1):
+                    return None
+        node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
+        node.subscribe(keys.all_stats(self.opt.run), NodeStats)
+        node.subscribe(keys.world_status(self.opt.run), Status)
+        node.subscribe(keys.all_uavs(self.opt.run, "learning"), Learning)
+        node.watch_liveliness(keys.all_alive(self.opt.run), self._on_alive)
+        node.announce()
+        return node
+
+    def _await_alive(self, proc: Proc) -> None:
+        """Wait for a node's liveliness token (its readiness), or fail naming what it said."""
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while proc.name not in self.alive and not self.stop_event.is_set():
+            if proc.poll() is not None:
+                raise PrlError(f"{proc.name} exited with {proc.poll()} at start:\n{proc.tail()}")
+            if time.monotonic() > deadline:
+                raise PrlError(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
+            time.sleep(0.05)
 
     def _make_certs(self) -> None:
         """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh)."""
@@ -225,22 +204,9 @@ class Supervisor:
             raise PrlError(f"make_certs.sh failed:\n{result.stderr[-2000:]}")
         self.console.print(f"prl up: made certificates and passwords in {self.opt.certs}")
 
-    def _wait_ready(self, proc: Proc, word: str = "READY") -> None:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while time.monotonic() < deadline and not self.stop_event.is_set():
-            if word in proc.tail(5):
-                return
-            if proc.poll() is not None:
-                raise PrlError(f"{proc.name} exited with {proc.poll()} at start:\n{proc.tail()}")
-            time.sleep(0.05)
-        raise PrlError(f"{proc.name} not ready after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
-
-    def mcap_files(self) -> list[str]:
-        """The MCAP files the recorder reported writing, in order (a restarted recorder starts a new one)."""
-        proc = self.procs.get("recorder")
-        if proc is None:
-            return []
-        return [line.split(" ", 1)[1] for line in proc.tail(10_000).splitlines() if line.startswith("RECORDING ")]
+    def mcap_files(self) -> list[Path]:
+        """This mission's recordings in the order they were started (a restarted recorder starts a new one)."""
+        return sorted(self.opt.out.glob(f"{self.opt.run}-*.mcap"), key=lambda p: (p.stat().st_mtime, p.name))
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -249,7 +215,7 @@ class Supervisor:
 
     def _watch(self, node: Node) -> None:
         live = Live(self._table(), console=self.console, refresh_per_second=2, transient=False) \
-            if self.console.is_terminal and self.opt.foreground_status else None
+            if self.console.is_terminal else None
         last_plain = 0.0
         if live:
             live.start()
@@ -277,12 +243,30 @@ class Supervisor:
                 self.stats[process_name(msg.role, msg.sender.rsplit("-", 1)[-1])] = msg
             elif isinstance(msg, Status):
                 self.world_state = msg.state
+            elif isinstance(msg, Learning):
+                self.learning[keys.parse_uav(item.key)[1]] = msg
 
     def _mission_complete(self) -> bool:
         world = self.procs.get("world")
         if world is not None:
             return world.poll() == 0 and self.world_state == "done"
-        return self.world_state == "done"
+        agents = [p for n, p in self.procs.items() if n.startswith("agent")]
+        return self.world_state == "done" and all(p.poll() is not None for p in agents)
+
+    def _final(self, k: int) -> bool:
+        """Whether UAV k's last Learning message carries its final q-values (end of training, or the test)."""
+        msg = self.learning.get(k)
+        return msg is not None and (msg.mode == "test" or msg.step >= self.scenario.run.train_steps - 1)
+
+    def _await_final_learning(self, node: Node) -> None:
+        deadline = time.monotonic() + FINAL_LEARNING_WAIT_S
+        while time.monotonic() < deadline and not all(self._final(k) for k in self._summary_uavs()):
+            self._drain(node)
+            time.sleep(0.05)
+
+    def _summary_uavs(self) -> list[int]:
+        """The UAVs this supervisor's summary covers: the whole team where the world runs, else its own agents."""
+        return list(range(1, self.scenario.world.n_uavs + 1)) if self.opt.start_world else self.opt.agents
 
     def _check_processes(self) -> None:
         now = time.monotonic()
@@ -294,17 +278,18 @@ class Supervisor:
             code = proc.poll()
             if proc.state != "running" or code is None:
                 continue
-            if code == 0 and name.startswith("agent") and self.world_state == "done":
+            if code == 0 and (name == "world" or (name.startswith("agent") and self.world_state == "done")):
                 proc.state = "finished"
                 continue
-            if code == 0 and name == "world":
-                proc.state = "finished"
-                continue
+            if code == EXIT_REFUSED:
+                proc.state = "refused"
+                self.failed, self.exit_code = name, EXIT_REFUSED
+                return
             self.console.print(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n"
                                f"{proc.tail()}")
-            if proc.restarts >= self.opt.max_restarts or not proc.restartable:
+            if proc.restarts >= self.opt.max_restarts:
                 proc.state = "failed"
-                self.failed = name
+                self.failed, self.exit_code = name, 1
                 return
             proc.restarts += 1
             proc.state = "backoff"
@@ -312,18 +297,153 @@ class Supervisor:
 
     # -- stopping ---------------------------------------------------------------------------------
     def _shutdown(self, node: Node | None) -> None:
-        order = [n for n in self.procs if n.startswith("agent")] + ["world", "recorder", "router"]
+        """Agents, then the world (each group signalled at once, then waited for), then the recorder for as
+        long as it makes progress, then the router."""
+        agents = [p for n, p in self.procs.items() if n.startswith("agent")]
+        world = [self.procs["world"]] if "world" in self.procs else []
+        for group in (agents, world):
+            self._stop_group(group)
+        recorder = self.procs.get("recorder")
+        if recorder is not None:
+            self._stop_recorder(recorder, node)
         if node is not None:
             node.close()
-        for name in order:
-            proc = self.procs.get(name)
-            if proc is None:
+        if "router" in self.procs:
+            self._stop_group([self.procs["router"]])
+
+    def _stop_group(self, procs: list[Proc]) -> None:
+        for proc in procs:
+            proc.interrupt()
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for proc in procs:
+            if proc.popen is None:
                 continue
-            result = proc.stop(STOP_TIMEOUT_S)
+            result = proc.wait_or_kill(deadline - time.monotonic())
             if result.startswith("KILLED"):
-                self.console.print(f"[red]prl up: {name}: {result}[/red]")
-            if proc.log_file:
-                proc.log_file.close()
+                self.console.print(f"[red]prl up: {proc.name}: {result}[/red]")
+
+    def _stop_recorder(self, proc: Proc, node: Node | None) -> None:
+        """Let a stopping recorder write what it still holds while it makes progress (its stats count what it
+        recorded), up to the drain limit; kill it only when it stalls or runs out of time, then recover its file
+        and count what was lost."""
+        if not proc.interrupt():
+            proc.wait_or_kill(0)
+            return
+        start = last_progress = last_report = time.monotonic()
+        recorded = -1
+        while proc.poll() is None:
+            now = time.monotonic()
+            if node is not None:
+                self._drain(node)
+            stats = self.stats.get("recorder")
+            if stats is not None and stats.msgs_in > recorded:
+                recorded, last_progress = stats.msgs_in, now
+            if now - last_progress > DRAIN_STALL_S or now - start > self.opt.drain_limit_s + DRAIN_STALL_S:
+                break
+            if now - last_report >= DRAIN_REPORT_S:
+                last_report = now
+                self.console.print(f"prl up: recorder finishing its file: {max(recorded, 0)} messages recorded, "
+                                   f"{now - start:.0f} s (limit {self.opt.drain_limit_s:.0f} s)")
+            time.sleep(0.1)
+        code = proc.poll()
+        result = proc.wait_or_kill(0)
+        if code is None:
+            self.console.print(f"[red]prl up: recorder: {result}: it recorded nothing for "
+                               f"{time.monotonic() - last_progress:.0f} s[/red]")
+            self._recover_recordings()
+        elif code == EXIT_RECORDER_GAVE_UP:
+            self.console.print(f"[red]prl up: the recorder stopped at its drain limit "
+                               f"({self.opt.drain_limit_s:.0f} s) before writing everything[/red]")
+            self._report_loss(self.mcap_files()[-1:])
+        elif code != 0:
+            self.console.print(f"[red]prl up: recorder exited with {code}[/red]: {proc.last_line()}")
+            self._recover_recordings()
+
+    def _recover_recordings(self) -> None:
+        """Make every damaged recording of this mission complete again (FILE.recovered.mcap) and report the loss."""
+        from prl.mcap_io import recover
+
+        recovered = []
+        for path in self.mcap_files():
+            if path.name.endswith(".recovered.mcap"):
+                continue
+            dst = path.with_name(path.stem + ".recovered.mcap")
+            contents, count = recover(path, dst)
+            if not contents.complete:
+                self.console.print(f"prl up: {path} was damaged; recovered {count} messages into {dst}")
+                recovered.append(dst)
+            else:
+                dst.unlink()
+        self._report_loss(recovered)
+
+    def _report_loss(self, files: list[Path]) -> None:
+        """Compare what the publishers report having sent with what `files` hold, per channel; exit status 1."""
+        from prl.mcap_io import read_mcap
+
+        self.exit_code = self.exit_code or 1
+        recorded: dict[str, int] = {}
+        for path in files:
+            for topic, msgs in read_mcap(path).by_topic().items():
+                recorded[topic] = recorded.get(topic, 0) + len(msgs)
+        sent: dict[str, int] = {}
+        for stats in self.stats.values():
+            for key, count in stats.sent.items():
+                sent[key] = sent.get(key, 0) + count
+        lost = {key: count - recorded.get(key, 0) for key, count in sorted(sent.items()) if count > recorded.get(key, 0)}
+        total = sum(lost.values())
+        lines = "\n".join(f"  {key}: {n} of {sent[key]} lost" for key, n in lost.items())
+        self.console.print(f"[red]prl up: the recording is incomplete: at least {total} messages lost[/red]"
+                           + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
+
+    # -- the outcome --------------------------------------------------------------------------------
+    def _report(self) -> int:
+        if self.failed:
+            proc = self.procs[self.failed]
+            if proc.state == "refused":
+                self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_REFUSED}), so the mission "
+                                   f"stopped[/red]: {proc.last_line()}")
+            else:
+                self.console.print(f"[red]prl up: {self.failed} failed permanently[/red]; its log ({proc.log_path}) "
+                                   f"ends with:\n{proc.tail()}")
+            return self.exit_code
+        if self._mission_complete():
+            self._summarise()
+        else:
+            self.console.print("prl up: stopped before the mission finished")
+        return self.exit_code
+
+    def _summarise(self) -> None:
+        out, uavs = self.opt.out, self._summary_uavs()
+        missing = [k for k in uavs if not self._final(k)]
+        if missing:
+            self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
+            self.exit_code = self.exit_code or 1
+        have = [k for k in uavs if k not in missing]
+        q_motion = [self.learning[k].q_motion for k in have]
+        q_sensor = [self.learning[k].q_sensor for k in have]
+        r = self.scenario.run
+        if self.opt.start_world:
+            result = json.loads((out / "world-result.json").read_text())
+            averages = result["avg_reward_train"], result["avg_reward_test"]
+        else:
+            averages = float("nan"), float("nan")
+        summary = summary_dict(r.seed, self.scenario.learning.td_lambda, r.train_steps, *averages, q_motion, q_sensor,
+                               scenario=self.scenario.name, runner="distributed", clock=r.clock, run=self.opt.run,
+                               test_steps=r.test_steps, fingerprint=self.scenario.fingerprint)
+        summary["q"] = {str(k): v for k, v in zip(have, summary["q"].values())}
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if self.opt.start_world:
+            print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
+                  f"test {summary['avg_reward_test']:.4f}")
+        else:
+            print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
+                  f"world machine's summary.json)")
+        for k in have:
+            q = summary["q"][str(k)]
+            print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")
+        print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
+        for path in self.mcap_files():
+            print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")
 
     # -- display ----------------------------------------------------------------------------------
     def _rows(self) -> list[list[str]]:
@@ -352,29 +472,6 @@ class Supervisor:
                  f"msgs={r[8]} dropped={r[9]}" for r in self._rows()]
         print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {self.world_state}: " + "; ".join(parts),
               file=sys.stderr, flush=True)
-
-    def _summarise(self) -> None:
-        out = self.opt.out
-        result = json.loads((out / "world-result.json").read_text())
-        q_motion, q_sensor, ids = [], [], []
-        for k in range(1, self.scenario.world.n_uavs + 1):
-            path = out / "checkpoints" / checkpoint_name(k)
-            if path.is_file():
-                ckpt = load_checkpoint(path)
-                ids.append(k)
-                q_motion.append(ckpt.q_motion)
-                q_sensor.append(ckpt.q_sensor)
-        r = self.scenario.run
-        summary = summary_dict(r.seed, self.scenario.learning.td_lambda, r.train_steps, result["avg_reward_train"],
-                               result["avg_reward_test"], q_motion, q_sensor, scenario=self.scenario.name,
-                               runner="distributed", clock=r.clock, run=self.opt.run, test_steps=r.test_steps)
-        summary["q"] = {str(k): v for k, v in zip(ids, summary["q"].values())}
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
-              f"test {summary['avg_reward_test']:.4f}")
-        print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
-        for path in self.mcap_files():
-            print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")
 
 
 def default_run_id(scenario: Scenario) -> str:

@@ -16,8 +16,12 @@ import numpy as np
 from agent.checkpoint import Checkpoint, checkpoint_name, save_checkpoint
 from agent.labels import load_labels
 from common.config import Scenario
+from common.exact_sum import exact_mean
 from prl import plots
 from prl.runner import Outcome, ProgressFn, train_and_test
+
+
+IN_PROCESS_RUN = "in-process"   # the run id of checkpoints `prl train` writes
 
 
 def summary_dict(seed: int, lam: float, train_steps: int, avg_train: float, avg_test: float,
@@ -38,8 +42,8 @@ def run_train(scenario: Scenario, out: Path, progress: ProgressFn | None = None)
     labels = load_labels(scenario)
     outcome = train_and_test(scenario, labels, [r.seed], [lc.td_lambda], r.train_steps, r.test_steps, progress)
     out.mkdir(parents=True, exist_ok=True)
-    avg_train = float(outcome.train.truth_reward.mean()) if r.train_steps else float("nan")
-    avg_test = float(outcome.test_reward.mean()) if r.test_steps else float("nan")
+    avg_train = exact_mean(outcome.train.truth_reward.ravel().tolist(), outcome.train.truth_reward.size)
+    avg_test = exact_mean(outcome.test_reward.ravel().tolist(), outcome.test_reward.size)
     summary = summary_dict(r.seed, lc.td_lambda, r.train_steps, avg_train, avg_test,
                            outcome.q_motion, outcome.q_sensor, scenario=scenario.name, runner="in-process",
                            test_steps=r.test_steps)
@@ -51,11 +55,9 @@ def run_train(scenario: Scenario, out: Path, progress: ProgressFn | None = None)
 
 
 def _write_checkpoints(scenario: Scenario, outcome: Outcome, folder: Path) -> None:
-    r = scenario.run
     for k in range(scenario.world.n_uavs):
-        ckpt = Checkpoint(uav=k + 1, scenario=scenario.name, seed=r.seed, td_lambda=scenario.learning.td_lambda,
-                          step=r.train_steps, epsilon=float(outcome.epsilon[k]),
-                          q_motion=tuple(outcome.q_motion[k]), q_sensor=tuple(outcome.q_sensor[k]))
+        ckpt = Checkpoint.of(scenario, k + 1, IN_PROCESS_RUN, scenario.run.train_steps, float(outcome.epsilon[k]),
+                             outcome.q_motion[k], outcome.q_sensor[k])
         save_checkpoint(ckpt, folder / checkpoint_name(k + 1))
 
 

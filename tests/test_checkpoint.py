@@ -1,22 +1,50 @@
-"""Checkpoint files: exact round trip and clear errors."""
+"""Checkpoint files: exact round trip, clear errors, and refusal of one that belongs to another mission."""
 
 import pytest
 
-from agent.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, save_checkpoint
 from common.errors import CheckpointError
 
 
-def test_round_trip_keeps_full_precision(tmp_path):
-    ckpt = Checkpoint(uav=2, scenario="paper", seed=3, td_lambda=0.5, step=10, epsilon=0.1 + 0.2,
-                      q_motion=(1 / 3, 2.0, -1e-300, 5.0), q_sensor=(0.1, 0.2, 0.3, 0.4))
+def _ckpt(scenario, uav=2, run="r1"):
+    return Checkpoint.of(scenario, uav, run, 10, 0.1 + 0.2, (1 / 3, 2.0, -1e-300, 5.0), (0.1, 0.2, 0.3, 0.4))
+
+
+def test_round_trip_keeps_full_precision_and_identity(tmp_path, paper):
+    ckpt = _ckpt(paper)
     save_checkpoint(ckpt, tmp_path / "c.json")
-    assert load_checkpoint(tmp_path / "c.json") == ckpt
+    back = load_checkpoint(tmp_path / "c.json")
+    assert back == ckpt
+    assert (back.uav, back.run, back.seed, back.td_lambda, back.step) == (2, "r1", paper.run.seed, 0.0, 10)
+    assert back.fingerprint == paper.fingerprint
+    check_fits(back, tmp_path / "c.json", paper, 2, "r1")
 
 
 @pytest.mark.parametrize("text", ["not json", '{"format": "other"}',
-                                  '{"format": "prl-checkpoint", "version": 1, "uav": 1}'])
+                                  '{"format": "prl-checkpoint", "version": 2, "uav": 1}',
+                                  '{"format": "prl-checkpoint", "version": 1, "uav": 1, "scenario": "paper"}'])
 def test_malformed_checkpoints_are_rejected(tmp_path, text):
     path = tmp_path / "c.json"
     path.write_text(text)
     with pytest.raises(CheckpointError, match=str(path)):
         load_checkpoint(path)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"learning.alpha": 0.5}, "uav-2.ckpt.json: does not fit this mission: scenario learning.alpha 0.75 here, "
+                              "0.5 in the checkpoint"),
+    ({"run.seed": 7}, "scenario run.seed 0 here, 7 in the checkpoint"),
+    ({"learning.td_lambda": 0.9}, "scenario learning.td_lambda 0.0 here, 0.9 in the checkpoint"),
+])
+def test_a_checkpoint_of_another_scenario_is_refused_naming_the_field(tmp_path, paper, change, message):
+    path = tmp_path / "uav-2.ckpt.json"
+    save_checkpoint(_ckpt(paper.replace(**change)), path)
+    with pytest.raises(CheckpointError, match=message.replace(".", r"\.")):
+        check_fits(load_checkpoint(path), path, paper, 2, "r1")
+
+
+def test_a_checkpoint_of_another_uav_or_run_is_refused(tmp_path, paper):
+    path = tmp_path / "uav-2.ckpt.json"
+    save_checkpoint(_ckpt(paper, uav=3, run="other"), path)
+    with pytest.raises(CheckpointError, match="uav 2 here, 3 in the checkpoint; run 'r1' here, 'other' in"):
+        check_fits(load_checkpoint(path), path, paper, 2, "r1")

@@ -68,9 +68,11 @@ STRATEGIES = {
                           rewards=arr(nonneg, (N,)), live=arr(st.booleans(), (N,), bool)),
     Status: st.builds(Status, **header, state=st.sampled_from(["waiting", "running", "done"]),
                       clock=st.sampled_from(["lockstep", "async"]), train_steps=st.integers(0, 10**6),
-                      test_steps=st.integers(0, 10**6), start_time=nonneg, step_s=nonneg),
+                      test_steps=st.integers(0, 10**6), start_time=nonneg, step_s=nonneg,
+                      fingerprint=st.text("0123456789abcdef", min_size=16, max_size=16)),
     NodeStats: st.builds(NodeStats, **header, role=st.just("agent"), state=st.just("train"),
                          msgs_in=st.integers(0, 10**9), msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9),
+                         link_lost=st.integers(0, 10**9),
                          steps_per_s=nonneg, reward=finite,
                          sent=st.dictionaries(st.text(min_size=1, max_size=30), st.integers(0, 10**9), max_size=5)),
 }

@@ -25,8 +25,9 @@ import numpy as np
 
 from common import keys
 from common.bus import Node, Received, load_config, open_session
-from common.config import Scenario
+from common.config import Scenario, scenario_differences
 from common.errors import CheckpointError
+from common.exact_sum import ExactSum, exact_mean
 from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
@@ -56,7 +57,7 @@ class WorldNode:
         self.mode = "train"
         self.aims = np.full(self.n, -1, dtype=np.int64)
         self.phase_times = PhaseTimes()
-        self.reward_sums = {"train": 0.0, "test": 0.0}
+        self.reward_sums = {"train": ExactSum(), "test": ExactSum()}   # every UAV-cycle reward, exactly
         self.reward_counts = {"train": 0, "test": 0}
         self._last_stats = self._last_status = 0.0
         self._stats_window = (time.monotonic(), 0)
@@ -75,7 +76,9 @@ class WorldNode:
         data = {"next_step": next_step, "mode": self.mode, "start_time": self.start_time,
                 "uav_pos": s.uav_pos.tolist(), "target_pos": s.target_pos.tolist(),
                 "target_heading": s.target_heading.tolist(), "episode": s.episode.tolist(), "world_step": s.step,
-                "rng": w.rngs[0].bit_generator.state, "reward_sums": self.reward_sums,
+                "rng": w.rngs[0].bit_generator.state, "run": self.node.run, "fingerprint": self.scenario.fingerprint,
+                "scenario_toml": self.scenario.canonical_toml(),
+                "reward_partials": {m: e.partials for m, e in self.reward_sums.items()},
                 "reward_counts": self.reward_counts}
         self.checkpoint_path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.checkpoint_path.with_suffix(".tmp")
@@ -93,7 +96,8 @@ class WorldNode:
         s.episode[:] = data["episode"]
         s.step = data["world_step"]
         self.world.rngs[0].bit_generator.state = data["rng"]
-        self.reward_sums, self.reward_counts = data["reward_sums"], data["reward_counts"]
+        self.reward_sums = {m: ExactSum(p) for m, p in data["reward_partials"].items()}
+        self.reward_counts = data["reward_counts"]
         self.first_step, self.start_time = data["next_step"], data["start_time"]
         self.log.info("resumed from %s at cycle %d", self.checkpoint_path, self.first_step)
 
@@ -103,7 +107,7 @@ class WorldNode:
     def _info(self) -> bytes:
         s = self.scenario
         return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "resolved": s.resolved_toml(),
-                           "seed": s.run.seed, "clock": s.run.clock, "start_time": self.start_time,
+                           "fingerprint": s.fingerprint, "seed": s.run.seed, "clock": s.run.clock, "start_time": self.start_time,
                            "host": socket.gethostname(), "pid": os.getpid()}).encode()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -130,6 +134,8 @@ class WorldNode:
         next_tick = time.monotonic()
         for t in range(self.first_step, total):
             if self.stop.is_set():
+                if self.checkpoint_path is not None and t > self.first_step:
+                    self.save(t)   # where a resumed mission carries on
                 return False
             if t == r.train_steps:
                 self.world, self.mode = self._new_world("test-world"), "test"
@@ -251,7 +257,7 @@ class WorldNode:
     def _publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
         s = self.world.state
-        self.reward_sums[self.mode] += float(rewards.sum())
+        self.reward_sums[self.mode].add(rewards[0].tolist())
         self.reward_counts[self.mode] += self.n
         live = np.array([k in self.live for k in range(1, self.n + 1)])
         self.node.publish(keys.world_state(self.node.run), WorldState, t, self._sim_time(t), mode=self.mode,
@@ -263,7 +269,8 @@ class WorldNode:
         r = self.scenario.run
         self.node.publish(keys.world_status(self.node.run), Status, self.step, self._sim_time(self.step),
                           state=state, clock=r.clock, train_steps=r.train_steps, test_steps=r.test_steps,
-                          start_time=self.start_time, step_s=self.scenario.world.step_s)
+                          start_time=self.start_time, step_s=self.scenario.world.step_s,
+                          fingerprint=self.scenario.fingerprint)
         self._last_status = time.monotonic()
 
     def _housekeeping(self, state: str) -> None:
@@ -275,7 +282,7 @@ class WorldNode:
             rate = (self.step - steps) / max(now - start, 1e-9)
             self._stats_window = (now, self.step)
             mode = self.mode
-            reward = self.reward_sums[mode] / max(self.reward_counts[mode], 1)
+            reward = self.reward_sums[mode].total / max(self.reward_counts[mode], 1)
             self.node.publish_stats(state, self.step, self._sim_time(self.step), rate, reward)
             self._last_stats = now
 
@@ -288,8 +295,7 @@ class WorldNode:
         if self.out is None:
             return
         self.out.mkdir(parents=True, exist_ok=True)
-        avg = {m: self.reward_sums[m] / self.reward_counts[m] if self.reward_counts[m] else float("nan")
-               for m in self.reward_sums}
+        avg = {m: exact_mean(self.reward_sums[m].partials, self.reward_counts[m]) for m in self.reward_sums}
         wall = time.monotonic() - self._mission_start
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
                   "mission_wall_s": wall}
@@ -325,11 +331,12 @@ class PhaseTimes:
 
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",
-                           "world_step", "rng", "reward_sums", "reward_counts")
+                           "world_step", "rng", "run", "fingerprint", "scenario_toml", "reward_partials",
+                           "reward_counts")
 
 
-def read_world_checkpoint(path: Path) -> dict:
-    """A world checkpoint, or CheckpointError naming the file and what is wrong."""
+def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
+    """The world checkpoint of this run and scenario, or CheckpointError naming the file and what is wrong."""
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -337,6 +344,12 @@ def read_world_checkpoint(path: Path) -> dict:
     missing = [f for f in WORLD_CHECKPOINT_FIELDS if not isinstance(data, dict) or f not in data]
     if missing:
         raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
+    problems = [f"run {run!r} here, {data['run']!r} in the checkpoint"] if data["run"] != run else []
+    if data["fingerprint"] != scenario.fingerprint:
+        problems += [f"scenario {d}" for d in scenario_differences(scenario, str(data["scenario_toml"]),
+                                                                   "the checkpoint")] or ["scenario fingerprint"]
+    if problems:
+        raise CheckpointError(f"{path.name}: does not fit this mission: " + "; ".join(problems) + f" ({path})")
     return data
 
 
@@ -344,7 +357,8 @@ def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: thr
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
     # a bad checkpoint fails here, before the router is contacted
-    resume = read_world_checkpoint(checkpoint) if checkpoint is not None and checkpoint.is_file() else None
+    resume = read_world_checkpoint(checkpoint, scenario, run) if checkpoint is not None and checkpoint.is_file() \
+        else None
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
     world = WorldNode(scenario, node, stop, log, out, checkpoint, resume)
