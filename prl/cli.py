@@ -51,7 +51,7 @@ IGNORED_BY: dict[str, tuple[str, ...]] = {
     "experiment table1": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
     "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
     "calibrate": DISTRIBUTED_ONLY,
-    "distributed": CALIBRATION_ONLY,
+    "up, world, agent and record": CALIBRATION_ONLY,
 }
 """Fields each kind of command cannot honour: overriding one is refused, never silently ignored."""
 
@@ -95,7 +95,7 @@ def _mission_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_mission(args: argparse.Namespace) -> Scenario:
-    return _load(args, "distributed")
+    return _load(args, "up, world, agent and record")
 
 
 def _node_args(parser: argparse.ArgumentParser) -> None:

@@ -47,10 +47,10 @@ def test_calibrate_writes_labels_and_firing_shares(tmp_path):
 
 def test_tiny_table1(tmp_path):
     out = tmp_path / "t1"
-    prl("experiment", "table1", "--runs", "2", "--steps", "100", "--jobs", "2", "--set", "run.test_steps=50",
-        "--out", str(out))
+    prl("experiment", "table1", "--runs", "2", "--set", "run.train_steps=100", "--jobs", "2", "--set",
+        "run.test_steps=50", "--out", str(out))
     table = json.loads((out / "table1.json").read_text())
-    assert table["runs"] == 2 and table["steps"] == 100 and len(table["before"]) == 2
+    assert table["runs"] == 2 and table["steps"] == 100 and table["test_steps"] == 50 and len(table["before"]) == 2
     assert set(table["after"]) == {"0", "0.5", "0.9"} and all(len(v) == 2 for v in table["after"].values())
     assert table["paper"] == {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
     assert "after learning, λ = 0.9" in (out / "table1.md").read_text()
@@ -76,6 +76,23 @@ def test_scenario_listing_and_show():
     assert "paper" in prl("scenarios").stdout
     shown = prl("scenario", "show", "paper").stdout
     assert "[learning]" in shown and "alpha = 0.75" in shown
+    missing = prl("scenario", "show", "nosuch", check=False)
+    assert missing.returncode == 2 and "nosuch" in missing.stderr and "paper, team10" in missing.stderr
+    assert "Traceback" not in missing.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["experiment", "table1", "--steps", "10", "--set", "run.train_steps=20"],
+     "run.train_steps: --set run.train_steps=20 and --steps 10 disagree"),
+    (["train", "--seed", "1", "--set", "seed=2"], "run.seed: --set seed=2 and --seed 1 disagree"),
+    (["experiment", "table1", "--set", "learning.td_lambda=0.5"],
+     "learning.td_lambda: `prl experiment table1` cannot honour this field"),
+    (["train", "--set", "run.clock=\"lockstep\""], "run.clock: `prl train` cannot honour this field"),
+    (["up", "--set", "model.calibration_high_pct=99"], "model.calibration_high_pct: `prl up, world, agent and record` cannot honour"),
+])
+def test_an_override_a_command_cannot_honour_or_given_twice_exits_2(args, message):
+    result = prl(*args, check=False)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
 def test_broken_calibration_and_checkpoint_files_exit_2_naming_the_file(tmp_path):

@@ -99,6 +99,11 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
         assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist()
         assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist()
         assert ckpt["step"] == steps
+    from prl.train import run_train
+    reference = run_train(scenario, tmp_path / "in-process")
+    result = json.loads((tmp_path / "out" / "world-result.json").read_text())
+    assert result["avg_reward_train"] == reference["avg_reward_train"]    # the same bits: both sum exactly
+    assert result["avg_reward_test"] == reference["avg_reward_test"]
 
 
 def test_async_team_learns_with_a_slowed_agent(tmp_path, paper, labels):

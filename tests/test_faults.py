@@ -47,7 +47,8 @@ def test_killed_world_resumes_from_its_checkpoint(tmp_path):
         assert proc.wait(120) == 0, err.read_text()[-3000:]
     finally:
         reap(proc)
-    log = (tmp_path / "out" / "logs" / "world.log").read_text()
+    assert "resumed" not in (tmp_path / "out" / "logs" / "world.log").read_text()   # its first start
+    log = (tmp_path / "out" / "logs" / "world.restart1.log").read_text()                # a log of its own
     resumed = re.search(r"resumed from .* at cycle (\d+)", log)
     assert resumed and int(resumed.group(1)) >= 60, log[-2000:]
     assert "restarting agent" not in err.read_text()          # no agent crashed

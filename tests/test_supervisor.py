@@ -55,7 +55,7 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
         assert proc.wait(90) == 0, err.read_text()[-3000:]
     finally:
         reap(proc)
-    log = (tmp_path / "out" / "logs" / "agent-2.log").read_text()
+    log = (tmp_path / "out" / "logs" / "agent-2.restart1.log").read_text()   # each start logs to a file of its own
     resumed = re.search(r"resumed from .* at cycle (\d+)", log)
     assert resumed and int(resumed.group(1)) >= 30, log[-2000:]
     assert "restarting agent-2" in err.read_text()
@@ -66,17 +66,49 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     print(f"\nFAULT SIGKILL agent: restarted in {recovery:.2f} s, resumed at cycle {resumed.group(1)}")
 
 
-def test_a_process_that_keeps_failing_makes_up_exit_1_naming_it(tmp_path):
-    bad = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
-    bad.parent.mkdir(parents=True)
-    bad.write_text("{ not a checkpoint")
-    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "100000", "--max-restarts", "1")
+def test_a_process_that_keeps_crashing_makes_up_exit_1_naming_it(tmp_path):
+    """A world that crashes at every start (its checkpoint folder is a file, so saving fails) is restarted
+    `--max-restarts` times, then the mission stops with exit 1."""
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "100000", "--max-restarts", "1",
+                         "--no-record", "--set", "run.checkpoint_every=1")
     try:
-        assert proc.wait(60) == 1
+        wait_until(lambda: (tmp_path / "out" / "mission.json").is_file(), 20, "the mission claimed", proc, err)
+        (tmp_path / "out" / "checkpoints").mkdir(exist_ok=True)
+        (tmp_path / "out" / "checkpoints" / "world.ckpt.tmp").mkdir()   # the world's atomic save cannot write
+        assert proc.wait(90) == 1
     finally:
         reap(proc)
     text = err.read_text()
-    assert "agent-2 failed permanently" in text and "cannot read checkpoint" in text
+    assert "restarting world (restart 1)" in text and "world failed permanently" in text, text[-3000:]
+
+
+def test_a_process_that_refuses_its_configuration_is_not_restarted_and_up_exits_2(tmp_path):
+    """--resume with an agent checkpoint of another scenario: the agent exits 2 naming the field, the supervisor
+    does not restart it, shows its last log line and stops the mission with exit 2."""
+    first, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "100000", "--no-record",
+                          "--set", "run.checkpoint_every=5")
+    ckpt = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
+    try:
+        wait_until(lambda: checkpoint_step(ckpt) >= 5, 60, "agent 2 past cycle 5", first, err)
+        first.send_signal(signal.SIGINT)
+        assert first.wait(30) == 0
+    finally:
+        reap(first)
+    data = json.loads(ckpt.read_text())
+    data["scenario_toml"] = data["scenario_toml"].replace("alpha = 0.75", "alpha = 0.5")
+    data["fingerprint"] = "0123456789abcdef"
+    ckpt.write_text(json.dumps(data))
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "100000", "--no-record",
+                         "--set", "run.checkpoint_every=5", "--resume")
+    try:
+        assert proc.wait(60) == 2, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    text = err.read_text()
+    assert "restarting agent-2" not in text
+    assert "agent-2 refused to run (exit 2)" in text, text[-3000:]
+    assert "uav-2.ckpt.json: does not fit this mission: scenario learning.alpha 0.75 here, 0.5 in the checkpoint" \
+        in " ".join(text.split()), text[-3000:]
 
 
 def test_agent_without_a_router_says_so_and_retries(tmp_path):
