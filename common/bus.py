@@ -207,10 +207,11 @@ class Node:
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._declared.append(self.session.declare_subscriber(key_expr, direct(on_sample), allowed_origin=origin))
 
-    def subscribe_polled(self, key_expr: str, capacity: int) -> Callable[[], tuple[str, bytes] | None]:
+    def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Any]:
         """Queue every sample on `key_expr`, undecoded, in zenoh's own FIFO of `capacity` samples (no Python
         thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the function
-        that takes the next one as (key, payload), or None when there is none (the recorder)."""
+        that takes the next one as (key, payload), or None when there is none (the recorder), and the subscriber
+        (undeclared, it takes no new samples, and what it holds can still be taken)."""
         sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
         self._declared.append(sub)
         fifo = sub.handler
@@ -221,7 +222,7 @@ class Node:
             except zenoh.ZError:        # undeclared and emptied
                 return None
             return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
-        return take
+        return take, sub
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""

@@ -64,6 +64,7 @@ FIFO_CAPACITY = 1 << 20  # samples zenoh queues for the recorder before it holds
 CHUNK_SIZE = 256 * 1024
 STALL_AFTER_S = 3.0
 QUIET_S = 0.3
+LISTEN_S = 2.0           # after a stop request, new samples are taken for at most this long
 INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
@@ -211,7 +212,7 @@ class Recorder:
         self.running = False
         self.started = time.time()
         self.write_delay_s = float(os.environ.get(WRITE_DELAY_ENV, 0) or 0)   # fault injection: a slow disk
-        self.take_sample = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
+        self.take_sample, self._subscriber = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
         node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
         node.announce()
         self._write_run_metadata()
@@ -267,26 +268,32 @@ class Recorder:
                 last_stats = now
                 self._publish_stats("recording")
 
-    def drain_until_quiet(self, limit_s: float, quiet_s: float = QUIET_S) -> bool:
-        """After a stop request, write what is still queued and keep recording until nothing has arrived for
-        `quiet_s` (the publishers' final stats may still be on their way), for at most `limit_s`; publishes its
-        progress in its stats (state "draining"). False if it stopped at the limit with messages still coming."""
-        now = time.monotonic()
-        deadline, last_arrival, last_stats = now + limit_s, now, 0.0
-        while now - last_arrival < quiet_s:
-            if now >= deadline:
-                self.log.error("stopped draining after %.0f s (the drain limit) with messages still arriving: the "
-                               "recording is incomplete", limit_s)
-                return False
-            if self._drain(limit=1000):
+    def drain_until_quiet(self, limit_s: float, quiet_s: float = QUIET_S, listen_s: float = LISTEN_S) -> bool:
+        """After a stop request: keep recording until nothing has arrived for `quiet_s` (the publishers' final
+        stats may still be on their way), for at most `listen_s`; then take no new samples and write everything
+        still queued, for at most `limit_s`, publishing its progress in its stats (state "draining"). False if
+        it stopped at the limit with messages still queued."""
+        start = last_arrival = last_stats = time.monotonic()
+        listening = True
+        while True:
+            now = time.monotonic()
+            if listening and (now - last_arrival >= quiet_s or now - start >= listen_s):
+                listening = False
+                self._subscriber.undeclare()     # what it holds can still be taken
+            count = self._drain(limit=1000)
+            if count:
                 last_arrival = time.monotonic()
+            elif not listening:
+                return True
             else:
                 time.sleep(POLL_S)
-            now = time.monotonic()
+            if now - start >= limit_s:
+                self.log.error("stopped writing the backlog after %.0f s (the drain limit): the recording is "
+                               "incomplete", limit_s)
+                return False
             if now - last_stats >= STATS_INTERVAL_S:
                 last_stats = now
                 self._publish_stats("draining")
-        return True
 
     def _publish_stats(self, state: str) -> None:
         self.node.msgs_in = self.recorded

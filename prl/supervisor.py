@@ -87,7 +87,7 @@ class UpOptions:
 class Supervisor:
     def __init__(self, scenario: Scenario, options: UpOptions):
         self.scenario, self.opt = scenario, options
-        self.console = Console(stderr=True)
+        self.console = Console(stderr=True, soft_wrap=True)   # long paths and messages stay on one line
         self.stop_event = threading.Event()
         self.procs: dict[str, Proc] = {}
         self.stats: dict[str, NodeStats] = {}
@@ -399,7 +399,7 @@ class Supervisor:
     def _report(self) -> int:
         if self.failed:
             proc = self.procs[self.failed]
-            if proc.state == "refused":
+            if self.exit_code == EXIT_REFUSED:
                 self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_REFUSED}), so the mission "
                                    f"stopped[/red]: {proc.last_line()}")
             else:
@@ -431,6 +431,8 @@ class Supervisor:
                                scenario=self.scenario.name, runner="distributed", clock=r.clock, run=self.opt.run,
                                test_steps=r.test_steps, fingerprint=self.scenario.fingerprint)
         summary["q"] = {str(k): v for k, v in zip(have, summary["q"].values())}
+        if not self.opt.start_world:     # the team's averages are the world's, on its machine
+            summary["avg_reward_train"] = summary["avg_reward_test"] = None
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if self.opt.start_world:
             print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "

@@ -20,7 +20,6 @@ from common.exact_sum import exact_mean
 from prl import plots
 from prl.runner import Outcome, ProgressFn, train_and_test
 
-
 IN_PROCESS_RUN = "in-process"   # the run id of checkpoints `prl train` writes
 
 

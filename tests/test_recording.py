@@ -307,9 +307,9 @@ def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, prior
     with cluster(tmp_path) as c:
         c.router()
         args = ["team30", "--run", "sat", "--connect", c.endpoint]
-        rec = c.start("recorder", "record", *args, "--out", str(tmp_path / "rec"), "--priority", priority)
-        c.wait_for_log("recorder", "RECORDING", 20)
         mission = [*args, "--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", "60"]
+        rec = c.start("recorder", "record", *mission, "--out", str(tmp_path / "rec"), "--priority", priority)
+        c.wait_for_log("recorder", "RECORDING", 20)
         world = c.start("world", "world", *mission)
         agents = [c.start(f"agent-{k}", "agent", *mission, "--uav", str(k)) for k in range(1, 31)]
         assert c.wait(world, 240) == 0

@@ -50,7 +50,8 @@ def test_a_reused_folder_is_refused_and_resume_continues_the_mission(tmp_path):
         assert re.search(r"resumed from .* at cycle \d+", (logs / f"agent-{k}.log").read_text())
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     result = json.loads((tmp_path / "out" / "world-result.json").read_text())
-    assert summary["train_steps"] == 3000 and result["steps"] == 3020   # the whole mission, both starts
+    assert summary["train_steps"] == 3000 and result["steps"] == 3020
+    assert result["reward_cycles"] == {"train": 3000, "test": 20}      # the averages cover both starts
     assert summary["avg_reward_train"] == result["avg_reward_train"]
 
 

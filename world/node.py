@@ -298,7 +298,7 @@ class WorldNode:
         avg = {m: exact_mean(self.reward_sums[m].partials, self.reward_counts[m]) for m in self.reward_sums}
         wall = time.monotonic() - self._mission_start
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
-                  "mission_wall_s": wall}
+                  "reward_cycles": {m: c // self.n for m, c in self.reward_counts.items()}, "mission_wall_s": wall}
         if self.phase_times.cycles:
             result["lockstep_phase_us"] = self.phase_times.means_us()
         if self.latencies_s:

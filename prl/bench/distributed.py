@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from common.bus import direct, load_config
+from common.bus import direct, load_config, try_open
 from common.config import load_scenario
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
@@ -31,13 +31,24 @@ def _start(argv: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen(argv, stdout=open(log, "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
-def _wait_ready(log: Path, timeout_s: float = 15, word: str = "READY") -> None:
-    """Wait until a started process prints `word` in its log."""
+def wait_alive(endpoint: str, token: str, proc: subprocess.Popen, log: Path, timeout_s: float = 20) -> None:
+    """Wait until a started process declares its liveliness `token` (its readiness; never read from logs)."""
     deadline = time.monotonic() + timeout_s
-    while word not in log.read_text(errors="replace"):
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"{log.name} not ready:\n{log.read_text()}")
+    with zenoh.open(load_config("client", connect=[endpoint])) as session:
+        while not any(r.ok is not None for r in session.liveliness().get(token, timeout=0.2)):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{log.name} not ready (exit {proc.poll()}):\n{log.read_text()}")
+            time.sleep(0.05)
+
+
+def wait_router(endpoint: str, proc: subprocess.Popen, log: Path, timeout_s: float = 15) -> None:
+    """Wait until a started router accepts a session (its readiness)."""
+    deadline = time.monotonic() + timeout_s
+    while (session := try_open(load_config("client", connect=[endpoint]))) is None:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{log.name} not ready (exit {proc.poll()}):\n{log.read_text()}")
         time.sleep(0.05)
+    session.close()
 
 
 def _stop(procs: list[subprocess.Popen]) -> None:
@@ -56,7 +67,7 @@ def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 40
     """Ping-pong through the router with an echo process: p50/p99 in microseconds."""
     echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "bench"], folder / "echo.log")
     try:
-        _wait_ready(folder / "echo.log")
+        wait_alive(endpoint, "bench/alive", echo, folder / "echo.log")
         got = threading.Event()
         with zenoh.open(load_config("client", connect=[endpoint])) as session:
             sub = session.declare_subscriber("bench/pong", direct(lambda _: got.set()))   # as our nodes do
@@ -94,7 +105,7 @@ def echo_sink(endpoint: str, folder: Path, prefix: str) -> Iterator[Sink]:
     """An echo process counting what arrives on `{prefix}/sink`, and a BLOCK publisher to it once it matches."""
     echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, prefix], folder / f"echo-{prefix}.log")
     try:
-        _wait_ready(folder / f"echo-{prefix}.log")
+        wait_alive(endpoint, f"{prefix}/alive", echo, folder / f"echo-{prefix}.log")
         answer: list[bytes] = []
         got = threading.Event()
         with zenoh.open(load_config("client", connect=[endpoint])) as session:
@@ -207,7 +218,7 @@ def bench_router() -> Iterator[BenchRouter]:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
         try:
-            _wait_ready(folder / "router.log")
+            wait_router(endpoint, router, folder / "router.log")
             yield BenchRouter(endpoint, folder, router.pid)
         finally:
             _stop([router])

@@ -22,11 +22,11 @@ def main(endpoint: str, prefix: str, stop: threading.Event) -> int:
     sink = session.declare_subscriber(f"{prefix}/sink", lambda _: received.__setitem__(0, received[0] + 1))
     count = session.declare_subscriber(f"{prefix}/count",
                                        lambda _: pub.put(f"{received[0]} {time.process_time()}".encode()))
-    print("READY", flush=True)
+    token = session.liveliness().declare_token(f"{prefix}/alive")     # readiness: everything is declared
     try:
         stop.wait(600)
     finally:
-        for entity in (count, sink, sub, pub):
+        for entity in (token, count, sink, sub, pub):
             entity.undeclare()
         session.close()
     return 0

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common import keys
 from prl.bench.cpu import stat_file
-from prl.bench.distributed import PRL, _start, _wait_ready, bench_router, lockstep_mission
+from prl.bench.distributed import PRL, _start, bench_router, lockstep_mission, wait_alive
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
@@ -22,7 +23,7 @@ def _recorder(endpoint: str, run: str, folder: Path, name: str, priority: str) -
     log = folder / f"{name}.log"
     proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name),
                    "--priority", priority], log)
-    _wait_ready(log, 20, "RECORDING")
+    wait_alive(endpoint, keys.alive(run, "recorder", 0), proc, log)
     return proc
 
 

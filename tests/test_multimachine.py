@@ -1,0 +1,52 @@
+"""deploy/MULTI_MACHINE.md's three `prl up` commands, as written, with the three machines' routers on loopback
+ports: the world machine's summary holds every UAV's final q-values (gathered over zenoh) and equals the
+in-process runner in lockstep; the agent machines end with exit 0 and print their UAVs' summary; only the world
+machine records."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from cluster import PRL, free_endpoint, stop_all
+
+STEPS, TEST_STEPS, SEED = 200, 20, 0
+
+
+def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from prl.runner import Team
+
+    a, b, c = free_endpoint(), free_endpoint(), free_endpoint()
+    common = ["--run", "mission1", "--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]
+    machines = {
+        "A": ["paper", *common, "--listen", a, "--no-agents"],
+        "B": ["paper", *common, "--agents", "1,2", "--no-world", "--listen", b, "--link", a],
+        "C": ["paper", *common, "--agents", "3", "--no-world", "--listen", c, "--link", a],
+    }
+    procs = {m: subprocess.Popen([*PRL, "up", *args, "--out", str(tmp_path / m)], stdout=open(tmp_path / f"{m}.out", "wb"),
+                                 stderr=open(tmp_path / f"{m}.err", "wb"), stdin=subprocess.DEVNULL)
+             for m, args in machines.items()}
+    try:
+        codes = {m: p.wait(180) for m, p in procs.items()}
+    finally:
+        stop_all(list(procs.values()))
+    output = {m: (tmp_path / f"{m}.out").read_text() + (tmp_path / f"{m}.err").read_text() for m in machines}
+    assert codes == {"A": 0, "B": 0, "C": 0}, output
+
+    s = load_scenario("paper").replace(**{"run.clock": "lockstep", "run.train_steps": STEPS,
+                                          "run.test_steps": TEST_STEPS, "run.seed": SEED})
+    team = Team(s, load_labels(s), [SEED], [s.learning.td_lambda])
+    for _ in range(STEPS):
+        team.cycle()
+    summary = json.loads((tmp_path / "A" / "summary.json").read_text())
+    assert set(summary["q"]) == {"1", "2", "3"}, summary
+    for k in (1, 2, 3):
+        assert summary["q"][str(k)]["motion"] == team.agents.motion.q[k - 1].tolist()
+        assert summary["q"][str(k)]["sensor"] == team.agents.sensor.q[k - 1].tolist()
+    for m, uavs in (("B", {"1", "2"}), ("C", {"3"})):
+        assert "UAV " + sorted(uavs)[0] + ": sensor q" in output[m], output[m]
+        assert set(json.loads((tmp_path / m / "summary.json").read_text())["q"]) == uavs
+    assert len(list((tmp_path / "A").glob("*.mcap"))) == 1
+    assert not list((tmp_path / "B").glob("*.mcap")) and not list((tmp_path / "C").glob("*.mcap"))
