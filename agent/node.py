@@ -26,6 +26,7 @@ from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario, check_same_scenario
+from common.errors import DISK_FULL
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
 from common.observation import ALIGN, MOVE, Observation, single
 from common.rng import make_rng
@@ -226,8 +227,14 @@ class AgentNode:
         if self.checkpoint_path is None or self.mode != "train":
             return
         p, s = self.pair, self.scenario
-        save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, float(p.epsilon[0]), p.motion.q[0],
-                                      p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0]), self.checkpoint_path)
+        try:
+            save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, float(p.epsilon[0]), p.motion.q[0],
+                                          p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0]), self.checkpoint_path)
+        except OSError as exc:
+            if exc.errno not in DISK_FULL:
+                raise
+            self.log.error("cannot save %s (%s); learning goes on, the last saved checkpoint stays",
+                           self.checkpoint_path, exc.strerror)
 
     def publish_final_stats(self) -> None:
         """Last NodeStats before closing, so the recorder can compare complete counts."""

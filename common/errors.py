@@ -1,5 +1,10 @@
 """One error hierarchy for the whole project: the CLI turns a PrlError into a clear message."""
 
+import errno
+
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+"""OS errors of a full disk: a node that cannot save a checkpoint for them logs it and goes on learning."""
+
 
 class PrlError(Exception):
     """Base class of every error the project raises on purpose."""

@@ -109,6 +109,23 @@ def _secure_arg(parser: argparse.ArgumentParser) -> None:
                         "with the certificates in CERTS (deploy/zenoh/make_certs.sh); endpoints must be tls/")
 
 
+def _split_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--split-size", type=_positive, metavar="MB", help="start the recording's next file once "
+                        "this one holds MB megabytes (each file complete and indexed on its own)")
+    parser.add_argument("--split-duration", type=_positive, metavar="S", help="start the recording's next file "
+                        "once this one spans S seconds of mission (log) time")
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
 def _certs(args: argparse.Namespace) -> Path | None:
     return Path(args.secure).resolve() if args.secure else None
 
@@ -195,7 +212,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out, run=mission.run, listen=listen,
                         connect=connect, agents=agents, start_world=not args.no_world, link=links,
                         max_restarts=args.max_restarts, record=record, foxglove_port=args.foxglove, certs=certs,
-                        drain_limit_s=args.drain_limit, resumed=mission.resumed)
+                        drain_limit_s=args.drain_limit, resumed=mission.resumed,
+                        record_to=Path(args.record_to).resolve() if args.record_to else None,
+                        split_args=[arg for flag, value in (("--split-size", args.split_size),
+                                                            ("--split-duration", args.split_duration))
+                                    if value is not None for arg in (flag, str(value))])
     return Supervisor(scenario, options).run()
 
 
@@ -203,29 +224,27 @@ def cmd_record(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run
     from prl import recorder
+    from prl.mcap_sequence import Split
 
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     out = Path(args.out)
     live_host = args.foxglove_host if args.foxglove is not None else None
     certs = _certs(args)
+    split = Split(round(args.split_size * 1e6) if args.split_size else None,
+                  round(args.split_duration * 1e9) if args.split_duration else None)
     return _node_main("recorder", lambda stop, log: recorder.main(scenario, run, connect, out, stop, log,
                                                                   live_host, args.foxglove or 0, certs,
-                                                                  args.priority, args.drain_limit))
+                                                                  args.priority, args.drain_limit, split))
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from prl.logtools import inspect_dict, print_inspection
-    from prl.mcap_io import McapFileError, read_mcap
+    from prl.mcap_io import read_recordings
 
-    files = []
-    for f in map(Path, args.files):   # a folder: every recording in it, in the order they were started
-        files += sorted(f.glob("*.mcap"), key=lambda p: (p.stat().st_mtime, p.name)) if f.is_dir() else [f]
-    if not files:
-        raise McapFileError(f"{', '.join(args.files)}: no .mcap files")
-    infos = [inspect_dict(read_mcap(f)) for f in files]
+    infos = [inspect_dict(c) for c in read_recordings(_recording_files(args.files))]
     if args.json:
         print(json.dumps(infos if len(infos) > 1 else infos[0], indent=2))
     else:
@@ -233,6 +252,18 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         for info in infos:
             print_inspection(info, console)
     return 0
+
+
+def _recording_files(names: list[str]) -> list[Path]:
+    """The MCAP files named, a folder standing for every recording in it in the order they were started."""
+    from prl.mcap_io import McapFileError
+
+    files: list[Path] = []
+    for f in map(Path, names):
+        files += sorted(f.glob("*.mcap"), key=lambda p: (p.stat().st_mtime, p.name)) if f.is_dir() else [f]
+    if not files:
+        raise McapFileError(f"{', '.join(names)}: no .mcap files")
+    return files
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
@@ -248,12 +279,17 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from prl.logtools import plot_file
-    from prl.mcap_io import read_mcap
+    from prl.mcap_io import read_recordings
 
     src = Path(args.file)
-    out = Path(args.out) if args.out else src.with_suffix("")
-    written = plot_file(read_mcap(src), out)
-    print("wrote " + ", ".join(str(p) for p in written) if written else "nothing to plot in this file")
+    recordings = read_recordings(_recording_files([args.file]))
+    for contents in recordings:
+        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / contents.path.stem
+        if args.out and len(recordings) > 1:
+            out = out / contents.path.stem
+        written = plot_file(contents, out)
+        what = f"{contents.path}" + (f" and its {len(contents.parts) - 1} more parts" if contents.parts else "")
+        print(f"{what}: wrote " + ", ".join(str(p) for p in written) if written else f"{what}: nothing to plot")
     return 0
 
 
@@ -445,6 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--resume", action="store_true", help="continue the mission in --out (the world from its "
                     "checkpointed cycle, every agent from its checkpoint); without it a mission is fresh and an "
                     "--out that holds one is refused")
+    up.add_argument("--record-to", metavar="DIR", help="folder for the recordings (default: --out)")
+    _split_args(up)
     up.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
                     help="seconds a stopping recorder may take to write what it still holds (default 300); it is "
                          "killed sooner only if it records nothing for 10 s")
@@ -489,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
     rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
+    _split_args(rec)
     rec.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
                      help="when stopped, write what is still queued for at most S seconds (default 300), then "
                           "finish the file and exit 3 if messages were still coming")
@@ -507,7 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     recov.add_argument("--out", help="output file (default FILE.recovered.mcap)")
     recov.set_defaults(fn=cmd_recover)
     plot = sub.add_parser("plot", help="reward and q-value curves and an arena snapshot from an MCAP file")
-    plot.add_argument("file", metavar="FILE.mcap")
+    plot.add_argument("file", metavar="FILE.mcap", help="a recording, or a folder: each recording in it (the parts "
+                      "of a split recording as one)")
     plot.add_argument("--out", help="folder for the PNG files (default: beside the file)")
     plot.set_defaults(fn=cmd_plot)
     rep = sub.add_parser("replay", help="republish a recording on zenoh under a new run id")

@@ -65,7 +65,8 @@ def inspect_dict(contents: McapContents) -> dict[str, Any]:
     times = [m.log_time for m in contents.messages]
     counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
     return {
-        "file": str(contents.path), "complete": contents.complete, "stopped_by": contents.stopped_by,
+        "file": str(contents.path), "parts": [str(p) for p in contents.parts], "complete": contents.complete,
+        "stopped_by": contents.stopped_by,
         "messages": len(contents.messages),
         "time_range_ns": [min(times), max(times)] if times else None,
         "metadata": {r.name: dict(r.metadata) for r in contents.metadata},
@@ -80,7 +81,8 @@ def inspect_dict(contents: McapContents) -> dict[str, Any]:
 def print_inspection(info: dict[str, Any], console: Console) -> None:
     state = "complete (summary and index)" if info["complete"] else \
         f"[red]DAMAGED[/red]: read up to the first broken record ({info['stopped_by']}); `prl recover` rewrites it"
-    console.print(f"[bold]{info['file']}[/bold]: {state}; {info['messages']} messages")
+    parts = f" and {len(info['parts']) - 1} more parts of the same recording" if info["parts"] else ""
+    console.print(f"[bold]{info['file']}[/bold]{parts}: {state}; {info['messages']} messages")
     run = info["metadata"].get("prl.run", {})
     if run:
         console.print(f"run {run.get('run')}, scenario {run.get('scenario')}, seed {run.get('seed')}, clock "

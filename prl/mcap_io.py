@@ -7,7 +7,7 @@ chunk (CRC-checked) and stops quietly at the first damaged record, saying where 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from mcap.exceptions import McapError
@@ -45,6 +45,7 @@ class McapContents:
     attachments: list[Attachment] = field(default_factory=list)
     complete: bool = False          # the footer was reached: the file has its summary and index
     stopped_by: str | None = None   # why reading stopped early, for a damaged file
+    parts: list[Path] = field(default_factory=list)   # the files of a split recording, joined (read_recordings)
 
     def topic(self, message: Message) -> str:
         return self.channels[message.channel_id].topic
@@ -135,3 +136,42 @@ def recover(src: Path, dst: Path) -> tuple[McapContents, int]:
     if count != len(contents.messages) or back != count:
         raise McapFileError(f"{dst}: wrote {len(contents.messages)} messages but read back {back} (summary {count})")
     return contents, count
+
+
+def read_recordings(paths: list[Path]) -> list[McapContents]:
+    """Read `paths` and join the files of a split recording (same `prl.split` recording, ordered by part) into
+    one McapContents each, so a sequence counts as one mission: every message once, none missing."""
+    groups: dict[str, list[tuple[int, McapContents]]] = {}
+    for path in paths:
+        contents = read_mcap(path)
+        split = contents.metadata_named("prl.split")
+        key = f"{Path(path).parent}/{split['recording']}" if "recording" in split else str(path)
+        groups.setdefault(key, []).append((int(split.get("part", 1)), contents))
+    return [join_parts([c for _, c in sorted(parts, key=lambda p: p[0])]) for parts in groups.values()]
+
+
+def join_parts(parts: list[McapContents]) -> McapContents:
+    """The parts of one recording as one: channels and schemas by topic and name, messages in part order."""
+    if len(parts) == 1:
+        return parts[0]
+    out = McapContents(parts[0].path, header=parts[0].header, complete=all(p.complete for p in parts),
+                       stopped_by=next((p.stopped_by for p in parts if p.stopped_by), None))
+    out.parts = [p.path for p in parts]
+    schema_ids: dict[str, int] = {}
+    channel_ids: dict[str, int] = {}
+    attachments: set[str] = set()
+    for part in parts:
+        schemas = {0: 0}
+        for old, schema in part.schemas.items():
+            schemas[old] = schema_ids.setdefault(schema.name, len(schema_ids) + 1)
+            out.schemas.setdefault(schemas[old], replace(schema, id=schemas[old]))
+        channels = {}
+        for old, channel in part.channels.items():
+            channels[old] = channel_ids.setdefault(channel.topic, len(channel_ids) + 1)
+            out.channels.setdefault(channels[old], replace(channel, id=channels[old],
+                                                           schema_id=schemas.get(channel.schema_id, 0)))
+        out.messages += [replace(m, channel_id=channels[m.channel_id]) for m in part.messages]
+        out.metadata += part.metadata
+        out.attachments += [a for a in part.attachments if a.name not in attachments]
+        attachments |= {a.name for a in part.attachments}
+    return out

@@ -35,9 +35,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import orjson
-from mcap.writer import CompressionType, Writer
-
 from agent.labels import calibration_path
 from common import keys
 from common.bus import Node, load_config, open_session
@@ -55,13 +52,13 @@ from common.messages import (
     WorldState,
 )
 from prl.lifecycle import lower_thread_priority
+from prl.mcap_sequence import McapSequence, Split
 from prl.scene import frame_transform, scene_update
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FLUSH_INTERVAL_S = 0.5
 POLL_S = 0.01            # the recorder's main loop looks for new samples this often when idle
 FIFO_CAPACITY = 1 << 20  # samples zenoh queues for the recorder before it holds back their senders
-CHUNK_SIZE = 256 * 1024
 STALL_AFTER_S = 3.0
 QUIET_S = 0.3
 LISTEN_S = 2.0           # after a stop request, new samples are taken for at most this long
@@ -70,6 +67,7 @@ STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
 DRAIN_LIMIT_S = 300.0
 EXIT_INCOMPLETE = 3      # stopped at the drain limit before writing everything
+EXIT_WRITE_FAILED = 4    # a write error (disk full, I/O error) stopped the recording
 WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
 ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key", "role", "id", "alive"],
                 "properties": {"key": {"type": "string"}, "role": {"type": "string"}, "id": {"type": "string"},
@@ -135,46 +133,6 @@ class ChannelTally:
         self.next_seq = seq + 1
 
 
-class McapLog:
-    """An MCAP writer with one channel per topic, registered on first use."""
-
-    def __init__(self, path: Path, live: Any = None):
-        self.path = path
-        self.live = live
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.stream = open(path, "wb")
-        self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library=f"prl {pkg_version('prl')}")
-        self.schemas: dict[str, int] = {}
-        self.channels: dict[str, int] = {}
-        self.sequence: dict[str, int] = defaultdict(int)
-
-    def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
-        if topic not in self.channels:
-            if schema_name not in self.schemas:
-                self.schemas[schema_name] = self.writer.register_schema(schema_name, "jsonschema", schema)
-            self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
-        return self.channels[topic]
-
-    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
-              publish_time: int, sequence: int | None = None) -> None:
-        channel = self.channel(topic, schema_name, schema)
-        seq = self.sequence[topic] if sequence is None else sequence
-        self.sequence[topic] += 1
-        data = orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)   # numpy scalars in derived content too
-        self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
-                                sequence=seq & 0xFFFFFFFF)
-        if self.live is not None:
-            self.live.log(topic, schema, content, log_time)
-
-    def flush(self) -> None:
-        self.writer.flush()
-
-    def finish(self) -> None:
-        self.writer.finish()
-        self.stream.close()
-
-
 def pkg_version(name: str) -> str:
     try:
         return pkg_metadata.version(name)
@@ -193,10 +151,10 @@ def git_revision() -> str:
 
 class Recorder:
     def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: Any,
-                 live: Any = None):
+                 live: Any = None, split: Split = Split()):
         self.scenario, self.node, self.stop, self.log = scenario, node, stop, log
         self.run = node.run
-        self.mcap = McapLog(path, live)
+        self.mcap = McapSequence(path, live, split)
         self.limits = Limits.of(scenario)
         self.events: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()   # liveliness changes
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
@@ -226,11 +184,11 @@ class Recorder:
                 "git_revision": git_revision(), "recorder_host": socket.gethostname(),
                 "python": platform.python_version(),
                 **{f"version_{p}": pkg_version(p) for p in ("prl", "numpy", "eclipse-zenoh", "mcap", "msgpack")}}
-        self.mcap.writer.add_metadata("prl.run", meta)
+        self.mcap.add_metadata("prl.run", meta)
         try:
             cal = calibration_path(s)
             now = time.time_ns()
-            self.mcap.writer.add_attachment(create_time=now, log_time=now, name=cal.name,
+            self.mcap.add_attachment(create_time=now, log_time=now, name=cal.name,
                                             media_type="application/json", data=cal.read_bytes())
         except PrlError as exc:
             self.log.warning("no calibration attachment: %s", exc)
@@ -241,7 +199,7 @@ class Recorder:
         if info is None:
             return
         self.world_info = info
-        self.mcap.writer.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
+        self.mcap.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
         check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("resolved", "")), "the world",
                             "recorder")
         if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
@@ -296,6 +254,8 @@ class Recorder:
                 self._publish_stats("draining")
 
     def _publish_stats(self, state: str) -> None:
+        """Stats with the recorded count as msgs_in; the state names a write error if one stopped the recording."""
+        state = self.mcap.error or state
         self.node.msgs_in = self.recorded
         self.node.dropped = self.invalid
         self.node.publish_stats(state, 0, self.sim_time, 0.0, 0.0)
@@ -309,8 +269,7 @@ class Recorder:
             self.start_time = self.start_time or self.started
             self._replay_pending()
         comparison = self.compare_counts()
-        self.mcap.writer.add_metadata("prl.counts", {k: json.dumps(v) for k, v in comparison.items()})
-        self.mcap.finish()
+        self.mcap.finish({"prl.counts": {k: json.dumps(v) for k, v in comparison.items()}})
         return comparison
 
     def _drain(self, limit: int = 10_000) -> int:
@@ -475,7 +434,7 @@ def default_path(out: Path, run: str) -> Path:
 
 def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
          live_host: str | None = None, live_port: int = 8765, certs: Path | None = None, priority: str = "low",
-         drain_limit_s: float = DRAIN_LIMIT_S) -> int:
+         drain_limit_s: float = DRAIN_LIMIT_S, split: Split = Split()) -> int:
     from rich.console import Console
 
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="recorder"), "recorder",
@@ -488,7 +447,7 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
         from prl.live import LiveView
         live = LiveView(live_host, live_port)
         print(f"LIVE ws://{live_host}:{live.server.port} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
-    recorder = Recorder(scenario, node, path, stop, log, live)
+    recorder = Recorder(scenario, node, path, stop, log, live, split)
     log.info("recording run %s to %s", run, path)
     print(f"RECORDING {path}", flush=True)
     drained = False
@@ -500,6 +459,11 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
         comparison = recorder.finish(drain=drained)
         if live is not None:
             live.stop()
+    if recorder.mcap.error is not None:
+        log.error("the recording stopped at a %s; %d messages after it were not written", recorder.mcap.error,
+                  recorder.mcap.unwritten)
+        return EXIT_WRITE_FAILED
     clean = print_comparison(comparison, Console(stderr=True, width=160))
-    log.info("wrote %s (%s)", path, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
+    files = ", ".join(map(str, recorder.mcap.paths))
+    log.info("wrote %s (%s)", files, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
     return 0 if drained else EXIT_INCOMPLETE

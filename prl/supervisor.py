@@ -52,6 +52,7 @@ FINAL_LEARNING_WAIT_S = 5.0  # after the mission: how long to wait for every UAV
 PLAIN_STATUS_INTERVAL_S = 5.0
 EXIT_REFUSED = 2             # a node's exit status for a configuration it refuses (see prl.cli)
 EXIT_RECORDER_GAVE_UP = 3    # the recorder stopped draining at its limit (prl.recorder)
+EXIT_RECORDER_WRITE_FAILED = 4  # a write error (disk full) stopped the recording (prl.recorder)
 
 
 def process_name(role: str, ident: str) -> str:
@@ -82,6 +83,12 @@ class UpOptions:
     certs: Path | None = None
     drain_limit_s: float = DRAIN_LIMIT_S
     resumed: bool = False
+    record_to: Path | None = None          # where the recorder writes (default: out)
+    split_args: list[str] = field(default_factory=list)   # --split-size / --split-duration for the recorder
+
+    @property
+    def recordings(self) -> Path:
+        return self.record_to or self.out
 
 
 class Supervisor:
@@ -119,7 +126,8 @@ class Supervisor:
         if self.opt.record:
             live = ["--foxglove", str(self.opt.foxglove_port)] if self.opt.foxglove_port is not None else []
             self.procs["recorder"] = Proc("recorder", self._cli(
-                "record", *common, "--out", str(out), "--drain-limit", str(self.opt.drain_limit_s), *live), logs)
+                "record", *common, "--out", str(self.opt.recordings), "--drain-limit", str(self.opt.drain_limit_s),
+                *self.opt.split_args, *live), logs)
         if self.opt.start_world:
             self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(out), "--checkpoint",
                                                           str(out / "checkpoints" / "world.ckpt.json")), logs)
@@ -206,7 +214,7 @@ class Supervisor:
 
     def mcap_files(self) -> list[Path]:
         """This mission's recordings in the order they were started (a restarted recorder starts a new one)."""
-        return sorted(self.opt.out.glob(f"{self.opt.run}-*.mcap"), key=lambda p: (p.stat().st_mtime, p.name))
+        return sorted(self.opt.recordings.glob(f"{self.opt.run}-*.mcap"), key=lambda p: (p.stat().st_mtime, p.name))
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -240,7 +248,12 @@ class Supervisor:
         while (item := node.next(0.0)) is not None:
             msg = item.message
             if isinstance(msg, NodeStats):
-                self.stats[process_name(msg.role, msg.sender.rsplit("-", 1)[-1])] = msg
+                name = process_name(msg.role, msg.sender.rsplit("-", 1)[-1])
+                previous = self.stats.get(name)
+                if msg.state.startswith("write error") and (previous is None or previous.state != msg.state):
+                    self.console.print(f"[red]prl up: {name}: {msg.state}; the recording stopped, the mission goes "
+                                       f"on[/red]")
+                self.stats[name] = msg
             elif isinstance(msg, Status):
                 self.world_state = msg.state
             elif isinstance(msg, Learning):
@@ -351,6 +364,9 @@ class Supervisor:
             self.console.print(f"[red]prl up: recorder: {result}: it recorded nothing for "
                                f"{time.monotonic() - last_progress:.0f} s[/red]")
             self._recover_recordings()
+        elif code == EXIT_RECORDER_WRITE_FAILED:
+            self.exit_code = self.exit_code or 1
+            self.console.print(f"[red]prl up: the recording is incomplete: {proc.last_line()}[/red]")
         elif code == EXIT_RECORDER_GAVE_UP:
             self.console.print(f"[red]prl up: the recorder stopped at its drain limit "
                                f"({self.opt.drain_limit_s:.0f} s) before writing everything[/red]")
@@ -453,25 +469,25 @@ class Supervisor:
         for name, proc in self.procs.items():
             st = self.stats.get(name)
             alive = "yes" if name in self.alive else ("-" if name == "router" else "no")
-            rows.append([name, proc.state, str(proc.pid or "-"), str(proc.restarts), alive,
+            rows.append([name, proc.state, st.state if st else "-", str(proc.pid or "-"), str(proc.restarts), alive,
                          str(st.step) if st else "-", f"{st.steps_per_s:.0f}" if st else "-",
                          f"{st.reward:.3f}" if st else "-", f"{st.msgs_in}/{st.msgs_out}" if st else "-",
                          str(st.dropped) if st else "-"])
         return rows
 
-    HEADER = ["process", "state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out", "dropped"]
+    HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out", "dropped"]
 
     def _table(self) -> Table:
         table = Table(title=f"run {self.opt.run}: mission {self.world_state}")
         for h in self.HEADER:
-            table.add_column(h, justify="right" if h not in ("process", "state") else "left")
+            table.add_column(h, justify="right" if h not in ("process", "state", "node state") else "left")
         for row in self._rows():
             table.add_row(*row)
         return table
 
     def _plain_status(self) -> None:
-        parts = [f"{r[0]} {r[1]} pid={r[2]} restarts={r[3]} step={r[5]} rate={r[6]}/s reward={r[7]} "
-                 f"msgs={r[8]} dropped={r[9]}" for r in self._rows()]
+        parts = [f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} step={r[6]} rate={r[7]}/s reward={r[8]} "
+                 f"msgs={r[9]} dropped={r[10]}" for r in self._rows()]
         print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {self.world_state}: " + "; ".join(parts),
               file=sys.stderr, flush=True)
 

@@ -128,7 +128,7 @@ def checkpoint_step(path: Path) -> int:
 
 
 def pids(err: Path, name: str) -> list[int]:
-    return [int(p) for p in re.findall(rf"{name} \w+ pid=(\d+)", err.read_text())]
+    return [int(p) for p in re.findall(rf"{name} \w+ \([^)]*\) pid=(\d+)", err.read_text())]
 
 
 def reap(proc: subprocess.Popen) -> None:

@@ -283,7 +283,7 @@ def test_live_view_serves_the_channels_on_loopback(tmp_path):
 def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
     import numpy as np
 
-    from prl.recorder import McapLog
+    from prl.mcap_sequence import McapLog
     log = McapLog(tmp_path / "x.mcap", None)
     log.write("/t", "prl.X", b"{}", {"a": np.float64(1.5), "b": np.int64(2), "c": np.arange(2)}, 1, 1)
     log.finish()

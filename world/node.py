@@ -26,7 +26,7 @@ import numpy as np
 from common import keys
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario, scenario_differences
-from common.errors import CheckpointError
+from common.errors import DISK_FULL, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
 from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.observation import ALIGN, MOVE
@@ -82,8 +82,14 @@ class WorldNode:
                 "reward_counts": self.reward_counts}
         self.checkpoint_path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.checkpoint_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(data))
-        os.replace(tmp, self.checkpoint_path)
+        try:
+            tmp.write_text(json.dumps(data))
+            os.replace(tmp, self.checkpoint_path)
+        except OSError as exc:
+            if exc.errno not in DISK_FULL:
+                raise
+            self.log.error("cannot save %s (%s); the mission goes on, the last saved checkpoint stays",
+                           self.checkpoint_path, exc.strerror)
 
     def _resume(self, data: dict) -> None:
         self.mode = data["mode"]

@@ -1,0 +1,193 @@
+"""A recording written as a sequence of MCAP files, each complete and indexed on its own (rosbag2's
+`--max-bag-size` / `--max-bag-duration` applied to MCAP), that survives a full disk.
+
+The first file is `STEM.mcap`, the next `STEM.part2.mcap`, ... Every file starts with the recording's
+metadata records and attachments (`prl.run`, `prl.world`, the calibration) and `prl.split` (the recording's
+stem and the file's part number), so each one opens alone in Foxglove. The last file also holds whatever
+`finish` is given (the recorder's `prl.counts`). A write error (ENOSPC, EIO, ...) stops the recording: the
+current file is finished if the disk allows it, else left for `prl recover`; `error` says what happened, and
+every later message is counted in `unwritten` instead of raising, so the node keeps running.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+from collections import defaultdict
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import orjson
+from mcap.writer import CompressionType, Writer
+
+CHUNK_SIZE = 256 * 1024
+SPLIT_METADATA = "prl.split"
+
+log = logging.getLogger("prl.recorder")
+
+
+@dataclass(frozen=True)
+class Split:
+    """When a recording moves on to its next file: past `max_bytes` written (within one chunk), or past
+    `max_log_ns` of log time since the file's first message; None: never."""
+
+    max_bytes: int | None = None
+    max_log_ns: int | None = None
+
+
+def _version() -> str:
+    try:
+        return metadata.version("prl")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+class McapLog:
+    """One MCAP file with one channel per topic, registered on first use."""
+
+    def __init__(self, path: Path, live: Any = None, sequence: dict[str, int] | None = None):
+        self.path = path
+        self.live = live
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.stream = open(path, "wb")
+        self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library=f"prl {_version()}")
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.sequence: dict[str, int] = defaultdict(int) if sequence is None else sequence
+        self.first_log_time: int | None = None
+
+    def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
+        if topic not in self.channels:
+            if schema_name not in self.schemas:
+                self.schemas[schema_name] = self.writer.register_schema(schema_name, "jsonschema", schema)
+            self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
+        return self.channels[topic]
+
+    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
+              publish_time: int, sequence: int | None = None) -> None:
+        channel = self.channel(topic, schema_name, schema)
+        seq = self.sequence[topic] if sequence is None else sequence
+        self.sequence[topic] += 1
+        data = orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)   # numpy scalars in derived content too
+        self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
+                                sequence=seq & 0xFFFFFFFF)
+        if self.first_log_time is None:
+            self.first_log_time = log_time
+        if self.live is not None:
+            self.live.log(topic, schema, content, log_time)
+
+    def bytes_written(self) -> int:
+        return self.stream.tell()
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def finish(self) -> None:
+        self.writer.finish()
+        self.stream.close()
+
+
+class McapSequence:
+    """The files of one recording; the recorder writes to it as to one file."""
+
+    def __init__(self, path: Path, live: Any = None, split: Split = Split()):
+        self.first_path, self.live, self.split = path, live, split
+        self.paths: list[Path] = []
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: list[dict[str, Any]] = []
+        self.sequence: dict[str, int] = defaultdict(int)
+        self.error: str | None = None
+        self.unwritten = 0
+        self.current: McapLog | None = None
+        self._guard(self._open_next)
+
+    # -- what every file carries --------------------------------------------------------------------
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """A metadata record for this file and every later one of the recording."""
+        self.metadata[name] = values
+        self._guard(lambda: self.current.writer.add_metadata(name, values))
+
+    def add_attachment(self, **attachment: Any) -> None:
+        self.attachments.append(attachment)
+        self._guard(lambda: self.current.writer.add_attachment(**attachment))
+
+    # -- writing -------------------------------------------------------------------------------------
+    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
+              publish_time: int, sequence: int | None = None) -> None:
+        if self.error is not None:
+            self.unwritten += 1
+            return
+        if self._due(log_time):
+            self._guard(self._rotate)
+        if not self._guard(lambda: self.current.write(topic, schema_name, schema, content, log_time, publish_time,
+                                                      sequence)):
+            self.unwritten += 1
+
+    def flush(self) -> None:
+        if self.error is None:
+            self._guard(self.current.flush)
+
+    def finish(self, final_metadata: dict[str, dict[str, str]]) -> None:
+        """Finish the last file with `final_metadata` (e.g. the counts), its summary and index."""
+        if self.error is None:
+            for name, values in final_metadata.items():
+                self._guard(lambda n=name, v=values: self.current.writer.add_metadata(n, v))
+            self._guard(self.current.finish)
+        else:
+            self._close_quietly()
+
+    # -- files -----------------------------------------------------------------------------------------
+    def _due(self, log_time: int) -> bool:
+        cur, split = self.current, self.split
+        if cur is None or cur.first_log_time is None:
+            return False
+        return ((split.max_bytes is not None and cur.bytes_written() >= split.max_bytes)
+                or (split.max_log_ns is not None and log_time - cur.first_log_time >= split.max_log_ns))
+
+    def _open_next(self) -> None:
+        part = len(self.paths) + 1
+        path = self.first_path if part == 1 else self.first_path.with_name(
+            f"{self.first_path.stem}.part{part}{self.first_path.suffix}")
+        self.current = McapLog(path, self.live, self.sequence)
+        self.paths.append(path)
+        self.current.writer.add_metadata(SPLIT_METADATA, {"recording": self.first_path.stem, "part": str(part)})
+        for name, values in self.metadata.items():
+            self.current.writer.add_metadata(name, values)
+        for attachment in self.attachments:
+            self.current.writer.add_attachment(**attachment)
+
+    def _rotate(self) -> None:
+        self.current.finish()
+        log.info("%s: complete; the recording goes on in part %d", self.current.path, len(self.paths) + 1)
+        self._open_next()
+
+    def _guard(self, action: Any) -> bool:
+        """Run a write; on an OS error stop the recording with one clear error. True if it succeeded."""
+        if self.error is not None:
+            return False
+        try:
+            action()
+            return True
+        except OSError as exc:
+            where = self.current.path if self.current is not None else self.first_path
+            cause = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+            self.error = f"write error{' ' + cause if cause else ''}: {exc.strerror or exc}"
+            log.error("cannot write %s (%s): the recording stops here; what was written can be recovered with "
+                      "`prl recover %s --out ELSEWHERE.mcap`; the mission goes on", where, self.error, where)
+            self._close_quietly()
+            return False
+
+    def _close_quietly(self) -> None:
+        """Finish the current file if the disk lets it, else just close it (it stays recoverable)."""
+        if self.current is None or self.current.stream.closed:
+            return
+        try:
+            self.current.finish()
+        except (OSError, ValueError):
+            try:
+                self.current.stream.close()
+            except OSError:
+                pass
