@@ -39,8 +39,11 @@ class Cluster:
         return proc
 
     def router(self) -> subprocess.Popen:
+        """A router, ready once it accepts a session (as the supervisor checks it)."""
+        from prl.bench.distributed import wait_router
+
         proc = self.start("router", "router", "--listen", self.endpoint)
-        self.wait_for_log("router", "READY", 15)
+        wait_router(self.endpoint, proc, self.folder / "router.log")
         return proc
 
     def log(self, name: str) -> str:
