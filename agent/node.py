@@ -4,10 +4,13 @@ Publishes:  prl/{run}/uav/{k}/cmd (Command), prl/{run}/uav/{k}/beacon (Beacon),
             prl/{run}/uav/{k}/learning (Learning, every cycle), prl/{run}/stats/agent/{k} (NodeStats)
 Subscribes: prl/{run}/uav/{k}/sensors (Sensors), prl/{run}/uav/*/beacon (peers' Beacons),
             prl/{run}/world/status (Status), liveliness prl/{run}/alive/agent/*
+Queries:    prl/{run}/world/info (the world's scenario fingerprint and resolved TOML)
 Liveliness: prl/{run}/alive/agent/{k}
 
-It decides from its own sensor messages and its peers' beacons only, computes its own reward, and
-saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit.
+Before it declares its token it asks the world for its scenario (prl/{run}/world/info) and refuses to join
+another scenario's mission (exit 2, naming every differing field); a checkpoint it resumes from must be its
+own (UAV, run, scenario). It decides from its own sensor messages and its peers' beacons only, computes its own
+reward, and saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit.
 """
 
 from __future__ import annotations

@@ -50,6 +50,7 @@ DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this
 DRAIN_REPORT_S = 2.0
 FINAL_LEARNING_WAIT_S = 5.0  # after the mission: how long to wait for every UAV's last Learning message
 PLAIN_STATUS_INTERVAL_S = 5.0
+SUMMARY_UAVS_SHOWN = 10
 EXIT_REFUSED = 2             # a node's exit status for a configuration it refuses (see prl.cli)
 EXIT_RECORDER_GAVE_UP = 3    # the recorder stopped draining at its limit (prl.recorder)
 EXIT_RECORDER_WRITE_FAILED = 4  # a write error (disk full) stopped the recording (prl.recorder)
@@ -456,9 +457,11 @@ class Supervisor:
         else:
             print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
                   f"world machine's summary.json)")
-        for k in have:
+        for k in have[:SUMMARY_UAVS_SHOWN]:
             q = summary["q"][str(k)]
             print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")
+        if len(have) > SUMMARY_UAVS_SHOWN:
+            print(f"  ... and {len(have) - SUMMARY_UAVS_SHOWN} more UAVs (every one in summary.json)")
         print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
         for path in self.mcap_files():
             print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")

@@ -4,7 +4,8 @@ Publishes:  prl/{run}/uav/{k}/sensors (Sensors, per phase in lockstep, per tick 
             prl/{run}/world/state (WorldState, every cycle), prl/{run}/world/status (Status),
             prl/{run}/stats/world/0 (NodeStats, about once a second)
 Subscribes: prl/{run}/uav/*/cmd (Command), liveliness prl/{run}/alive/agent/*
-Queryable:  prl/{run}/world/info (the scenario as JSON, for late joiners and the recorder)
+Queryable:  prl/{run}/world/info (the scenario as JSON with its fingerprint and resolved TOML, for agents and
+            recorders to check they run the same scenario, and for late joiners)
 Liveliness: prl/{run}/alive/world/0
 
 Clock `lockstep`: each phase waits for every live agent's command (silent ones are held still after
