@@ -2,7 +2,9 @@
 
 A checkpoint carries its identity: the UAV, the run, the seed, lambda, the cycle and the fingerprint of the
 resolved scenario (with that scenario's canonical TOML, so a mismatch can name the fields that differ).
-`check_fits` refuses one that does not belong to the mission loading it.
+`check_fits` refuses one that does not belong to the mission loading it. Besides the rule bases it holds
+what the next cycle needs to go on exactly as if nothing had stopped: the phase (train or test), the
+generator's state, the last reward and each learner's pending decision (its features and episode).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from common.errors import CheckpointError
 FORMAT = "prl-checkpoint"
 VERSION = 2
 VECTORS = ("q_motion", "q_sensor", "trace_motion", "trace_sensor")
+PENDING = ("pending_motion", "pending_sensor")     # empty: no decision awaits its update
 
 
 @dataclass(frozen=True)
@@ -37,17 +40,26 @@ class Checkpoint:
     q_sensor: tuple[float, ...]
     trace_motion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     trace_sensor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    mode: str = "train"                 # the phase it was saved in
+    rng_state: dict | None = None       # the decision generator's state (of the test phase's one in "test")
+    last_reward: float = 0.0
+    pending_motion: tuple[float, ...] = ()
+    pending_sensor: tuple[float, ...] = ()
+    episode_motion: int = -1
+    episode_sensor: int = -1
 
     @classmethod
     def of(cls, scenario: Scenario, uav: int, run: str, step: int, epsilon: float, q_motion: tuple[float, ...],
            q_sensor: tuple[float, ...], trace_motion: tuple[float, ...] = (0.0,) * 4,
-           trace_sensor: tuple[float, ...] = (0.0,) * 4) -> Checkpoint:
-        """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them."""
+           trace_sensor: tuple[float, ...] = (0.0,) * 4, **state: object) -> Checkpoint:
+        """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them; `state`: the
+        fields that carry a cycle on (mode, rng_state, last_reward, pending_*, episode_*)."""
         return cls(uav=uav, run=run, scenario=scenario.name, fingerprint=scenario.fingerprint,
                    scenario_toml=scenario.canonical_toml(), seed=scenario.run.seed,
                    td_lambda=scenario.learning.td_lambda, step=step, epsilon=epsilon,
                    q_motion=tuple(map(float, q_motion)), q_sensor=tuple(map(float, q_sensor)),
-                   trace_motion=tuple(map(float, trace_motion)), trace_sensor=tuple(map(float, trace_sensor)))
+                   trace_motion=tuple(map(float, trace_motion)), trace_sensor=tuple(map(float, trace_sensor)),
+                   **state)
 
 
 def checkpoint_name(uav: int) -> str:
@@ -71,14 +83,17 @@ def load_checkpoint(path: Path) -> Checkpoint:
         raise CheckpointError(f"{path}: not a {FORMAT} version {VERSION} file")
     try:
         fields = {k: data[k] for k in Checkpoint.__dataclass_fields__ if k in data}
-        for name in VECTORS:
+        for name in VECTORS + PENDING:
             if name in fields:
                 fields[name] = tuple(float(x) for x in fields[name])
         ckpt = Checkpoint(**fields)
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: malformed checkpoint: {exc}") from None
-    if any(len(getattr(ckpt, name)) != 4 for name in VECTORS):
-        raise CheckpointError(f"{path}: q-values and traces must have 4 entries each")
+    if any(len(getattr(ckpt, name)) != 4 for name in VECTORS) or any(len(getattr(ckpt, n)) not in (0, 4)
+                                                                      for n in PENDING):
+        raise CheckpointError(f"{path}: q-values, traces and pending features must have 4 entries each")
+    if ckpt.mode not in ("train", "test") or not (ckpt.rng_state is None or isinstance(ckpt.rng_state, dict)):
+        raise CheckpointError(f"{path}: malformed checkpoint: mode {ckpt.mode!r}, rng_state {type(ckpt.rng_state)}")
     return ckpt
 
 

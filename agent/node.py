@@ -59,6 +59,7 @@ class AgentNode:
         self.pair = PolicyPair(scenario, self.labels, np.array([scenario.learning.td_lambda]),
                                [make_rng(scenario.run.seed, "agent", k)])
         self.mode = "train"
+        self.train_epsilon = scenario.learning.epsilon_start
         self.cycles = 0
         self.last_step = -1
         self.peers_alive: set[int] = set()
@@ -80,12 +81,25 @@ class AgentNode:
         node.announce()
 
     def _resume(self, ckpt: Checkpoint) -> None:
+        """Carry on exactly where the checkpoint was saved: rule bases, exploration, generator, pending decisions."""
+        if ckpt.mode == "test":
+            self._enter_mode("test", save=False)
         p = self.pair
         p.motion.q, p.sensor.q = np.array([ckpt.q_motion]), np.array([ckpt.q_sensor])
         p.motion.trace, p.sensor.trace = np.array([ckpt.trace_motion]), np.array([ckpt.trace_sensor])
-        p.epsilon = np.array([ckpt.epsilon])
+        self.train_epsilon = ckpt.epsilon
+        if ckpt.mode == "train":
+            p.epsilon = np.array([ckpt.epsilon])
+        if ckpt.rng_state is not None:
+            p.rngs[0].bit_generator.state = ckpt.rng_state
+        p.last_reward = np.array([ckpt.last_reward])
+        for learner, phi, episode in ((p.motion, ckpt.pending_motion, ckpt.episode_motion),
+                                      (p.sensor, ckpt.pending_sensor, ckpt.episode_sensor)):
+            if phi:
+                learner.remember(np.array([phi]), np.array([episode]))
         self.cycles = ckpt.step
-        self.log.info("resumed from %s at cycle %d (epsilon %.4f)", self.checkpoint_path, ckpt.step, ckpt.epsilon)
+        self.log.info("resumed from %s at cycle %d in %s (epsilon %.4f)", self.checkpoint_path, ckpt.step, ckpt.mode,
+                      ckpt.epsilon)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -128,11 +142,13 @@ class AgentNode:
             return  # out of radio range: not heard
         self.beacons[k] = item.message
 
-    def _enter_mode(self, mode: str) -> None:
+    def _enter_mode(self, mode: str, save: bool = True) -> None:
         """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
         if mode == self.mode:
             return
-        self.save()
+        if save:
+            self.save()
+        self.train_epsilon = float(self.pair.epsilon[0])
         self.mode = mode
         q_motion, q_sensor = self.pair.motion.q, self.pair.sensor.q
         self.pair = PolicyPair(self.scenario, self.labels, np.array([0.0]),
@@ -222,17 +238,24 @@ class AgentNode:
                           td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))
         self.cycles += self.mode == "train"
         self.reward = reward
-        if self.mode == "train" and self.cycles % self.scenario.run.checkpoint_every == 0:
+        if (msg.step + 1) % self.scenario.run.checkpoint_every == 0:    # at the world's checkpoints' cycles
             self.save()
 
     # -- checkpoints and stats ------------------------------------------------------------------------
     def save(self) -> None:
-        if self.checkpoint_path is None or self.mode != "train":
+        """Checkpoint everything the next cycle needs (call it between cycles)."""
+        if self.checkpoint_path is None:
             return
         p, s = self.pair, self.scenario
+        epsilon = float(p.epsilon[0]) if self.mode == "train" else self.train_epsilon
+        pending = {f"pending_{name}": tuple(learner.last_phi[0]) if learner.pending[0] else ()
+                   for name, learner in (("motion", p.motion), ("sensor", p.sensor))}
+        state = dict(mode=self.mode, rng_state=p.rngs[0].bit_generator.state, last_reward=float(p.last_reward[0]),
+                     episode_motion=int(p.motion.episode[0]), episode_sensor=int(p.sensor.episode[0]), **pending)
         try:
-            save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, float(p.epsilon[0]), p.motion.q[0],
-                                          p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0]), self.checkpoint_path)
+            save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, epsilon, p.motion.q[0],
+                                          p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0], **state),
+                            self.checkpoint_path)
         except OSError as exc:
             if exc.errno not in DISK_FULL:
                 raise

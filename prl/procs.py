@@ -30,12 +30,15 @@ class Proc:
     _log: IO[bytes] | None = None
 
     def start(self) -> None:
-        """Start it, logging to NAME.log the first time and NAME.restartN.log after (never appended to)."""
+        """Start it, logging to NAME.log the first time and NAME.restartN.log after, N counting every start the
+        folder has seen (a resumed mission's too): a log is never appended to or overwritten."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._close_log()
-        suffix = f".restart{self.starts}" if self.starts else ""
-        self.log_path = self.log_dir / f"{self.name}{suffix}.log"
-        self._log = open(self.log_path, "wb")
+        n = 0
+        while (path := self.log_dir / f"{self.name}{f'.restart{n}' if n else ''}.log").exists():
+            n += 1
+        self.log_path = path
+        self._log = open(path, "xb")
         env = {**os.environ, PARENT_ENV: str(os.getpid())}
         self.popen = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                       start_new_session=True, env=env)

@@ -7,8 +7,9 @@ outlives it. Readiness comes from zenoh itself: the router is ready when the sup
 the recorder when its liveliness token appears. A crashed process is restarted with exponential backoff up
 to `max_restarts` times (an agent resumes from its checkpoint); after that the supervisor stops everything
 and exits 1. A process that exits 2 refused its configuration (another scenario, a checkpoint that does
-not fit): it is not restarted and the mission stops with exit 2. Stopping signals the agents, then the
-world, each group within `STOP_TIMEOUT_S`; then the recorder, which may take as long as it keeps making
+not fit): it is not restarted and the mission stops with exit 2. Stopping signals the world (it finishes
+its cycle and checkpoints), then the agents (they checkpoint the same cycle), each within `STOP_TIMEOUT_S`;
+then the recorder, which may take as long as it keeps making
 progress (up to `--drain-limit`); a recorder that has to be killed has its file recovered and its loss
 counted, and `prl up` exits 1. When the mission is done it writes summary.json, the contract of
 `prl train`, with every UAV's final q-values gathered over zenoh (from their Learning messages).
@@ -311,11 +312,12 @@ class Supervisor:
 
     # -- stopping ---------------------------------------------------------------------------------
     def _shutdown(self, node: Node | None) -> None:
-        """Agents, then the world (each group signalled at once, then waited for), then the recorder for as
-        long as it makes progress, then the router."""
+        """The world (it finishes its cycle and checkpoints before the next one), then the agents (signalled at
+        once, then waited for; they checkpoint the same cycle), then the recorder for as long as it makes
+        progress, then the router."""
         agents = [p for n, p in self.procs.items() if n.startswith("agent")]
         world = [self.procs["world"]] if "world" in self.procs else []
-        for group in (agents, world):
+        for group in (world, agents):
             self._stop_group(group)
         recorder = self.procs.get("recorder")
         if recorder is not None:

@@ -16,43 +16,55 @@ from cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, wait_un
 LOCKSTEP = ["--clock", "lockstep", "--set", "run.checkpoint_every=10", "--set", "run.test_steps=20"]
 
 
-def test_a_reused_folder_is_refused_and_resume_continues_the_mission(tmp_path):
-    proc, err = start_up(tmp_path, *LOCKSTEP, "--steps", "3000", "--no-record")
+def test_a_reused_folder_is_refused_and_resume_continues_the_mission_exactly(tmp_path, paper):
+    """A lockstep mission stopped with Ctrl-C and resumed equals, bit for bit, the in-process run of the whole
+    mission: the world and every agent stop at the same cycle boundary and checkpoint everything the next cycle
+    needs (generators, pending decisions, exact reward sums)."""
+    steps, mission = 800, [*LOCKSTEP, "--steps", "800", "--no-record"]
+    proc, err = start_up(tmp_path, *mission)
     ckpt = tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json"
     try:
-        wait_until(lambda: checkpoint_step(ckpt) >= 30, 60, "agent 1 past cycle 30", proc, err)
+        wait_until(lambda: checkpoint_step(ckpt) >= 100, 60, "agent 1 past cycle 100", proc, err)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(30) == 0
     finally:
         reap(proc)
     stopped_at = json.loads((tmp_path / "out" / "checkpoints" / "world.ckpt.json").read_text())["next_step"]
-    assert stopped_at >= 30
+    assert 100 <= stopped_at < steps, stopped_at
+    for k in (1, 2, 3):
+        assert checkpoint_step(tmp_path / "out" / "checkpoints" / f"uav-{k}.ckpt.json") == stopped_at
 
-    again = subprocess.run([*PRL, "up", "--out", str(tmp_path / "out"), *LOCKSTEP, "--steps", "3000", "--no-record"],
-                           capture_output=True, text=True, timeout=60)
+    again = subprocess.run([*PRL, "up", "--out", str(tmp_path / "out"), *mission], capture_output=True, text=True,
+                           timeout=60)
     assert again.returncode == 2, again.stderr
     message = " ".join(again.stderr.split())
     assert "already holds a mission" in message and "uav-1.ckpt.json" in message and "--resume" in message, message
 
-    other = subprocess.run([*PRL, "up", "--out", str(tmp_path / "out"), *LOCKSTEP, "--steps", "3000", "--no-record",
-                            "--resume", "--set", "learning.alpha=0.5"], capture_output=True, text=True, timeout=60)
+    other = subprocess.run([*PRL, "up", "--out", str(tmp_path / "out"), *mission, "--resume", "--set",
+                            "learning.alpha=0.5"], capture_output=True, text=True, timeout=60)
     assert other.returncode == 2 and "learning.alpha 0.5 here, 0.75 in mission.json" in other.stderr, other.stderr
 
-    proc, err = start_up(tmp_path, *LOCKSTEP, "--steps", "3000", "--no-record", "--resume")
+    proc, err = start_up(tmp_path, *mission, "--resume")
     try:
         assert proc.wait(120) == 0, err.read_text()[-3000:]
     finally:
         reap(proc)
     logs = tmp_path / "out" / "logs"
-    resumed = re.search(r"resumed from .* at cycle (\d+)", (logs / "world.log").read_text())
-    assert resumed and int(resumed.group(1)) == stopped_at
-    for k in (1, 2, 3):
-        assert re.search(r"resumed from .* at cycle \d+", (logs / f"agent-{k}.log").read_text())
+    for name in ("world", "agent-1", "agent-2", "agent-3"):
+        resumed = re.search(r"resumed from .* at cycle (\d+)", (logs / f"{name}.restart1.log").read_text())
+        assert resumed and int(resumed.group(1)) == stopped_at, name     # the first session's log is kept too
+        assert (logs / f"{name}.log").is_file()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     result = json.loads((tmp_path / "out" / "world-result.json").read_text())
-    assert summary["train_steps"] == 3000 and result["steps"] == 3020
-    assert result["reward_cycles"] == {"train": 3000, "test": 20}      # the averages cover both starts
-    assert summary["avg_reward_train"] == result["avg_reward_train"]
+    assert summary["train_steps"] == steps and result["reward_cycles"] == {"train": steps, "test": 20}
+
+    from prl.train import run_train
+    scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": 20,
+                                "run.checkpoint_every": 10})
+    reference = run_train(scenario, tmp_path / "in-process")
+    assert summary["q"] == reference["q"]                       # bit for bit, across the stop
+    assert summary["avg_reward_train"] == reference["avg_reward_train"]
+    assert summary["avg_reward_test"] == reference["avg_reward_test"]
 
 
 def test_an_agent_of_another_scenario_refuses_to_join_naming_the_field(tmp_path):

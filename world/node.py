@@ -72,7 +72,8 @@ class WorldNode:
         node.announce()
 
     def save(self, next_step: int) -> None:
-        """Checkpoint the world at a cycle boundary: state, generator, mode and reward sums (atomic write)."""
+        """Checkpoint the world between cycles (before cycle `next_step`): state, generator, mode and reward sums
+        (atomic write)."""
         s, w = self.world.state, self.world
         data = {"next_step": next_step, "mode": self.mode, "start_time": self.start_time,
                 "uav_pos": s.uav_pos.tolist(), "target_pos": s.target_pos.tolist(),
@@ -229,10 +230,11 @@ class WorldNode:
             self.aims[k - 1] = cmd.aim
 
     def _gather(self, t: int, phase: str, expected: set[int]) -> dict[int, Command]:
-        """Commands of cycle t and `phase` from every expected agent that is still alive, with a timeout."""
+        """Commands of cycle t and `phase` from every expected agent that is still alive, with a timeout. A stop
+        request does not cut it short: a cycle is finished, so a stopped mission ends at a cycle boundary."""
         got: dict[int, Command] = {}
         deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
-        while not self.stop.is_set():
+        while True:
             waiting = (expected & self.live) - set(got)
             if not waiting:
                 break
