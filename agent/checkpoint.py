@@ -14,7 +14,7 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from common.config import Scenario, scenario_differences
+from common.config import Scenario, scenario_problems
 from common.errors import CheckpointError
 
 FORMAT = "prl-checkpoint"
@@ -41,6 +41,7 @@ class Checkpoint:
     trace_motion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     trace_sensor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     mode: str = "train"                 # the phase it was saved in
+    next_step: int = -1                 # the world cycle it goes on with (-1: not saved by a running agent)
     rng_state: dict | None = None       # the decision generator's state (of the test phase's one in "test")
     last_reward: float = 0.0
     pending_motion: tuple[float, ...] = ()
@@ -53,7 +54,7 @@ class Checkpoint:
            q_sensor: tuple[float, ...], trace_motion: tuple[float, ...] = (0.0,) * 4,
            trace_sensor: tuple[float, ...] = (0.0,) * 4, **state: object) -> Checkpoint:
         """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them; `state`: the
-        fields that carry a cycle on (mode, rng_state, last_reward, pending_*, episode_*)."""
+        fields that carry a cycle on (mode, next_step, rng_state, last_reward, pending_*, episode_*)."""
         return cls(uav=uav, run=run, scenario=scenario.name, fingerprint=scenario.fingerprint,
                    scenario_toml=scenario.canonical_toml(), seed=scenario.run.seed,
                    td_lambda=scenario.learning.td_lambda, step=step, epsilon=epsilon,
@@ -104,8 +105,7 @@ def check_fits(ckpt: Checkpoint, path: Path, scenario: Scenario, uav: int, run: 
     problems = [f"{what} {here!r} here, {there!r} in the checkpoint"
                 for what, here, there in (("uav", uav, ckpt.uav), ("run", run, ckpt.run))
                 if here != there]
-    if ckpt.fingerprint != scenario.fingerprint:
-        problems += [f"scenario {d}" for d in scenario_differences(scenario, ckpt.scenario_toml, "the checkpoint")] \
-            or [f"scenario fingerprint {scenario.fingerprint} here, {ckpt.fingerprint} in the checkpoint"]
+    problems += [f"scenario {d}" for d in scenario_problems(scenario, ckpt.fingerprint, ckpt.scenario_toml,
+                                                            "the checkpoint")]
     if problems:
         raise CheckpointError(f"{name}: does not fit this mission: " + "; ".join(problems) + f" ({path})")

@@ -8,22 +8,18 @@ from typing import Any
 
 from agent.fuzzy import Labels
 from agent.policy import PolicyLabels
-from common.config import Scenario, builtin_path
+from common.config import Scenario
 from common.errors import CalibrationError
 
 INPUTS = {"motion": ("x1", "x2"), "sensor": ("s1", "s2")}
 
 
 def calibration_path(scenario: Scenario) -> Path:
-    """Where the scenario's calibration file is: beside the scenario file, else among the built-ins."""
-    name = scenario.model.calibration_file
-    candidates = [Path(name)] if Path(name).is_absolute() else []
-    if scenario.directory is not None and not Path(name).is_absolute():
-        candidates.append(scenario.directory / name)
-    found = next((p for p in candidates if p.is_file()), None) or builtin_path(name)
+    """Where the scenario's calibration file is (Scenario.calibration_path), or CalibrationError."""
+    found = scenario.calibration_path()
     if found is None:
-        raise CalibrationError(f"{scenario.source}: model.calibration_file: {name} not found "
-                               f"(run `prl calibrate` to make one)")
+        raise CalibrationError(f"{scenario.source}: model.calibration_file: {scenario.model.calibration_file} not "
+                               f"found (run `prl calibrate` to make one)")
     return found
 
 

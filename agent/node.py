@@ -37,6 +37,7 @@ from common.rng import make_rng
 STATS_INTERVAL_S = 1.0
 ASYNC_BEACON_MAX_AGE = 2  # cycles: an older peer beacon no longer counts towards M_n
 WORLD_INFO_TIMEOUT_S = 0.5
+FOREIGN_STATUS_CHECK_S = 5.0
 
 
 def observation(msg: Sensors, phase: str, k: int) -> Observation:
@@ -61,6 +62,7 @@ class AgentNode:
         self.mode = "train"
         self.train_epsilon = scenario.learning.epsilon_start
         self.cycles = 0
+        self.next_step = -1                   # the world cycle after the last one this agent finished
         self.last_step = -1
         self.peers_alive: set[int] = set()
         self.beacons: dict[int, Beacon] = {}
@@ -69,10 +71,13 @@ class AgentNode:
         self.own_pos: np.ndarray | None = None
         self.deferred: deque[Received] = deque()
         self._moved_at: int | None = None
+        self._foreign_checked = -FOREIGN_STATUS_CHECK_S
         self._last_stats = 0.0
         self._stats_window = (time.monotonic(), 0)
         if resume is not None:
-            self._resume(resume)
+            self._restore(resume)
+            log.info("resumed from %s at cycle %d in %s (epsilon %.4f)", checkpoint, resume.step, resume.mode,
+                     resume.epsilon)
         run = node.run
         node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
         node.subscribe(keys.sensors(run, k), Sensors)
@@ -80,8 +85,11 @@ class AgentNode:
         node.subscribe(keys.world_status(run), Status)
         node.announce()
 
-    def _resume(self, ckpt: Checkpoint) -> None:
+    def _restore(self, ckpt: Checkpoint) -> None:
         """Carry on exactly where the checkpoint was saved: rule bases, exploration, generator, pending decisions."""
+        self.mode = "train"
+        self.pair = PolicyPair(self.scenario, self.labels, np.array([self.scenario.learning.td_lambda]),
+                               [make_rng(self.scenario.run.seed, "agent", self.k)])
         if ckpt.mode == "test":
             self._enter_mode("test", save=False)
         p = self.pair
@@ -97,9 +105,7 @@ class AgentNode:
                                       (p.sensor, ckpt.pending_sensor, ckpt.episode_sensor)):
             if phi:
                 learner.remember(np.array([phi]), np.array([episode]))
-        self.cycles = ckpt.step
-        self.log.info("resumed from %s at cycle %d in %s (epsilon %.4f)", self.checkpoint_path, ckpt.step, ckpt.mode,
-                      ckpt.epsilon)
+        self.cycles, self.next_step = ckpt.step, ckpt.next_step
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -122,17 +128,47 @@ class AgentNode:
             self._store_beacon(item)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
-                await_world_scenario(self.node, self.scenario, f"agent {self.k}", self.stop, self.log)
+                self._foreign_status(item.key)
+                return                      # never acted on, whatever world sent it
             if msg.state == "done":
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
         elif isinstance(msg, Sensors):
+            if msg.phase == MOVE and msg.step < self.last_step:
+                self._rewind(msg.step)
             self.own_pos = msg.own_pos
             self._enter_mode(msg.mode)
             if lockstep:
                 self._lockstep_sensors(msg)
             else:
                 self._async_sensors(msg)
+
+    def _rewind(self, step: int) -> None:
+        """The world went back to cycle `step` (it was restarted from its checkpoint): reload this agent's own
+        checkpoint of that same cycle if it has one (then the mission goes on exactly as if nothing had happened),
+        else go on with what it has learned since."""
+        ckpt = load_checkpoint(self.checkpoint_path) if self.checkpoint_path and self.checkpoint_path.is_file() \
+            else None
+        if ckpt is not None and ckpt.next_step == step:
+            self._restore(ckpt)
+            self.log.warning("the world went back to cycle %d: reloaded my checkpoint of that cycle", step)
+        else:
+            self.log.warning("the world went back to cycle %d (I was at %d) and I have no checkpoint of that cycle: "
+                             "going on with what I learned since", step, self.last_step)
+        self.last_step, self._moved_at, self.beacons = step - 1, None, {}
+
+    def _foreign_status(self, key: str) -> None:
+        """A Status of another scenario on this run is dropped; if the world then answers with another scenario
+        too (asked at most every few seconds), this agent is in the wrong mission (MismatchError)."""
+        self.node.reject(key, "a status of another scenario")
+        now = time.monotonic()
+        if now - self._foreign_checked < FOREIGN_STATUS_CHECK_S:
+            return
+        self._foreign_checked = now
+        info = self.node.query_json(keys.world_info(self.node.run), WORLD_INFO_TIMEOUT_S)
+        if info is not None:
+            check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("canonical", "")),
+                                "the world", f"agent {self.k}")
 
     def _store_beacon(self, item: Received) -> None:
         k = keys.parse_uav(item.key)[1]
@@ -237,6 +273,7 @@ class AgentNode:
                           reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],
                           td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))
         self.cycles += self.mode == "train"
+        self.next_step = msg.step + 1
         self.reward = reward
         if (msg.step + 1) % self.scenario.run.checkpoint_every == 0:    # at the world's checkpoints' cycles
             self.save()
@@ -250,7 +287,8 @@ class AgentNode:
         epsilon = float(p.epsilon[0]) if self.mode == "train" else self.train_epsilon
         pending = {f"pending_{name}": tuple(learner.last_phi[0]) if learner.pending[0] else ()
                    for name, learner in (("motion", p.motion), ("sensor", p.sensor))}
-        state = dict(mode=self.mode, rng_state=p.rngs[0].bit_generator.state, last_reward=float(p.last_reward[0]),
+        state = dict(mode=self.mode, next_step=self.next_step, rng_state=p.rngs[0].bit_generator.state,
+                     last_reward=float(p.last_reward[0]),
                      episode_motion=int(p.motion.episode[0]), episode_sensor=int(p.sensor.episode[0]), **pending)
         try:
             save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, epsilon, p.motion.q[0],
@@ -305,7 +343,7 @@ def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threadi
     while not stop.is_set():
         info = node.query_json(keys.world_info(node.run), WORLD_INFO_TIMEOUT_S)
         if info is not None:
-            check_same_scenario(scenario, str(info.get("fingerprint")), str(info.get("resolved", "")), "the world",
+            check_same_scenario(scenario, str(info.get("fingerprint")), str(info.get("canonical", "")), "the world",
                                 who)
             return True
         if not waited:

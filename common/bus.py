@@ -29,7 +29,7 @@ import zenoh
 
 from common import keys
 from common.config import LinkConfig
-from common.errors import PrlError
+from common.errors import PrlError, RuntimeFailure
 from common.messages import Limits, Message, MessageError, NodeStats
 
 log = logging.getLogger("prl.bus")
@@ -44,7 +44,7 @@ class EndpointError(PrlError):
     """An endpoint that is not `proto/host:port`."""
 
 
-class ConnectError(PrlError):
+class ConnectError(RuntimeFailure):
     """The router could not be reached."""
 
 
@@ -191,7 +191,7 @@ class Node:
                 if check_sender and expected is not None and msg.sender != expected:
                     raise MessageError(f"sender {msg.sender!r} may not publish on this key")
             except MessageError as exc:
-                self._bad_input(key, str(exc))
+                self.reject(key, str(exc))
                 return
             with self._lock:
                 self.msgs_in += 1
@@ -262,7 +262,8 @@ class Node:
             return None
         return max(0.0, link.delay_s + (rng.uniform(-link.jitter_s, link.jitter_s) if link.jitter_s else 0.0))
 
-    def _bad_input(self, key: str, reason: str) -> None:
+    def reject(self, key: str, reason: str) -> None:
+        """Count a received message as dropped, logging it at most once per key every few seconds."""
         with self._lock:
             self.dropped += 1
             now = time.monotonic()

@@ -162,18 +162,19 @@ class Scenario:
         return apply_overrides(self, overrides)
 
     def resolved_toml(self) -> str:
-        """The effective scenario (file plus overrides) as TOML, every field written out."""
-        return f"# scenario {self.name} from {self.source}, every field resolved\n" + self.canonical_toml()
-
-    def canonical_toml(self) -> str:
-        """The resolved fields alone, in a fixed order and form: equal text means an equal scenario."""
-        lines = []
+        """The effective scenario (file plus overrides) as TOML, every field written out (loadable)."""
+        lines = [f"# scenario {self.name} from {self.source}, every field resolved"]
         for section in SECTIONS:
-            lines.append(f"[{section}]")
+            lines.append(f"\n[{section}]")
             for key, value in dataclasses.asdict(getattr(self, section)).items():
                 lines.append(f"{key} = {toml_value(value)}")
-            lines.append("")
-        return "\n".join(lines)
+        return "\n".join(lines) + "\n"
+
+    def canonical_toml(self) -> str:
+        """The scenario's identity as TOML: every resolved field in a fixed order and form, plus the sha256 of
+        the calibration file it uses (its contents, not only its name); equal text means an equal mission setup."""
+        return "".join(f"[{section}]\n" + "".join(f"{key} = {toml_value(value)}\n" for key, value in fields.items())
+                       + "\n" for section, fields in self._identity().items())
 
     @functools.cached_property
     def fingerprint(self) -> str:
@@ -181,9 +182,28 @@ class Scenario:
         return hashlib.sha256(self.canonical_toml().encode()).hexdigest()[:16]
 
     def field_values(self) -> dict[str, Any]:
-        """Every resolved field as `section.field` -> value."""
-        return {f"{section}.{key}": value for section in SECTIONS
-                for key, value in dataclasses.asdict(getattr(self, section)).items()}
+        """Every field of the identity as `section.field` -> value (`calibration.file_sha256` included)."""
+        return {f"{section}.{key}": value for section, fields in self._identity().items()
+                for key, value in fields.items()}
+
+    def _identity(self) -> dict[str, dict[str, Any]]:
+        sections = {section: dataclasses.asdict(getattr(self, section)) for section in SECTIONS}
+        return {**sections, "calibration": {"file_sha256": self._calibration_sha256}}
+
+    @functools.cached_property
+    def _calibration_sha256(self) -> str:
+        path = self.calibration_path()
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path is not None else "missing"
+
+    def calibration_path(self) -> Path | None:
+        """Where the calibration file is: an absolute path, else beside the scenario file, else among the
+        built-ins; None if nowhere."""
+        name = self.model.calibration_file
+        if Path(name).is_absolute():
+            return Path(name) if Path(name).is_file() else None
+        if self.directory is not None and (self.directory / name).is_file():
+            return self.directory / name
+        return builtin_path(name)
 
     @property
     def directory(self) -> Path | None:
@@ -221,14 +241,21 @@ def scenario_differences(here: Scenario, there_toml: str, there: str) -> list[st
     return diffs
 
 
+def scenario_problems(here: Scenario, fingerprint: str, there_toml: str, there: str) -> list[str]:
+    """What differs between `here` and the scenario fingerprinted `fingerprint` (canonical TOML `there_toml`,
+    held by `there`): every differing field with both values; empty when they are the same."""
+    if fingerprint == here.fingerprint:
+        return []
+    return scenario_differences(here, there_toml, there) or [
+        f"fingerprint {here.fingerprint} here, {fingerprint} in {there}"]
+
+
 def check_same_scenario(here: Scenario, fingerprint: str, there_toml: str, there: str, who: str) -> None:
     """Refuse to take part (MismatchError naming every differing field with both values) when the scenario
     fingerprinted `fingerprint` (canonical TOML `there_toml`, held by `there`) is not `here`."""
-    if fingerprint == here.fingerprint:
-        return
-    diffs = scenario_differences(here, there_toml, there) or [
-        f"fingerprint {here.fingerprint} here, {fingerprint} in {there}"]
-    raise MismatchError(f"{who}: does not run the scenario of {there}: " + "; ".join(diffs))
+    problems = scenario_problems(here, fingerprint, there_toml, there)
+    if problems:
+        raise MismatchError(f"{who}: does not run the scenario of {there}: " + "; ".join(problems))
 
 
 def builtin_names() -> list[str]:

@@ -2,12 +2,26 @@
 
 import errno
 
-DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
-"""OS errors of a full disk: a node that cannot save a checkpoint for them logs it and goes on learning."""
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EIO)
+"""OS errors of a full or failing disk: a node that cannot save a checkpoint for them logs it and goes on."""
+
+
+EXIT_BAD_INPUT = 2
+"""The exit status of a command given input it refuses: a scenario, calibration, checkpoint, folder or argument
+that is broken or belongs to another mission (the supervisor never restarts a process that exits with it)."""
 
 
 class PrlError(Exception):
-    """Base class of every error the project raises on purpose."""
+    """Base class of every error the project raises on purpose; `exit_code` is what the CLI exits with."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class RuntimeFailure(PrlError):
+    """A failure while running (a router that cannot be reached, a process that does not start): exit 1,
+    and a supervised process that fails so is restarted."""
+
+    exit_code = 1
 
 
 class ScenarioError(PrlError):

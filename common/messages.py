@@ -55,7 +55,7 @@ class Spec:
 
     kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int)
     shape: tuple[int | str, ...] = ()
-    lo: float | str | None = None   # a number, or "arena" for 0..arena_side positions
+    lo: float | str | None = None   # a number, or a name Limits resolves: "arena", "T-1", "N-1"
     hi: float | str | None = None
     choices: tuple[str, ...] = ()
     increasing: bool = False        # a list of ids: strictly increasing (so no id twice)

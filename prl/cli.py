@@ -1,7 +1,9 @@
 """The `prl` command line. Every command that runs a scenario takes an optional SCENARIO (a file path
 or a built-in name; default: the paper's) and `--set section.field=value` overrides.
 
-Exit status: 0 on success, 2 on bad input (scenario, calibration, checkpoint, arguments), 1 otherwise.
+Exit status: 0 on success, 2 on bad input (a scenario, calibration, checkpoint, folder or argument that is
+broken or belongs to another mission), 1 on a failure while running (e.g. an unreachable router); `prl record`
+also exits 3 (stopped at its drain limit) or 4 (a write error stopped the recording).
 """
 
 from __future__ import annotations
@@ -24,11 +26,10 @@ from common.config import (
     toml_value,
 )
 from common.errors import PrlError, ScenarioError
+from prl.lifecycle import DRAIN_LIMIT_S, MAX_RESTARTS
 
 DEFAULT_RUN = "default"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-
-EXIT_BAD_INPUT = 2
 
 
 def _scenario_args(parser: argparse.ArgumentParser) -> None:
@@ -483,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "--out that holds one is refused")
     up.add_argument("--record-to", metavar="DIR", help="folder for the recordings (default: --out)")
     _split_args(up)
-    up.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
+    up.add_argument("--drain-limit", type=_positive, default=DRAIN_LIMIT_S, metavar="S",
                     help="seconds a stopping recorder may take to write what it still holds (default 300); it is "
                          "killed sooner only if it records nothing for 10 s")
     up.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
@@ -491,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--secure", action="store_true", help="the secure profile: mutual TLS on every link, login and "
                     "access control (certificates made in --certs, default OUT/certs, if absent)")
     up.add_argument("--certs", help="certificates folder for --secure (default OUT/certs)")
-    up.add_argument("--max-restarts", type=int, default=5, help="restarts of a crashed process before giving up")
+    up.add_argument("--max-restarts", type=int, default=MAX_RESTARTS, help="restarts of a crashed process before giving up")
     up.set_defaults(fn=cmd_up)
 
     router = sub.add_parser("router", help="a zenoh router in this process (what `prl up` starts)")
@@ -528,7 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
     rec.add_argument("--foxglove-host", default="127.0.0.1", help="address the live view binds (default 127.0.0.1)")
     _split_args(rec)
-    rec.add_argument("--drain-limit", type=float, default=300.0, metavar="S",
+    rec.add_argument("--drain-limit", type=_positive, default=DRAIN_LIMIT_S, metavar="S",
                      help="when stopped, write what is still queued for at most S seconds (default 300), then "
                           "finish the file and exit 3 if messages were still coming")
     rec.add_argument("--priority", choices=("idle", "low", "normal"), default="low",
@@ -597,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.fn(args)
     except PrlError as exc:
         print(f"prl: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return exc.exit_code
     except KeyboardInterrupt:
         print("prl: interrupted", file=sys.stderr)
         return 130

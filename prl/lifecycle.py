@@ -34,6 +34,11 @@ def lower_thread_priority(priority: str) -> None:
         os.nice(19 if priority == "idle" else 10)   # Linux: per thread
 
 
+MAX_RESTARTS = 5            # restarts of a crashed process before the supervisor gives up
+DRAIN_LIMIT_S = 300.0       # how long a stopping recorder may take to write what it still holds
+EXIT_RECORDING_INCOMPLETE = 3   # `prl record`: stopped at its drain limit before writing everything
+EXIT_WRITE_FAILED = 4       # `prl record`: a write error (disk full, I/O error) stopped the recording
+
 PARENT_ENV = "PRL_SUPERVISOR_PID"
 PR_SET_PDEATHSIG = 1
 

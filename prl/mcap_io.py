@@ -140,14 +140,27 @@ def recover(src: Path, dst: Path) -> tuple[McapContents, int]:
 
 def read_recordings(paths: list[Path]) -> list[McapContents]:
     """Read `paths` and join the files of a split recording (same `prl.split` recording, ordered by part) into
-    one McapContents each, so a sequence counts as one mission: every message once, none missing."""
-    groups: dict[str, list[tuple[int, McapContents]]] = {}
+    one McapContents each, so a sequence counts as one mission: every message once. Of two files of one part (a
+    damaged one and its `prl recover` copy) the complete one is taken; a part missing between the ones given
+    marks the whole damaged."""
+    groups: dict[str, dict[int, McapContents]] = {}
     for path in paths:
         contents = read_mcap(path)
         split = contents.metadata_named("prl.split")
         key = f"{Path(path).parent}/{split['recording']}" if "recording" in split else str(path)
-        groups.setdefault(key, []).append((int(split.get("part", 1)), contents))
-    return [join_parts([c for _, c in sorted(parts, key=lambda p: p[0])]) for parts in groups.values()]
+        part = int(split.get("part", 1))
+        held = groups.setdefault(key, {}).get(part)
+        if held is None or (contents.complete and not held.complete):
+            groups[key][part] = contents
+    recordings = []
+    for parts in groups.values():
+        joined = join_parts([parts[p] for p in sorted(parts)])
+        missing = sorted(set(range(1, max(parts) + 1)) - set(parts))
+        if missing and len(parts) > 1:          # one file named alone is that file, complete on its own
+            joined.complete = False
+            joined.stopped_by = f"part {', '.join(map(str, missing))} of the recording missing"
+        recordings.append(joined)
+    return recordings
 
 
 def join_parts(parts: list[McapContents]) -> McapContents:

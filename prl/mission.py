@@ -71,9 +71,10 @@ def _resume(out: Path, run: str | None, scenario: Scenario) -> Mission:
         raise MismatchError(f"--resume: {out} holds no mission to resume (no {MISSION_FILE})") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise MismatchError(f"--resume: {path}: not a mission file ({exc})") from None
-    if (out / "summary.json").is_file():
-        raise MismatchError(f"--resume: the mission in {out} is finished (summary.json); start a new one in "
-                            f"another folder")
+    finished = [name for name in ("summary.json", "world-result.json") if (out / name).is_file()]
+    if finished:
+        raise MismatchError(f"--resume: the mission in {out} is finished ({', '.join(finished)}); start a new one "
+                            f"in another folder")
     if run is not None and run != recorded_run:
         raise MismatchError(f"--resume: --run {run} here, {recorded_run} in {path}")
     check_same_scenario(scenario, fingerprint, toml, path.name, "--resume")

@@ -51,7 +51,7 @@ from common.messages import (
     Status,
     WorldState,
 )
-from prl.lifecycle import lower_thread_priority
+from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 from prl.mcap_sequence import McapSequence, Split
 from prl.scene import frame_transform, scene_update
 
@@ -62,12 +62,10 @@ FIFO_CAPACITY = 1 << 20  # samples zenoh queues for the recorder before it holds
 STALL_AFTER_S = 3.0
 QUIET_S = 0.3
 LISTEN_S = 2.0           # after a stop request, new samples are taken for at most this long
+DRAIN_BATCH = 100        # samples written between progress reports while draining (a slow disk still reports)
 INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
-DRAIN_LIMIT_S = 300.0
-EXIT_INCOMPLETE = 3      # stopped at the drain limit before writing everything
-EXIT_WRITE_FAILED = 4    # a write error (disk full, I/O error) stopped the recording
 WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
 ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key", "role", "id", "alive"],
                 "properties": {"key": {"type": "string"}, "role": {"type": "string"}, "id": {"type": "string"},
@@ -200,7 +198,7 @@ class Recorder:
             return
         self.world_info = info
         self.mcap.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
-        check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("resolved", "")), "the world",
+        check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("canonical", "")), "the world",
                             "recorder")
         if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
             self.start_time = float(info["start_time"])
@@ -238,14 +236,14 @@ class Recorder:
             if listening and (now - last_arrival >= quiet_s or now - start >= listen_s):
                 listening = False
                 self._subscriber.undeclare()     # what it holds can still be taken
-            count = self._drain(limit=1000)
+            count = self._drain(limit=DRAIN_BATCH)
             if count:
                 last_arrival = time.monotonic()
             elif not listening:
                 return True
             else:
                 time.sleep(POLL_S)
-            if now - start >= limit_s:
+            if now - start >= max(limit_s, listen_s):
                 self.log.error("stopped writing the backlog after %.0f s (the drain limit): the recording is "
                                "incomplete", limit_s)
                 return False
@@ -466,4 +464,4 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     clean = print_comparison(comparison, Console(stderr=True, width=160))
     files = ", ".join(map(str, recorder.mcap.paths))
     log.info("wrote %s (%s)", files, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
-    return 0 if drained else EXIT_INCOMPLETE
+    return 0 if drained else EXIT_RECORDING_INCOMPLETE

@@ -37,24 +37,20 @@ from rich.table import Table
 from common import keys
 from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
-from common.errors import PrlError
+from common.errors import EXIT_BAD_INPUT, PrlError, RuntimeFailure
 from common.messages import Learning, Limits, NodeStats, Status
+from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS
 from prl.procs import Proc
 from prl.train import summary_dict
 
-MAX_RESTARTS = 5
 BACKOFF_START_S = 0.5
 STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 15.0
-DRAIN_LIMIT_S = 300.0        # default --drain-limit: how long a stopping recorder may take to write its backlog
 DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this long is killed
 DRAIN_REPORT_S = 2.0
 FINAL_LEARNING_WAIT_S = 5.0  # after the mission: how long to wait for every UAV's last Learning message
 PLAIN_STATUS_INTERVAL_S = 5.0
 SUMMARY_UAVS_SHOWN = 10
-EXIT_REFUSED = 2             # a node's exit status for a configuration it refuses (see prl.cli)
-EXIT_RECORDER_GAVE_UP = 3    # the recorder stopped draining at its limit (prl.recorder)
-EXIT_RECORDER_WRITE_FAILED = 4  # a write error (disk full) stopped the recording (prl.recorder)
 
 
 def process_name(role: str, ident: str) -> str:
@@ -101,6 +97,9 @@ class Supervisor:
         self.procs: dict[str, Proc] = {}
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
+        self.earlier_sent: dict[str, list[dict[str, int]]] = {}   # per process: `sent` of its earlier starts
+        self.started_at = time.time()
+        self.summary: dict | None = None
         self.alive: set[str] = set()
         self.world_state = "starting"
         self.failed: str | None = None
@@ -165,6 +164,7 @@ class Supervisor:
             self._watch(node)
             if self._mission_complete():
                 self._await_final_learning(node)
+                self._write_summary()          # before the recorder's drain, which may take long
         finally:
             self._shutdown(node)
         return self._report()
@@ -181,9 +181,9 @@ class Supervisor:
             deadline = time.monotonic() + READY_TIMEOUT_S
             while (session := try_open(config)) is None:
                 if router.poll() is not None:
-                    raise PrlError(f"router exited with {router.poll()} at start:\n{router.tail()}")
+                    raise RuntimeFailure(f"router exited with {router.poll()} at start:\n{router.tail()}")
                 if time.monotonic() > deadline:
-                    raise PrlError(f"router not ready after {READY_TIMEOUT_S:.0f} s:\n{router.tail()}")
+                    raise RuntimeFailure(f"router not ready after {READY_TIMEOUT_S:.0f} s:\n{router.tail()}")
                 if self.stop_event.wait(0.1):
                     return None
         node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
@@ -198,10 +198,11 @@ class Supervisor:
         """Wait for a node's liveliness token (its readiness), or fail naming what it said."""
         deadline = time.monotonic() + READY_TIMEOUT_S
         while proc.name not in self.alive and not self.stop_event.is_set():
-            if proc.poll() is not None:
-                raise PrlError(f"{proc.name} exited with {proc.poll()} at start:\n{proc.tail()}")
+            if (code := proc.poll()) is not None:
+                failure = PrlError if code == EXIT_BAD_INPUT else RuntimeFailure
+                raise failure(f"{proc.name} exited with {code} at start: {proc.last_line()}")
             if time.monotonic() > deadline:
-                raise PrlError(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
+                raise RuntimeFailure(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
             time.sleep(0.05)
 
     def _make_certs(self) -> None:
@@ -211,12 +212,15 @@ class Supervisor:
         result = subprocess.run(["bash", str(script), str(self.opt.certs)], capture_output=True, text=True, env=env,
                                 timeout=120)
         if result.returncode != 0:
-            raise PrlError(f"make_certs.sh failed:\n{result.stderr[-2000:]}")
+            raise RuntimeFailure(f"make_certs.sh failed:\n{result.stderr[-2000:]}")
         self.console.print(f"prl up: made certificates and passwords in {self.opt.certs}")
 
-    def mcap_files(self) -> list[Path]:
-        """This mission's recordings in the order they were started (a restarted recorder starts a new one)."""
-        return sorted(self.opt.recordings.glob(f"{self.opt.run}-*.mcap"), key=lambda p: (p.stat().st_mtime, p.name))
+    def mcap_files(self, since: float = 0.0) -> list[Path]:
+        """This mission's recordings (RUN-UTCTIME*.mcap) in the order they were started, those written since the
+        Unix time `since` (a restarted recorder starts a new one; a split one continues in parts)."""
+        files = [p for p in self.opt.recordings.glob(f"{self.opt.run}-????????T??????Z*.mcap")
+                 if p.stat().st_mtime >= since]
+        return sorted(files, key=lambda p: (p.stat().st_mtime, p.name))
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -255,6 +259,8 @@ class Supervisor:
                 if msg.state.startswith("write error") and (previous is None or previous.state != msg.state):
                     self.console.print(f"[red]prl up: {name}: {msg.state}; the recording stopped, the mission goes "
                                        f"on[/red]")
+                if previous is not None and msg.seq < previous.seq:        # it restarted: counting from 0 again
+                    self.earlier_sent.setdefault(name, []).append(previous.sent)
                 self.stats[name] = msg
             elif isinstance(msg, Status):
                 self.world_state = msg.state
@@ -262,11 +268,13 @@ class Supervisor:
                 self.learning[keys.parse_uav(item.key)[1]] = msg
 
     def _mission_complete(self) -> bool:
+        """Where the world runs: it finished the mission. Elsewhere: every agent of this machine finished (they
+        stop when the world says the mission is done; the summary then checks their q-values are final)."""
         world = self.procs.get("world")
         if world is not None:
             return world.poll() == 0 and self.world_state == "done"
         agents = [p for n, p in self.procs.items() if n.startswith("agent")]
-        return self.world_state == "done" and all(p.poll() is not None for p in agents)
+        return bool(agents) and all(p.state == "finished" for p in agents)
 
     def _final(self, k: int) -> bool:
         """Whether UAV k's last Learning message carries its final q-values (end of training, or the test)."""
@@ -293,12 +301,14 @@ class Supervisor:
             code = proc.poll()
             if proc.state != "running" or code is None:
                 continue
-            if code == 0 and (name == "world" or (name.startswith("agent") and self.world_state == "done")):
-                proc.state = "finished"
+            if code == 0 and (name.startswith("agent") or self.world_state == "done"):
+                proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
                 continue
-            if code == EXIT_REFUSED:
+            if code == 0:                   # a world stopped from outside before the end: it resumes when restarted
+                self.console.print("[yellow]prl up: the world exited before the mission was done[/yellow]")
+            if code == EXIT_BAD_INPUT:
                 proc.state = "refused"
-                self.failed, self.exit_code = name, EXIT_REFUSED
+                self.failed, self.exit_code = name, EXIT_BAD_INPUT
                 return
             self.console.print(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n"
                                f"{proc.tail()}")
@@ -340,10 +350,12 @@ class Supervisor:
 
     def _stop_recorder(self, proc: Proc, node: Node | None) -> None:
         """Let a stopping recorder write what it still holds while it makes progress (its stats count what it
-        recorded), up to the drain limit; kill it only when it stalls or runs out of time, then recover its file
-        and count what was lost."""
+        recorded), up to the drain limit; kill it only when it stalls or runs out of time. A recording that
+        ends damaged or short is recovered where it can be and its loss counted (exit status 1)."""
         if not proc.interrupt():
             proc.wait_or_kill(0)
+            if proc.state in ("backoff", "failed"):     # it crashed: its last file may be damaged
+                self._recover_and_report()
             return
         start = last_progress = last_report = time.monotonic()
         recorded = -1
@@ -363,75 +375,81 @@ class Supervisor:
             time.sleep(0.1)
         code = proc.poll()
         result = proc.wait_or_kill(0)
+        if code == 0:
+            return
         if code is None:
             self.console.print(f"[red]prl up: recorder: {result}: it recorded nothing for "
                                f"{time.monotonic() - last_progress:.0f} s[/red]")
-            self._recover_recordings()
-        elif code == EXIT_RECORDER_WRITE_FAILED:
+        elif code == EXIT_WRITE_FAILED:
             self.exit_code = self.exit_code or 1
             self.console.print(f"[red]prl up: the recording is incomplete: {proc.last_line()}[/red]")
-        elif code == EXIT_RECORDER_GAVE_UP:
+            return      # its disk is full: recover it elsewhere, as the recorder's error says
+        elif code == EXIT_RECORDING_INCOMPLETE:
             self.console.print(f"[red]prl up: the recorder stopped at its drain limit "
                                f"({self.opt.drain_limit_s:.0f} s) before writing everything[/red]")
-            self._report_loss(self.mcap_files()[-1:])
-        elif code != 0:
+        else:
             self.console.print(f"[red]prl up: recorder exited with {code}[/red]: {proc.last_line()}")
-            self._recover_recordings()
+        self._recover_and_report()
 
-    def _recover_recordings(self) -> None:
-        """Make every damaged recording of this mission complete again (FILE.recovered.mcap) and report the loss."""
-        from prl.mcap_io import recover
+    def _recover_and_report(self) -> None:
+        """Rewrite each damaged recording of this session into FILE.recovered.mcap (complete and indexed), then
+        count what the whole recording lost."""
+        from prl.mcap_io import McapFileError, read_mcap, recover
 
-        recovered = []
-        for path in self.mcap_files():
+        readable = []
+        for path in self.mcap_files(since=self.started_at):
             if path.name.endswith(".recovered.mcap"):
                 continue
-            dst = path.with_name(path.stem + ".recovered.mcap")
-            contents, count = recover(path, dst)
-            if not contents.complete:
+            try:
+                if read_mcap(path).complete:
+                    readable.append(path)
+                    continue
+                dst = path.with_name(path.stem + ".recovered.mcap")
+                _, count = recover(path, dst)
                 self.console.print(f"prl up: {path} was damaged; recovered {count} messages into {dst}")
-                recovered.append(dst)
-            else:
-                dst.unlink()
-        self._report_loss(recovered)
+                readable.append(dst)
+            except (McapFileError, OSError) as exc:
+                self.console.print(f"[red]prl up: {path}: cannot be recovered: {exc}[/red]")
+        self._report_loss(readable)
 
     def _report_loss(self, files: list[Path]) -> None:
-        """Compare what the publishers report having sent with what `files` hold, per channel; exit status 1."""
-        from prl.mcap_io import read_mcap
+        """Compare what the publishers report having sent (every start of each) with what the recording in
+        `files` holds, per channel; exit status 1."""
+        from prl.mcap_io import read_recordings
 
         self.exit_code = self.exit_code or 1
         recorded: dict[str, int] = {}
-        for path in files:
-            for topic, msgs in read_mcap(path).by_topic().items():
+        for contents in read_recordings(files) if files else []:
+            for topic, msgs in contents.by_topic().items():
                 recorded[topic] = recorded.get(topic, 0) + len(msgs)
         sent: dict[str, int] = {}
-        for stats in self.stats.values():
-            for key, count in stats.sent.items():
-                sent[key] = sent.get(key, 0) + count
+        for name, stats in self.stats.items():
+            for counts in [*self.earlier_sent.get(name, []), stats.sent]:
+                for key, count in counts.items():
+                    sent[key] = sent.get(key, 0) + count
         lost = {key: count - recorded.get(key, 0) for key, count in sorted(sent.items()) if count > recorded.get(key, 0)}
-        total = sum(lost.values())
         lines = "\n".join(f"  {key}: {n} of {sent[key]} lost" for key, n in lost.items())
-        self.console.print(f"[red]prl up: the recording is incomplete: at least {total} messages lost[/red]"
-                           + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
+        self.console.print(f"[red]prl up: the recording is incomplete: at least {sum(lost.values())} messages "
+                           f"lost[/red]" + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
 
     # -- the outcome --------------------------------------------------------------------------------
     def _report(self) -> int:
         if self.failed:
             proc = self.procs[self.failed]
-            if self.exit_code == EXIT_REFUSED:
-                self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_REFUSED}), so the mission "
+            if self.exit_code == EXIT_BAD_INPUT:
+                self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_BAD_INPUT}), so the mission "
                                    f"stopped[/red]: {proc.last_line()}")
             else:
                 self.console.print(f"[red]prl up: {self.failed} failed permanently[/red]; its log ({proc.log_path}) "
                                    f"ends with:\n{proc.tail()}")
             return self.exit_code
-        if self._mission_complete():
-            self._summarise()
+        if self.summary is not None:
+            self._print_summary()
         else:
             self.console.print("prl up: stopped before the mission finished")
         return self.exit_code
 
-    def _summarise(self) -> None:
+    def _write_summary(self) -> None:
         out, uavs = self.opt.out, self._summary_uavs()
         missing = [k for k in uavs if not self._final(k)]
         if missing:
@@ -453,6 +471,11 @@ class Supervisor:
         if not self.opt.start_world:     # the team's averages are the world's, on its machine
             summary["avg_reward_train"] = summary["avg_reward_test"] = None
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        self.summary = summary
+
+    def _print_summary(self) -> None:
+        summary, out = self.summary, self.opt.out
+        have = [int(k) for k in summary["q"]]
         if self.opt.start_world:
             print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
                   f"test {summary['avg_reward_test']:.4f}")
@@ -477,7 +500,7 @@ class Supervisor:
             rows.append([name, proc.state, st.state if st else "-", str(proc.pid or "-"), str(proc.restarts), alive,
                          str(st.step) if st else "-", f"{st.steps_per_s:.0f}" if st else "-",
                          f"{st.reward:.3f}" if st else "-", f"{st.msgs_in}/{st.msgs_out}" if st else "-",
-                         str(st.dropped) if st else "-"])
+                         (f"{st.dropped}" + (f" +{st.link_lost} link" if st.link_lost else "")) if st else "-"])
         return rows
 
     HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out", "dropped"]

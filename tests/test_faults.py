@@ -126,3 +126,33 @@ def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert any(q != 0 for q in summary["q"]["2"]["motion"])
     report(tmp_path, f"SIGSTOP agent (lost after {lost_after:.2f} s)", rejoin)
+
+
+def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path, paper):
+    """SIGKILL the world of a lockstep mission: it resumes from its checkpoint, every agent sees it go back to
+    that cycle and reloads its own checkpoint of the same cycle, and the mission's result equals, bit for bit,
+    the in-process run of the whole mission."""
+    steps = 800
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", str(steps), "--set", "run.test_steps=20",
+                         "--set", "run.checkpoint_every=10", "--no-record")
+    ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"
+    try:
+        wait_until(lambda: ckpt.is_file() and pids(err, "world"), 60, "a world checkpoint", proc, err)
+        wait_until(lambda: json.loads(ckpt.read_text())["next_step"] >= 100, 60, "world past cycle 100", proc, err)
+        os.kill(pids(err, "world")[-1], signal.SIGKILL)
+        assert proc.wait(120) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    logs = tmp_path / "out" / "logs"
+    resumed = int(re.search(r"resumed from .* at cycle (\d+)", (logs / "world.restart1.log").read_text()).group(1))
+    assert 100 <= resumed < steps
+    for k in (1, 2, 3):
+        assert f"the world went back to cycle {resumed}: reloaded my checkpoint" in (logs / f"agent-{k}.log").read_text()
+    from prl.train import run_train
+    scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": 20,
+                                "run.checkpoint_every": 10})
+    reference = run_train(scenario, tmp_path / "in-process")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["q"] == reference["q"]
+    assert (summary["avg_reward_train"], summary["avg_reward_test"]) == (reference["avg_reward_train"],
+                                                                         reference["avg_reward_test"])

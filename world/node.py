@@ -26,7 +26,7 @@ import numpy as np
 
 from common import keys
 from common.bus import Node, Received, load_config, open_session
-from common.config import Scenario, scenario_differences
+from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
 from common.messages import Command, Limits, Sensors, Status, WorldState
@@ -107,6 +107,7 @@ class WorldNode:
         self.reward_sums = {m: ExactSum(p) for m, p in data["reward_partials"].items()}
         self.reward_counts = data["reward_counts"]
         self.first_step, self.start_time = data["next_step"], data["start_time"]
+        self.step = max(self.first_step - 1, 0)     # the last cycle run
         self.log.info("resumed from %s at cycle %d", self.checkpoint_path, self.first_step)
 
     def _new_world(self, role: str) -> World:
@@ -115,7 +116,8 @@ class WorldNode:
     def _info(self) -> bytes:
         s = self.scenario
         return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "resolved": s.resolved_toml(),
-                           "fingerprint": s.fingerprint, "seed": s.run.seed, "clock": s.run.clock, "start_time": self.start_time,
+                           "fingerprint": s.fingerprint, "canonical": s.canonical_toml(), "seed": s.run.seed,
+                           "clock": s.run.clock, "start_time": self.start_time,
                            "host": socket.gethostname(), "pid": os.getpid()}).encode()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -354,9 +356,8 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
     if missing:
         raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
     problems = [f"run {run!r} here, {data['run']!r} in the checkpoint"] if data["run"] != run else []
-    if data["fingerprint"] != scenario.fingerprint:
-        problems += [f"scenario {d}" for d in scenario_differences(scenario, str(data["scenario_toml"]),
-                                                                   "the checkpoint")] or ["scenario fingerprint"]
+    problems += [f"scenario {d}" for d in scenario_problems(scenario, str(data["fingerprint"]),
+                                                            str(data["scenario_toml"]), "the checkpoint")]
     if problems:
         raise CheckpointError(f"{path.name}: does not fit this mission: " + "; ".join(problems) + f" ({path})")
     return data

@@ -178,14 +178,19 @@ def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_
             "isolated_delivery_cpu_us": 1e6 * received_s / count}
 
 
+def lockstep_scenario_args(scenario: str | None, cycles: int) -> list[str]:
+    """The scenario arguments of a benchmark's lockstep mission (every process of it must be given them)."""
+    return ([scenario] if scenario else []) + ["--set", "run.clock=lockstep", "--set", "run.test_steps=0",
+                                              "--steps", str(cycles)]
+
+
 def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | None,
                      watch: dict[str, str] | None = None) -> dict:
     """Run a lockstep mission of `cycles` training cycles with every agent as its own process: the world's result
     (steps, wall time, the mean time of each part of a cycle) and `cpu_per_cycle_us`: each process's CPU per cycle
     (theirs and those of `watch`, name -> `stat_file`, e.g. the router's) and `cores_busy`, from /proc samples in the
     middle of the mission."""
-    args = ([scenario] if scenario else []) + ["--set", "run.clock=lockstep", "--set", "run.test_steps=0",
-                                              "--steps", str(cycles), "--run", "bench", "--connect", endpoint]
+    args = [*lockstep_scenario_args(scenario, cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
     world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
     n = load_scenario(scenario).world.n_uavs

@@ -14,17 +14,25 @@ import numpy as np
 
 from common import keys
 from prl.bench.cpu import stat_file
-from prl.bench.distributed import PRL, _start, bench_router, lockstep_mission, wait_alive
+from prl.bench.distributed import PRL, _start, bench_router, lockstep_mission, lockstep_scenario_args, wait_alive
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
 
-def _recorder(endpoint: str, run: str, folder: Path, name: str, priority: str) -> subprocess.Popen:
+def _recorder(endpoint: str, run: str, folder: Path, name: str, priority: str,
+              scenario_args: list[str] | None = None) -> subprocess.Popen:
     log = folder / f"{name}.log"
-    proc = _start([*PRL, "record", "--run", run, "--connect", endpoint, "--out", str(folder / name),
-                   "--priority", priority], log)
+    proc = _start([*PRL, "record", *(scenario_args or []), "--run", run, "--connect", endpoint, "--out",
+                   str(folder / name), "--priority", priority], log)
     wait_alive(endpoint, keys.alive(run, "recorder", 0), proc, log)
     return proc
+
+
+def _stop_recorder(rec: subprocess.Popen, log: Path) -> None:
+    """Stop a recorder and make sure it finished its file (a refusal or a failure would make the figures lie)."""
+    rec.send_signal(signal.SIGINT)
+    if rec.wait(120) != 0:
+        raise RuntimeError(f"the recorder exited with {rec.returncode}:\n{log.read_text()[-2000:]}")
 
 
 def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) -> dict[str, float]:
@@ -35,8 +43,7 @@ def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) 
     flood.wait(600)
     sent_s = time.monotonic() - start
     time.sleep(1.0)
-    rec.send_signal(signal.SIGINT)
-    rec.wait(120)
+    _stop_recorder(rec, folder / "flood-rec.log")
     contents = read_mcap(next((folder / "flood-rec").glob("*.mcap")))
     counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
     row = counts.get("prl/flood/uav/1/learning", {})
@@ -64,13 +71,12 @@ def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, p
     plain, recorded, lost = [], [], 0
     for i in range(repeats):
         plain.append(lockstep_mission(endpoint, folder, cycles, None))
-        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority)
+        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority, lockstep_scenario_args(None, cycles))
         try:
             recorded.append(lockstep_mission(endpoint, folder, cycles, None, {
                 "recorder": stat_file(rec.pid), "recorder_main_thread": stat_file(rec.pid, rec.pid)}))
         finally:
-            rec.send_signal(signal.SIGINT)
-            rec.wait(120)
+            _stop_recorder(rec, folder / f"lockstep-rec-{i}.log")
         lost += _lost(folder / f"lockstep-rec-{i}")
     plain_rates, recorded_rates = ([r["steps"] / r["mission_wall_s"] for r in runs] for runs in (plain, recorded))
     slowdowns = [100 * (p / r - 1) for p, r in zip(plain_rates, recorded_rates)]
