@@ -62,3 +62,19 @@ def test_resolved_toml_loads_back_to_the_same_scenario(paper, tmp_path):
     path.write_text(s.resolved_toml())
     back = load_scenario(str(path))
     assert (back.world, back.model, back.learning, back.run) == (s.world, s.model, s.learning, s.run)
+
+
+def test_the_fingerprint_covers_the_calibration_file_contents(tmp_path, paper):
+    import shutil
+
+    from common.config import load_scenario, scenario_differences
+    (tmp_path / "mine.toml").write_text(paper.resolved_toml())
+    shutil.copy(paper.calibration_path(), tmp_path / paper.model.calibration_file)
+    same = load_scenario(str(tmp_path / "mine.toml"))
+    assert same.fingerprint == paper.fingerprint            # where it comes from does not matter, what it says does
+    path = tmp_path / paper.model.calibration_file
+    path.write_text(path.read_text().replace("0.", "0.01", 1))
+    changed = load_scenario(str(tmp_path / "mine.toml"))
+    assert changed.fingerprint != paper.fingerprint
+    (diff,) = scenario_differences(changed, paper.canonical_toml(), "the world")
+    assert diff.startswith("calibration.file_sha256 ")

@@ -185,7 +185,11 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
             "--seed", str(seed)]
     good = Command(run=RUN, sender="agent-1", step=0, seq=0, sim_time=0.0, wall_time=0.0, phase="move",
                    destination=np.array([1.0, 1.0]), aim=-1).to_dict()
-    hostile = [os.urandom(40), b"", msgpack.packb([1, 2, 3]), msgpack.packb({**good, "v": 99}),
+    from common.messages import Status
+    foreign_done = Status(run=RUN, sender="world", step=5, seq=0, sim_time=6.0, wall_time=0.0, state="done",
+                          clock="lockstep", train_steps=steps, test_steps=test_steps, start_time=1.0, step_s=1.2,
+                          fingerprint="0123456789abcdef").encode()     # valid, but of another scenario
+    hostile = [foreign_done, os.urandom(40), b"", msgpack.packb([1, 2, 3]), msgpack.packb({**good, "v": 99}),
                msgpack.packb({**good, "run": "other-run"}), msgpack.packb({**good, "sender": "agent-9"}),
                msgpack.packb({**good, "destination": [5.0, -1.0]}), msgpack.packb({**good, "step": "x"}),
                b"\x00" * (2 << 20), *wrong]

@@ -29,8 +29,10 @@ def test_a_sequence_split_by_log_time_reads_back_as_one_recording(tmp_path):
         assert part.metadata_named("prl.run") == {"run": "r1"}
         assert part.metadata_named("prl.split") == {"recording": "rec", "part": str(i + 1)}
         assert ("prl.counts" in {m.name for m in part.metadata}) == (i == 2)   # the counts close the recording
-    (joined,) = read_recordings(list(reversed(seq.paths)))
-    assert joined.complete and joined.parts == seq.paths
+    from prl.mcap_io import recover
+    recover(seq.paths[1], tmp_path / "rec.part2.recovered.mcap")        # a copy of part 2: counted once
+    (joined,) = read_recordings([*reversed(seq.paths), tmp_path / "rec.part2.recovered.mcap"])
+    assert joined.complete and len(joined.parts) == 3
     assert [json.loads(m.data)["t"] for m in joined.messages] == list(range(30))
     assert [joined.topic(m) for m in joined.messages] == [f"/topic/{t % 2}" for t in range(30)]
 

@@ -120,6 +120,6 @@ def test_agent_without_a_router_says_so_and_retries(tmp_path):
         wait_until(lambda: "cannot reach the router" in log.read_text() and "(2/" in log.read_text(), 30,
                    "two connection attempts reported", proc, log)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(15) != 0
+        assert proc.wait(15) == 1      # a runtime failure, not bad input: a supervisor would restart it
     finally:
         reap(proc)
