@@ -110,6 +110,12 @@ def open_session(config: zenoh.Config, what: str, stop: threading.Event, attempt
     raise ConnectError(f"{what}: could not reach the zenoh router after {attempts} attempts")
 
 
+def declare_blocking_publisher(session: Any, key: str) -> Any:
+    """A reliable publisher that holds the caller back rather than drop (commands, sensors, replays)."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE)
+
+
 def try_open(config: zenoh.Config) -> Any | None:
     """A session, or None when the router does not answer yet (readiness of a router is that it accepts one)."""
     try:
@@ -165,8 +171,7 @@ class Node:
         """Build a message with this node's header and the key's next sequence number, and put it."""
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 reliability=zenoh.Reliability.RELIABLE)
+            pub = declare_blocking_publisher(self.session, key)
             self._publishers[key] = pub
             self._declared.append(pub)
         seq = self.sent.get(key, 0)

@@ -295,9 +295,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from common.bus import check_endpoint, load_config
+    from common.bus import check_endpoint, load_config, open_session
     from common.keys import check_run
     from prl.lifecycle import stop_on_signals
     from prl.logtools import replay
@@ -306,8 +304,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     contents = read_mcap(Path(args.file))
     run, connect = check_run(args.run), check_endpoint(args.connect)
     stop = stop_on_signals()
-    with zenoh.open(load_config("client", connect=[connect])) as session:
+    session = open_session(load_config("client", connect=[connect]), "replay", stop)
+    try:
         sent = replay(contents, session, run, args.speed, stop)
+    finally:
+        session.close()
     print(f"replayed {sent} messages as run {run}")
     return 0
 

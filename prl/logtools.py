@@ -143,7 +143,7 @@ def plot_file(contents: McapContents, out: Path) -> list[Path]:
 
 def replay(contents: McapContents, session: Any, run: str, speed: float, stop: Any) -> int:
     """Republish the recorded messages under run id `run`, paced by log time / speed (0: as fast as possible)."""
-    import zenoh
+    from common.bus import declare_blocking_publisher
 
     ours = [m for m in contents.messages if message_type(contents.topic(m)) is not None]
     ours.sort(key=lambda m: m.log_time)
@@ -163,7 +163,7 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
             if delay > 0 and stop.wait(delay):
                 break
         if key not in publishers:
-            publishers[key] = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            publishers[key] = declare_blocking_publisher(session, key)
         publishers[key].put(msgpack.packb(content, use_bin_type=True))
         sent += 1
     for pub in publishers.values():
