@@ -1,4 +1,5 @@
-"""Every zenoh key expression of a run, built here and only here. UAV ids are 1-based.
+"""Every zenoh key expression of a run, declared once in `TOPICS` and built and parsed here only. UAV ids are
+1-based. The table (`prl messages` prints it):
 
     prl/{run}/uav/{k}/sensors    world -> agent k        Sensors
     prl/{run}/uav/{k}/cmd        agent k -> world        Command
@@ -9,21 +10,63 @@
     prl/{run}/world/info         world queryable: the scenario, for late joiners and the recorder
     prl/{run}/stats/{role}/{id}  every node              NodeStats
     prl/{run}/alive/{role}/{id}  every node              liveliness token
+
+Builders (`sensors`, `cmd`, ...), wildcards (`all_uavs`, `all_stats`, ...), `parse`, `sender_of`, `message_type_name`
+and `with_run` are all derived from the table.
 """
 
 from __future__ import annotations
 
+import functools
 import re
+from dataclasses import dataclass
 
 from common.errors import PrlError
 
 PREFIX = "prl"
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-UAV_TOPICS = ("sensors", "cmd", "beacon", "learning")
 
 
 class KeyExpressionError(PrlError):
     """A run id or key that is not one of ours."""
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One kind of key: its pattern after `prl/{run}/` (chunks; `{k}` a UAV id, `{role}`/`{id}` a node), the
+    message type published on it (None: not a message key), who publishes it and what it is for."""
+
+    name: str
+    pattern: tuple[str, ...]
+    message: str | None
+    publisher: str          # "world", "agent" (agent k on UAV k's keys), "node" (the node the key names)
+    doc: str
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic("sensors", ("uav", "{k}", "sensors"), "Sensors", "world", "what UAV k senses, per phase"),
+    Topic("cmd", ("uav", "{k}", "cmd"), "Command", "agent", "UAV k's move destination or camera target"),
+    Topic("beacon", ("uav", "{k}", "beacon"), "Beacon", "agent", "UAV k's pose, aim and tracked targets, to peers"),
+    Topic("learning", ("uav", "{k}", "learning"), "Learning", "agent", "UAV k's reward, epsilon and q-values"),
+    Topic("state", ("world", "state"), "WorldState", "world", "ground truth after each cycle"),
+    Topic("status", ("world", "status"), "Status", "world", "where the mission is, and its scenario fingerprint"),
+    Topic("info", ("world", "info"), None, "world", "queryable: the scenario (JSON), for joiners and recorders"),
+    Topic("stats", ("stats", "{role}", "{id}"), "NodeStats", "node", "every node's counters, about once a second"),
+    Topic("alive", ("alive", "{role}", "{id}"), None, "node", "every node's liveliness token"),
+)
+BY_NAME = {t.name: t for t in TOPICS}
+UAV_TOPICS = tuple(t.name for t in TOPICS if t.pattern[:2] == ("uav", "{k}"))
+
+
+@dataclass(frozen=True)
+class KeyParts:
+    """A key of ours, taken apart: its run, its topic and the fields of its pattern."""
+
+    run: str
+    topic: str
+    k: int | None = None
+    role: str | None = None
+    ident: str | None = None
 
 
 def check_run(run: str) -> str:
@@ -33,59 +76,72 @@ def check_run(run: str) -> str:
     return run
 
 
+def key(topic: str, run: str, k: int | None = None, role: str | None = None, ident: int | str | None = None) -> str:
+    """The key of `topic` in `run`; a field left None becomes the wildcard `*`."""
+    if topic not in BY_NAME:
+        raise KeyExpressionError(f"unknown topic {topic!r}")
+    fields = {"{k}": k if k is None else int(k), "{role}": role, "{id}": ident}
+    chunks = [str(fields[c]) if c in fields and fields[c] is not None else "*" if c in fields else c
+              for c in BY_NAME[topic].pattern]
+    return "/".join([PREFIX, run, *chunks])
+
+
 def uav(run: str, k: int, topic: str) -> str:
     if topic not in UAV_TOPICS:
         raise KeyExpressionError(f"unknown UAV topic {topic!r}")
-    return f"{PREFIX}/{run}/uav/{int(k)}/{topic}"
+    return key(topic, run, k=k)
 
 
 def sensors(run: str, k: int) -> str:
-    return uav(run, k, "sensors")
+    return key("sensors", run, k=k)
 
 
 def cmd(run: str, k: int) -> str:
-    return uav(run, k, "cmd")
+    return key("cmd", run, k=k)
 
 
 def beacon(run: str, k: int) -> str:
-    return uav(run, k, "beacon")
+    return key("beacon", run, k=k)
 
 
 def learning(run: str, k: int) -> str:
-    return uav(run, k, "learning")
+    return key("learning", run, k=k)
+
+
+def world_state(run: str) -> str:
+    return key("state", run)
+
+
+def world_status(run: str) -> str:
+    return key("status", run)
+
+
+def world_info(run: str) -> str:
+    return key("info", run)
+
+
+def stats(run: str, role: str, ident: int | str) -> str:
+    return key("stats", run, role=role, ident=ident)
+
+
+def alive(run: str, role: str, ident: int | str) -> str:
+    return key("alive", run, role=role, ident=ident)
 
 
 def all_uavs(run: str, topic: str) -> str:
     """The wildcard for one topic of every UAV, e.g. every beacon."""
-    return f"{PREFIX}/{run}/uav/*/{topic}"
-
-
-def world_state(run: str) -> str:
-    return f"{PREFIX}/{run}/world/state"
-
-
-def world_status(run: str) -> str:
-    return f"{PREFIX}/{run}/world/status"
-
-
-def world_info(run: str) -> str:
-    return f"{PREFIX}/{run}/world/info"
-
-
-def stats(run: str, role: str, ident: int | str) -> str:
-    return f"{PREFIX}/{run}/stats/{role}/{ident}"
+    if topic not in UAV_TOPICS:
+        raise KeyExpressionError(f"unknown UAV topic {topic!r}")
+    return key(topic, run)
 
 
 def all_stats(run: str) -> str:
-    return f"{PREFIX}/{run}/stats/**"
+    return key("stats", run)
 
 
-def alive(run: str, role: str, ident: int | str) -> str:
-    return f"{PREFIX}/{run}/alive/{role}/{ident}"
-
-
-def all_alive(run: str, role: str = "*") -> str:
-    return f"{PREFIX}/{run}/alive/{role}/*"
+def all_alive(run: str, role: str | None = None) -> str:
+    """Every liveliness token of the run, or of one role."""
+    return key("alive", run, role=role)
 
 
 def everything(run: str) -> str:
@@ -93,30 +149,65 @@ def everything(run: str) -> str:
     return f"{PREFIX}/{run}/**"
 
 
-def parse_uav(key: str) -> tuple[str, int, str] | None:
+@functools.lru_cache(maxsize=4096)
+def parse(key_str: str) -> KeyParts | None:
+    """The parts of one of our keys, or None if it is not one (keys repeat, so results are cached)."""
+    parts = key_str.split("/")
+    if len(parts) < 3 or parts[0] != PREFIX:
+        return None
+    for topic in TOPICS:
+        if len(parts) - 2 != len(topic.pattern):
+            continue
+        fields: dict[str, str] = {}
+        for want, got in zip(topic.pattern, parts[2:]):
+            if want.startswith("{"):
+                fields[want] = got
+            elif want != got:
+                break
+        else:
+            k = fields.get("{k}")
+            if k is not None and not k.isdigit():
+                continue
+            return KeyParts(parts[1], topic.name, int(k) if k is not None else None, fields.get("{role}"),
+                            fields.get("{id}"))
+    return None
+
+
+def parse_uav(key_str: str) -> tuple[str, int, str] | None:
     """(run, k, topic) of a UAV key, or None if it is not one."""
-    parts = key.split("/")
-    if len(parts) == 5 and parts[0] == PREFIX and parts[2] == "uav" and parts[4] in UAV_TOPICS and parts[3].isdigit():
-        return parts[1], int(parts[3]), parts[4]
-    return None
+    p = parse(key_str)
+    return (p.run, p.k, p.topic) if p is not None and p.k is not None else None
 
 
-def parse_alive(key: str) -> tuple[str, str, str] | None:
+def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     """(run, role, id) of a liveliness key, or None."""
-    parts = key.split("/")
-    if len(parts) == 5 and parts[0] == PREFIX and parts[2] == "alive":
-        return parts[1], parts[3], parts[4]
-    return None
+    p = parse(key_str)
+    return (p.run, p.role, p.ident) if p is not None and p.topic == "alive" else None
 
 
-def sender_of(key: str) -> str | None:
-    """The only sender allowed to publish on `key`: "world", "agent-K", or None when any node may (stats)."""
-    parsed = parse_uav(key)
-    if parsed:
-        return "world" if parsed[2] == "sensors" else f"agent-{parsed[1]}"
-    parts = key.split("/")
-    if len(parts) == 4 and parts[0] == PREFIX and parts[2] == "world":
-        return "world"
-    if len(parts) == 5 and parts[0] == PREFIX and parts[2] == "stats":
-        return "world" if parts[3] == "world" else f"{parts[3]}-{parts[4]}"
-    return None
+def sender_of(key_str: str) -> str | None:
+    """The only sender allowed to publish on `key_str`: "world", "agent-K", or the node a stats key names
+    ("world" for the world, else "ROLE-ID"); None for keys that are not ours or carry no messages."""
+    p = parse(key_str)
+    if p is None or BY_NAME[p.topic].message is None:
+        return None
+    publisher = BY_NAME[p.topic].publisher
+    if publisher == "agent":
+        return f"agent-{p.k}"
+    if publisher == "node":
+        return "world" if p.role == "world" else f"{p.role}-{p.ident}"
+    return publisher
+
+
+def message_type_name(key_str: str) -> str | None:
+    """The name of the message type published on `key_str` (common.messages: `TYPE`), or None."""
+    p = parse(key_str)
+    return BY_NAME[p.topic].message if p is not None else None
+
+
+def with_run(key_str: str, run: str) -> str:
+    """The same key in another run (what `prl replay` publishes on)."""
+    if parse(key_str) is None:
+        raise KeyExpressionError(f"{key_str!r}: not a key of ours")
+    parts = key_str.split("/")
+    return "/".join([parts[0], check_run(run), *parts[2:]])

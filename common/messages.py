@@ -439,5 +439,3 @@ class NodeStats(Message):
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)
-TOPIC_TYPES: dict[str, type[Message]] = {"sensors": Sensors, "cmd": Command, "beacon": Beacon, "learning": Learning,
-                                         "state": WorldState, "status": Status}

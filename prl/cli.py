@@ -331,6 +331,15 @@ def cmd_scenario_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_messages(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from prl.contract import print_contract
+
+    print_contract(Console(width=max(Console().width, 120)))
+    return 0
+
+
 def cmd_scenario_fields(args: argparse.Namespace) -> int:
     for key, doc, default in field_docs():
         print(f"{key:32s} {str(list(default) if isinstance(default, tuple) else default):>24s}  {doc}")
@@ -439,6 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(fn=cmd_scenario_show)
     scen_sub.add_parser("fields", help="every scenario field with its default and doc").set_defaults(
         fn=cmd_scenario_fields)
+    sub.add_parser("messages", help="the wire contract: every topic, message type and field with its range").set_defaults(
+        fn=cmd_messages)
 
     train = sub.add_parser("train", help="one training run, then a greedy test, in-process")
     _scenario_args(train)

@@ -153,9 +153,7 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
     for m in ours:
         if stop.is_set():
             break
-        topic = contents.topic(m)
-        parts = topic.split("/")
-        key = "/".join([parts[0], run, *parts[2:]])
+        key = keys.with_run(contents.topic(m), run)
         content = json.loads(m.data)
         content["run"] = run
         if speed > 0:

@@ -42,7 +42,6 @@ from common.config import Scenario, check_same_scenario
 from common.errors import PrlError
 from common.messages import (
     MESSAGE_TYPES,
-    TOPIC_TYPES,
     Learning,
     Limits,
     Message,
@@ -73,6 +72,7 @@ ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key",
 INVALID_SCHEMA = {"type": "object", "title": "prl.Invalid", "required": ["key", "reason", "size", "payload_b64"],
                   "properties": {"key": {"type": "string"}, "reason": {"type": "string"},
                                  "size": {"type": "integer"}, "payload_b64": {"type": "string"}}}
+BY_TYPE_NAME = {cls.TYPE: cls for cls in MESSAGE_TYPES}
 PLOT_FIELDS = ("reward", "epsilon", *(f"sensor_q{i}" for i in range(1, 5)), *(f"motion_q{i}" for i in range(1, 5)),
                "td_sensor", "td_motion")
 PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav", "step", "mode", *PLOT_FIELDS],
@@ -81,16 +81,9 @@ PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav"
 
 
 def message_type(key: str) -> type[Message] | None:
-    """The message type published on `key`, or None for keys that are not ours."""
-    parsed = keys.parse_uav(key)
-    if parsed:
-        return TOPIC_TYPES[parsed[2]]
-    parts = key.split("/")
-    if len(parts) == 4 and parts[2] == "world" and parts[3] in TOPIC_TYPES:
-        return TOPIC_TYPES[parts[3]]
-    if len(parts) == 5 and parts[2] == "stats":
-        return NodeStats
-    return None
+    """The message type published on `key` (from the topic table, common.keys), or None for keys that are not
+    ours or carry no messages."""
+    return BY_TYPE_NAME.get(keys.message_type_name(key))
 
 
 @functools.cache
@@ -169,7 +162,7 @@ class Recorder:
         self.started = time.time()
         self.write_delay_s = float(os.environ.get(WRITE_DELAY_ENV, 0) or 0)   # fault injection: a slow disk
         self.take_sample, self._subscriber = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
-        node.watch_liveliness(f"{keys.PREFIX}/{self.run}/alive/**", self._on_alive)
+        node.watch_liveliness(keys.all_alive(self.run), self._on_alive)
         node.announce()
         self._write_run_metadata()
 
@@ -395,7 +388,8 @@ class Recorder:
                 reported[key] += count
         out = {}
         for key in sorted(set(reported) | set(self.tally)):
-            if not key.startswith(f"{keys.PREFIX}/{self.run}/"):
+            parts = keys.parse(key)
+            if parts is None or parts.run != self.run:
                 continue
             t = self.tally.get(key, ChannelTally())
             out[key] = {"reported": reported.get(key), "recorded": t.count, "gaps": t.gaps, "repeats": t.repeats,

@@ -72,6 +72,14 @@ def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
     assert override.returncode == 2 and "world.n_uavs: must be >= 1" in override.stderr
 
 
+def test_messages_prints_the_contract_from_the_code():
+    from common.keys import TOPICS
+    from common.messages import MESSAGE_TYPES
+    out = prl("messages").stdout
+    assert all("/".join(t.pattern) in out for t in TOPICS)
+    assert all(f"{cls.TYPE}:" in out and all(name in out for name in cls.SPECS) for cls in MESSAGE_TYPES)
+
+
 def test_scenario_listing_and_show():
     assert "paper" in prl("scenarios").stdout
     shown = prl("scenario", "show", "paper").stdout
