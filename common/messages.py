@@ -1,10 +1,10 @@
 """The messages nodes exchange: msgpack maps defined once here, with strict decoding and JSON schemas.
 
-Every message carries a header: schema version `v`, `run`, `sender`, `step` (cycle), `seq`
-(per-publisher sequence number, from 0), `sim_time` (simulated seconds since the run's start) and
-`wall_time` (the sender's clock, Unix seconds). `decode` checks every field's type, shape and range
-against the run's `Limits` and raises `MessageError` for anything else; the same field specs
-generate the JSON schema the recorder writes to MCAP.
+Each field is declared once, in its own line of its message's dataclass: `name: type = wire(SPEC, doc,
+unit)`, where SPEC says its kind, shape and range. The msgpack codec, the strict checker, the JSON schema
+the recorder writes to MCAP and `prl messages` are all derived from those declarations. Every message
+carries the header of `Message` and the schema version `v`; `decode` checks every field's type, shape and
+range against the run's `Limits` and raises `MessageError` for anything else.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
 import msgpack
@@ -59,6 +59,8 @@ class Spec:
     hi: float | str | None = None
     choices: tuple[str, ...] = ()
     increasing: bool = False        # a list of ids: strictly increasing (so no id twice)
+    doc: str = ""
+    unit: str = ""
 
     def bounds(self, limits: Limits) -> tuple[float | None, float | None]:
         resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1, "N-1": limits.n_uavs - 1}
@@ -83,31 +85,39 @@ NONNEG = Spec("float", lo=0.0)
 PHASE = Spec("str", choices=("move", "align"))
 MODE = Spec("str", choices=("train", "test"))
 
-HEADER: dict[str, Spec] = {
-    "v": Spec("int", lo=VERSION, hi=VERSION), "run": Spec("str"), "sender": Spec("str"),
-    "step": INT, "seq": INT, "sim_time": NONNEG, "wall_time": NONNEG,
-}
+VERSION_SPEC = Spec("int", lo=VERSION, hi=VERSION, doc="schema version of the message contract")
+
+
+def wire(spec: Spec, doc: str, unit: str = "") -> Any:
+    """A message field: its spec (kind, shape, range) with its doc and unit, the one place it is declared."""
+    return field(metadata={"spec": replace(spec, doc=doc, unit=unit)})
 
 
 @dataclass(frozen=True)
 class Message:
     """Base of every message: the header fields and generic encode/decode."""
 
-    run: str
-    sender: str
-    step: int
-    seq: int
-    sim_time: float
-    wall_time: float
+    run: str = wire(Spec("str"), "run id the message belongs to")
+    sender: str = wire(Spec("str"), "the publishing node: world, agent-K, recorder, supervisor")
+    step: int = wire(INT, "decision cycle")
+    seq: int = wire(INT, "per-publisher, per-key sequence number, from 0")
+    sim_time: float = wire(NONNEG, "simulated time since the run's start", "s")
+    wall_time: float = wire(NONNEG, "the sender's clock when it published", "Unix s")
 
-    SPECS: ClassVar[dict[str, Spec]] = {}
     TYPE: ClassVar[str] = ""
 
     @classmethod
     @functools.cache
     def specs(cls) -> dict[str, Spec]:
-        """Every field's spec, header first (built once per class)."""
-        return {**HEADER, **cls.SPECS}
+        """Every field's spec, `v` and the header first (built once per class from the declarations)."""
+        return {"v": VERSION_SPEC, **{f.name: f.metadata["spec"] for f in fields(cls)}}
+
+    @classmethod
+    @functools.cache
+    def own_specs(cls) -> dict[str, Spec]:
+        """The specs of the fields this message type adds to the header."""
+        header = {f.name for f in fields(Message)}
+        return {name: spec for name, spec in cls.specs().items() if name != "v" and name not in header}
 
     @classmethod
     @functools.cache
@@ -165,6 +175,9 @@ class Message:
     def json_schema(cls) -> dict[str, Any]:
         """The JSON schema of this message as the recorder writes it (JSON encoding of `to_dict`)."""
         props = {name: _schema(spec) for name, spec in cls.specs().items()}
+        for name, spec in cls.specs().items():
+            if spec.doc:
+                props[name]["description"] = spec.doc + (f" ({spec.unit})" if spec.unit else "")
         return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"prl.{cls.TYPE}",
                 "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
@@ -319,123 +332,104 @@ class Sensors(Message):
     """world -> agent k: what UAV k senses at the start of a phase (the agent's Observation): the peers and
     targets within its sensing range, by index (id - 1), ascending."""
 
-    phase: str
-    mode: str
-    episode: int
-    own_pos: np.ndarray        # (2,)
-    uav_ids: np.ndarray        # (n,) sensed peers (never UAV k itself)
-    uav_pos: np.ndarray        # (n, 2)
-    target_ids: np.ndarray     # (t,) sensed targets
-    target_pos: np.ndarray     # (t, 2)
-    target_values: np.ndarray  # (t,)
-    team: np.ndarray           # (N,) bool: UAVs whose agents take part in this cycle (lockstep waits for them)
+    phase: str = wire(PHASE, "the phase of the cycle this observation opens")
+    mode: str = wire(MODE, "training, or the greedy test phase")
+    episode: int = wire(INT, "placement count: it changes when the world re-randomises")
+    own_pos: np.ndarray = wire(POS, "UAV k's position", "arena units")
+    uav_ids: np.ndarray = wire(Spec("int", ("n",), 0, "N-1", increasing=True), "sensed peers by index (never k)")
+    uav_pos: np.ndarray = wire(Spec("float", ("n", 2), 0.0, "arena"), "their positions", "arena units")
+    target_ids: np.ndarray = wire(Spec("int", ("t",), 0, "T-1", increasing=True), "sensed targets by index")
+    target_pos: np.ndarray = wire(Spec("float", ("t", 2), 0.0, "arena"), "their positions", "arena units")
+    target_values: np.ndarray = wire(Spec("float", ("t",), lo=0.0), "their values V_n")
+    team: np.ndarray = wire(Spec("bool", ("N",)), "UAVs whose agents take part in this cycle (lockstep waits for them)")
 
     TYPE = "Sensors"
-    SPECS = {"phase": PHASE, "mode": MODE, "episode": INT, "own_pos": POS,
-             "uav_ids": Spec("int", ("n",), 0, "N-1", increasing=True), "uav_pos": Spec("float", ("n", 2), 0.0, "arena"),
-             "target_ids": Spec("int", ("t",), 0, "T-1", increasing=True),
-             "target_pos": Spec("float", ("t", 2), 0.0, "arena"), "target_values": Spec("float", ("t",), lo=0.0),
-             "team": Spec("bool", ("N",))}
 
 
 @dataclass(frozen=True)
 class Command(Message):
     """agent k -> world: the move destination (phase move) or the target to align with (phase align)."""
 
-    phase: str
-    destination: np.ndarray   # (2,) used in the move phase
-    aim: int                  # target index, used in the align phase (-1 in the move phase)
+    phase: str = wire(PHASE, "the phase this command answers")
+    destination: np.ndarray = wire(POS, "where to fly (used in the move phase)", "arena units")
+    aim: int = wire(Spec("int", lo=-1, hi="T-1"), "target index to align the camera with (align phase); -1: none")
 
     TYPE = "Command"
-    SPECS = {"phase": PHASE, "destination": POS, "aim": Spec("int", lo=-1, hi="T-1")}
 
 
 @dataclass(frozen=True)
 class Beacon(Message):
-    """agent k -> peers: its pose, aligned target (-1: none sensed) and tracked targets after the align phase."""
+    """agent k -> peers: its pose, aligned target and tracked targets after the align phase."""
 
-    pos: np.ndarray        # (2,)
-    aim: int
-    tracked: np.ndarray    # (t,) indices of the targets its camera holds, ascending
+    pos: np.ndarray = wire(POS, "UAV k's position", "arena units")
+    aim: int = wire(Spec("int", lo=-1, hi="T-1"), "the target index its camera is aligned with; -1: none sensed")
+    tracked: np.ndarray = wire(Spec("int", ("t",), 0, "T-1", increasing=True), "the targets its camera holds")
 
     TYPE = "Beacon"
-    SPECS = {"pos": POS, "aim": Spec("int", lo=-1, hi="T-1"), "tracked": Spec("int", ("t",), 0, "T-1", increasing=True)}
 
 
 @dataclass(frozen=True)
 class Learning(Message):
     """agent k -> anyone: its reward, exploration and both rule bases after a cycle (for plots)."""
 
-    mode: str
-    reward: float
-    epsilon: float
-    q_sensor: np.ndarray   # (4,)
-    q_motion: np.ndarray   # (4,)
-    td_sensor: float
-    td_motion: float
+    mode: str = wire(MODE, "training, or the greedy test phase")
+    reward: float = wire(NONNEG, "the cycle's common reward, computed by the agent from its beacons")
+    epsilon: float = wire(Spec("float", lo=0.0, hi=1.0), "the exploration probability it acted with")
+    q_sensor: np.ndarray = wire(Spec("float", (4,)), "sensor-allocation rule base's q1..q4")
+    q_motion: np.ndarray = wire(Spec("float", (4,)), "motion rule base's q1..q4")
+    td_sensor: float = wire(FINITE, "the sensor learner's last TD error")
+    td_motion: float = wire(FINITE, "the motion learner's last TD error")
 
     TYPE = "Learning"
-    SPECS = {"mode": MODE, "reward": NONNEG, "epsilon": Spec("float", lo=0.0, hi=1.0),
-             "q_sensor": Spec("float", (4,)), "q_motion": Spec("float", (4,)), "td_sensor": FINITE,
-             "td_motion": FINITE}
 
 
 @dataclass(frozen=True)
 class WorldState(Message):
     """world -> anyone: ground truth after a cycle (the recorder and viewers; agents never read it)."""
 
-    mode: str
-    episode: int
-    uav_pos: np.ndarray       # (N, 2)
-    target_pos: np.ndarray    # (T, 2)
-    target_values: np.ndarray  # (T,)
-    aims: np.ndarray          # (N,) -1: no aim yet
-    tracked: np.ndarray       # (N, T) bool
-    rewards: np.ndarray       # (N,)
-    live: np.ndarray          # (N,) bool: the UAV's agent took part in the cycle
+    mode: str = wire(MODE, "training, or the greedy test phase")
+    episode: int = wire(INT, "placement count")
+    uav_pos: np.ndarray = wire(Spec("float", ("N", 2), 0.0, "arena"), "every UAV's position", "arena units")
+    target_pos: np.ndarray = wire(Spec("float", ("T", 2), 0.0, "arena"), "every target's position", "arena units")
+    target_values: np.ndarray = wire(Spec("float", ("T",), lo=0.0), "every target's value V_n")
+    aims: np.ndarray = wire(Spec("int", ("N",), lo=-1, hi="T-1"), "each camera's target index; -1: no aim yet")
+    tracked: np.ndarray = wire(Spec("bool", ("N", "T")), "which targets each camera holds")
+    rewards: np.ndarray = wire(Spec("float", ("N",), lo=0.0), "each UAV's ground-truth reward (true M_n)")
+    live: np.ndarray = wire(Spec("bool", ("N",)), "the UAV's agent took part in the cycle")
 
     TYPE = "WorldState"
-    SPECS = {"mode": MODE, "episode": INT, "uav_pos": Spec("float", ("N", 2), 0.0, "arena"),
-             "target_pos": Spec("float", ("T", 2), 0.0, "arena"), "target_values": Spec("float", ("T",), lo=0.0),
-             "aims": Spec("int", ("N",), lo=-1, hi="T-1"), "tracked": Spec("bool", ("N", "T")),
-             "rewards": Spec("float", ("N",), lo=0.0), "live": Spec("bool", ("N",))}
 
 
 @dataclass(frozen=True)
 class Status(Message):
-    """world -> agents, supervisor: where the mission is."""
+    """world -> agents, supervisor: where the mission is, and which scenario it runs."""
 
-    state: str
-    clock: str
-    train_steps: int
-    test_steps: int
-    start_time: float          # Unix seconds when the world started: log_time = start_time + sim_time
-    step_s: float
-    fingerprint: str           # the world's resolved scenario (Scenario.fingerprint); others must match it
+    state: str = wire(Spec("str", choices=("waiting", "running", "done")), "where the mission is")
+    clock: str = wire(Spec("str", choices=("lockstep", "async")), "the world's clock")
+    train_steps: int = wire(INT, "training cycles of the mission")
+    test_steps: int = wire(INT, "greedy test cycles after training")
+    start_time: float = wire(NONNEG, "when the world started: log time = start_time + sim_time", "Unix s")
+    step_s: float = wire(Spec("float", lo=0.0), "simulated time per cycle", "s")
+    fingerprint: str = wire(Spec("str"), "the world's resolved scenario (Scenario.fingerprint); others must match it")
 
     TYPE = "Status"
-    SPECS = {"state": Spec("str", choices=("waiting", "running", "done")),
-             "clock": Spec("str", choices=("lockstep", "async")), "train_steps": INT, "test_steps": INT,
-             "start_time": NONNEG, "step_s": Spec("float", lo=0.0), "fingerprint": Spec("str")}
 
 
 @dataclass(frozen=True)
 class NodeStats(Message):
-    """every node -> anyone, about once a second: health and counters (`sent`: messages per key)."""
+    """every node -> anyone, about once a second: health and counters."""
 
-    role: str
-    state: str
-    msgs_in: int
-    msgs_out: int
-    dropped: int
-    link_lost: int             # messages the scenario's link model dropped on receipt ([link] loss)
-    steps_per_s: float
-    reward: float
-    sent: dict[str, int]
+    role: str = wire(Spec("str"), "world, agent, recorder or supervisor")
+    state: str = wire(Spec("str"), "what the node is doing (e.g. train, test, recording, draining, write error ...)")
+    msgs_in: int = wire(INT, "valid messages received (the recorder: recorded)")
+    msgs_out: int = wire(INT, "messages published")
+    dropped: int = wire(INT, "received messages dropped as invalid")
+    link_lost: int = wire(INT, "messages the scenario's [link] model dropped on receipt")
+    steps_per_s: float = wire(NONNEG, "cycles per wall second over the last interval", "1/s")
+    reward: float = wire(FINITE, "the node's latest or mean reward")
+    sent: dict[str, int] = wire(Spec("counts"), "messages published per key before this one")
 
     TYPE = "NodeStats"
-    SPECS = {"role": Spec("str"), "state": Spec("str"), "msgs_in": INT, "msgs_out": INT, "dropped": INT,
-             "link_lost": INT, "steps_per_s": NONNEG, "reward": FINITE, "sent": Spec("counts")}
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)

@@ -1,5 +1,5 @@
 """`prl messages`: the wire contract as the code declares it — every topic of the table in common/keys.py, and
-every message type's fields with their kind, shape and range from common/messages.py."""
+every message type's fields with their kind, shape, range, unit and doc from common/messages.py."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common import keys
-from common.messages import HEADER, MESSAGE_TYPES, Spec
+from common.messages import MESSAGE_TYPES, Message, Spec
 
 SHAPE_LETTERS = {"N": "N (UAVs)", "T": "T (targets)", "n": "n <= N", "t": "t <= T"}
 
@@ -33,16 +33,12 @@ def print_contract(console: Console) -> None:
     for t in keys.TOPICS:
         topics.add_row("/".join(t.pattern), t.message or "-", t.publisher, t.doc)
     console.print(topics)
-    header = Table(title="header of every message")
-    for h in ("field", "kind", "shape", "range"):
-        header.add_column(h)
-    for name, spec in HEADER.items():
-        header.add_row(name, *describe(spec))
-    console.print(header)
-    for cls in MESSAGE_TYPES:
-        table = Table(title=f"{cls.TYPE}: {' '.join((cls.__doc__ or '').split())}")
-        for h in ("field", "kind", "shape", "range"):
+    groups = [("header of every message", Message.specs())]
+    groups += [(f"{cls.TYPE}: {' '.join((cls.__doc__ or '').split())}", cls.own_specs()) for cls in MESSAGE_TYPES]
+    for title, specs in groups:
+        table = Table(title=title)
+        for h in ("field", "kind", "shape", "range", "unit", "what"):
             table.add_column(h)
-        for name, spec in cls.SPECS.items():
-            table.add_row(name, *describe(spec))
+        for name, spec in specs.items():
+            table.add_row(name, *describe(spec), spec.unit, spec.doc)
         console.print(table)

@@ -77,7 +77,7 @@ def test_messages_prints_the_contract_from_the_code():
     from common.messages import MESSAGE_TYPES
     out = prl("messages").stdout
     assert all("/".join(t.pattern) in out for t in TOPICS)
-    assert all(f"{cls.TYPE}:" in out and all(name in out for name in cls.SPECS) for cls in MESSAGE_TYPES)
+    assert all(f"{cls.TYPE}:" in out and all(name in out for name in cls.own_specs()) for cls in MESSAGE_TYPES)
 
 
 def test_scenario_listing_and_show():

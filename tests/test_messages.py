@@ -182,3 +182,32 @@ def test_keys_are_built_parsed_and_owned():
     assert keys.everything("r1") == "prl/r1/**"
     with pytest.raises(keys.KeyExpressionError):
         keys.check_run("bad/run*")
+
+
+def test_a_field_is_declared_once_and_the_codec_checker_schema_and_contract_all_have_it():
+    """Adding a field to a message is one line: this Beacon with a battery field, declared here, is encoded,
+    strictly checked, described in the JSON schema and printed by `prl messages` with no other edit."""
+    from dataclasses import dataclass
+
+    import jsonschema
+
+    from common.messages import Beacon, Spec, wire
+    from prl.contract import describe
+
+    @dataclass(frozen=True)
+    class BatteryBeacon(Beacon):
+        battery: float = wire(Spec("float", lo=0.0, hi=1.0), "remaining battery", "fraction")
+        TYPE = "BatteryBeacon"
+
+    limits = Limits(3, 6, 2.0)
+    msg = BatteryBeacon(run="r1", sender="agent-2", step=1, seq=0, sim_time=1.2, wall_time=1.0,
+                        pos=np.array([1.0, 1.0]), aim=0, tracked=np.array([0, 3]), battery=0.5)
+    back = BatteryBeacon.decode(msg.encode(), limits)
+    assert back.battery == 0.5 and back.aim == 0
+    with pytest.raises(MessageError, match="BatteryBeacon.battery"):
+        BatteryBeacon.from_dict({**msg.to_dict(), "battery": 2.0}, limits)
+    schema = BatteryBeacon.json_schema()
+    assert schema["properties"]["battery"] == {"type": "number", "minimum": 0.0, "maximum": 1.0,
+                                               "description": "remaining battery (fraction)"}
+    jsonschema.validate(msg.to_dict(), schema)
+    assert "battery" in BatteryBeacon.own_specs() and describe(BatteryBeacon.own_specs()["battery"])[2] == "[0.0, 1.0]"
