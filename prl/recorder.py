@@ -4,11 +4,11 @@ Subscribes: prl/{run}/** (everything, undecoded) and liveliness prl/{run}/alive/
 Queries:    prl/{run}/world/info (the world's scenario, start time and host), until it answers
 Publishes:  prl/{run}/stats/recorder/0 (NodeStats)
 
-Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; and derived
-channels with run-independent names, so one Foxglove layout fits every recording: `/scene`
-(foxglove.SceneUpdate, Figure 2 live), `/tf` (foxglove.FrameTransform), `/plot/uav/{k}` (one named
-field per plotted value), `/alive` (liveliness changes) and `/invalid` (messages that failed
-validation, with the reason). log_time is simulated
+Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; the derived
+channels registered in prl/derived.py (run-independent names, so one Foxglove layout fits every
+recording: `/scene`, `/tf`, `/plot/uav/{k}`); `/alive` (liveliness changes) and `/invalid` (messages
+that failed validation, with the reason). The files are written by prl/mcap_sequence.py (splitting,
+write errors); after a stop request the recorder writes its whole backlog (`drain_until_quiet`). log_time is simulated
 time (the world's start + sim_time), publish_time the sender's clock. Chunks are flushed every
 `FLUSH_INTERVAL_S`, so SIGKILL loses at most that much; SIGINT/SIGTERM finish the file with its
 summary. Sequence numbers are checked as messages arrive, and at the end the count each publisher
@@ -42,17 +42,15 @@ from common.config import Scenario, check_same_scenario
 from common.errors import PrlError
 from common.messages import (
     MESSAGE_TYPES,
-    Learning,
     Limits,
     Message,
     MessageError,
     NodeStats,
     Status,
-    WorldState,
 )
+from prl.derived import derived_from, derived_schema
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 from prl.mcap_sequence import McapSequence, Split
-from prl.scene import frame_transform, scene_update
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FLUSH_INTERVAL_S = 0.5
@@ -73,11 +71,6 @@ INVALID_SCHEMA = {"type": "object", "title": "prl.Invalid", "required": ["key", 
                   "properties": {"key": {"type": "string"}, "reason": {"type": "string"},
                                  "size": {"type": "integer"}, "payload_b64": {"type": "string"}}}
 BY_TYPE_NAME = {cls.TYPE: cls for cls in MESSAGE_TYPES}
-PLOT_FIELDS = ("reward", "epsilon", *(f"sensor_q{i}" for i in range(1, 5)), *(f"motion_q{i}" for i in range(1, 5)),
-               "td_sensor", "td_motion")
-PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav", "step", "mode", *PLOT_FIELDS],
-               "properties": {"uav": {"type": "integer"}, "step": {"type": "integer"}, "mode": {"type": "string"},
-                              **{f: {"type": "number"} for f in PLOT_FIELDS}}}
 
 
 def message_type(key: str) -> type[Message] | None:
@@ -91,9 +84,9 @@ def schema_bytes(name: str) -> bytes:
     """The JSON schema of a channel's message type, by schema name (computed once per process)."""
     if name.startswith("foxglove."):
         return resources.files("prl.foxglove_schemas").joinpath(f"{name.split('.', 1)[1]}.json").read_bytes()
-    derived = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA, "prl.LearningPlot": PLOT_SCHEMA}
-    if name in derived:
-        return json.dumps(derived[name]).encode()
+    own = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA}.get(name) or derived_schema(name)
+    if own is not None:
+        return json.dumps(own).encode()
     cls = next(c for c in MESSAGE_TYPES if f"prl.{c.TYPE}" == name)
     return json.dumps(cls.json_schema()).encode()
 
@@ -326,28 +319,15 @@ class Recorder:
         log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
         self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), content, log_time,
                         publish_time, msg.seq)
-        if isinstance(msg, WorldState):
-            self._record_scene(msg, log_time, publish_time)
-        elif isinstance(msg, Learning):
-            self._record_plot(key, msg, log_time, publish_time)
-        elif isinstance(msg, NodeStats):
+        for channel in derived_from(msg):
+            out = channel.derive(key, msg, log_time, self.scenario)
+            if out is not None:
+                self.mcap.write(out[0], channel.schema_name, schema_bytes(channel.schema_name), out[1], log_time,
+                                publish_time)
+        if isinstance(msg, NodeStats):
             self._note_stats(msg)
         elif isinstance(msg, Status):
             self.running = msg.state == "running"
-
-    def _record_scene(self, msg: WorldState, log_time: int, publish_time: int) -> None:
-        self.mcap.write("/scene", "foxglove.SceneUpdate", schema_bytes("foxglove.SceneUpdate"),
-                        scene_update(msg, self.scenario, log_time), log_time, publish_time)
-        self.mcap.write("/tf", "foxglove.FrameTransform", schema_bytes("foxglove.FrameTransform"),
-                        frame_transform(log_time), log_time, publish_time)
-
-    def _record_plot(self, key: str, msg: Learning, log_time: int, publish_time: int) -> None:
-        k = keys.parse_uav(key)[1]
-        values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
-                  **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
-                  **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}
-        self.mcap.write(f"/plot/uav/{k}", "prl.LearningPlot", schema_bytes("prl.LearningPlot"),
-                        {"uav": k, "step": msg.step, "mode": msg.mode, **values}, log_time, publish_time)
 
     def _record_invalid(self, key: str, payload: bytes, reason: str, arrival: float) -> None:
         self.invalid += 1

@@ -321,3 +321,37 @@ def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, prior
     counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
     short = {k: row for k, row in counts.items() if row["reported"] != row["recorded"] or row["gaps"]}
     assert len(counts) > 30 * 4 and not short, short
+
+
+def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
+    """Registering one function for a message type is all a new derived recording channel takes: the recorder
+    (driven here without a router) writes it, with its schema, beside the message it derives from."""
+    import logging
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from common.messages import Beacon
+    from prl import derived
+    from prl.recorder import Recorder
+
+    @derived.derived(Beacon, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
+    def tracked_count(key, msg, log_time, scenario):
+        return f"/tracked/uav/{keys.parse_uav(key)[1]}", {"n": len(msg.tracked)}
+
+    node = SimpleNamespace(run="r1", subscribe_polled=lambda key, capacity: (lambda: None, SimpleNamespace()),
+                           watch_liveliness=lambda key, callback: None, announce=lambda: None)
+    try:
+        rec = Recorder(paper, node, tmp_path / "d.mcap", threading.Event(), logging.getLogger("test"))
+        beacon = Beacon(run="r1", sender="agent-2", step=3, seq=0, sim_time=3.6, wall_time=1.0,
+                        pos=np.array([1.0, 1.0]), aim=0, tracked=np.array([0, 3]))
+        rec._record(keys.beacon("r1", 2), beacon.encode(), 1.0)
+        rec.mcap.finish({})
+    finally:
+        derived.CHANNELS.remove(next(c for c in derived.CHANNELS if c.derive is tracked_count))
+    contents = read_mcap(tmp_path / "d.mcap")
+    by_topic = contents.by_topic()
+    assert [json.loads(m.data) for m in by_topic["/tracked/uav/2"]] == [{"n": 2}]
+    assert len(by_topic[keys.beacon("r1", 2)]) == 1
+    schema = contents.schemas[contents.channels[by_topic["/tracked/uav/2"][0].channel_id].schema_id]
+    assert schema.name == "prl.TrackedCount" and json.loads(schema.data)["properties"]["n"] == {"type": "integer"}
