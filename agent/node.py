@@ -15,11 +15,11 @@ reward, and saves its rule bases to a checkpoint every `run.checkpoint_every` cy
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -51,7 +51,7 @@ class AgentNode:
     """UAV k's policy pair driven by messages."""
 
     def __init__(self, scenario: Scenario, node: Node, k: int, labels: PolicyLabels, checkpoint: Path | None,
-                 resume: Checkpoint | None, stop: threading.Event, log: Any, decision_delay_s: float = 0.0):
+                 resume: Checkpoint | None, stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0):
         self.scenario, self.node, self.k, self.stop, self.log = scenario, node, k, stop, log
         self.n = scenario.world.n_uavs
         self.checkpoint_path = checkpoint
@@ -268,7 +268,7 @@ class AgentNode:
     def _finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
         p = self.pair
         beacons = [self.beacons[k].tracked for k in heard_peers]        # ids unique: checked when decoded
-        reward = float(p.receive_reward(announced_counts(p.target_ids, beacons, self.scenario.world.n_targets))[0])
+        reward = float(p.end_cycle(announced_counts(p.target_ids, beacons, self.scenario.world.n_targets))[0])
         self.node.publish(keys.learning(self.node.run, self.k), Learning, msg.step, msg.sim_time, mode=self.mode,
                           reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],
                           td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))
@@ -316,7 +316,7 @@ class AgentNode:
 
 
 def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
-         log: Any, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
+         log: logging.Logger, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
     labels = load_labels(scenario)             # bad input fails here, before the router is contacted
     resume = None
     if checkpoint is not None and checkpoint.is_file():
@@ -336,7 +336,7 @@ def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | 
     return 0
 
 
-def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: Any) -> bool:
+def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: logging.Logger) -> bool:
     """Wait for the world's info (it may start later) and refuse to join another scenario's mission
     (MismatchError naming every differing field); False if stopped first."""
     waited = False

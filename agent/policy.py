@@ -9,8 +9,9 @@ paper's "overall learning procedure":
 2. `decide_align`: at the new location, score every target with the sensor rule base (s1 potential
    of the targets in the camera cone aimed at it, s2 UAV potential near it), finish the previous
    cycle's TD update of the sensor policy, pick the target to align the camera with.
-3. `receive_reward`: from the own tracked set and how many peers announce each of its targets
-   (M_n), compute the common reward that both policies learn from in the next cycle's updates.
+3. `end_cycle`: `receive_reward` — from the own tracked set and how many peers announce each of its
+   targets (M_n), compute the common reward that both policies learn from in the next cycle's
+   updates — then decay the exploration probability ε (while learning).
 
 Targets and peers come in the observation's slots (what the UAV senses); empty slots are never
 chosen and contribute nothing, so a UAV's decisions do not depend on how its row was padded.
@@ -41,7 +42,7 @@ FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
 """Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
 
 N_MOVES = 8
-NOISE_PER_CYCLE = 6  # per phase: explore?, random action, tie-break
+NOISE_PER_CYCLE = 6  # 3 per phase (move, align): explore?, random action, tie-break
 
 
 @dataclass(frozen=True)
@@ -150,11 +151,17 @@ class PolicyPair:
         return by_index(self.tracked, self.target_ids, n_targets)
 
     def receive_reward(self, peer_counts: np.ndarray) -> np.ndarray:
-        """Phase 3: the common reward (A,) given how many heard peers announce each tracked slot's target (A, K)."""
+        """Phase 3: the common reward (A,) given how many heard peers announce each tracked slot's target (A, K),
+        kept for the next decisions' TD updates."""
         m = self.scenario.model
         multiplicity = self.tracked.astype(np.int64) + peer_counts
-        r = reward(self.tracked, self._target_dist, self._target_values, multiplicity, m.d_floor, m.reward_exponent)
-        self.last_reward = r
+        self.last_reward = reward(self.tracked, self._target_dist, self._target_values, multiplicity, m.d_floor,
+                                  m.reward_exponent)
+        return self.last_reward
+
+    def end_cycle(self, peer_counts: np.ndarray) -> np.ndarray:
+        """The end of a cycle: receive the reward (returned), then decay exploration while learning."""
+        r = self.receive_reward(peer_counts)
         if self.learning:
             self.epsilon = self.epsilon * self.scenario.learning.epsilon_decay
         return r

@@ -14,7 +14,7 @@ from agent.fuzzy import Labels, firing_strengths
 from agent.labels import INPUTS, labels_to_dict
 from agent.policy import PolicyLabels
 from common.config import Scenario
-from prl.runner import ProgressFn, Team
+from prl.runner import ProgressFn, RunBatch
 
 PLACEHOLDER = PolicyLabels(Labels((0.0, 0.0), (1.0, 1.0)), Labels((0.0, 0.0), (1.0, 1.0)))
 
@@ -40,7 +40,7 @@ def calibrate(scenario: Scenario, progress: ProgressFn | None = None) -> Calibra
     """Run random-policy rollouts (the all-zero, tie-breaking policy) and derive the labels."""
     m = scenario.model
     seeds = [scenario.run.seed * 100_003 + i for i in range(m.calibration_runs)]
-    team = Team(scenario, PLACEHOLDER, seeds, [0.0] * len(seeds), test=True)
+    team = RunBatch(scenario, PLACEHOLDER, seeds, [0.0] * len(seeds), test=True)
     collected: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"motion": [], "sensor": []}
     team.agents.on_features = lambda policy, a, b: collected[policy].append((a.ravel(), b.ravel()))
     team.run(m.calibration_steps, progress)

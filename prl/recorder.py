@@ -20,6 +20,7 @@ from __future__ import annotations
 import base64
 import functools
 import json
+import logging
 import os
 import platform
 import queue
@@ -134,7 +135,7 @@ def git_revision() -> str:
 
 
 class Recorder:
-    def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: Any,
+    def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: logging.Logger,
                  live: Any = None, split: Split = Split()):
         self.scenario, self.node, self.stop, self.log = scenario, node, stop, log
         self.run = node.run
@@ -404,7 +405,7 @@ def default_path(out: Path, run: str) -> Path:
     return path
 
 
-def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: Any,
+def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.Event, log: logging.Logger,
          live_host: str | None = None, live_port: int = 8765, certs: Path | None = None, priority: str = "low",
          drain_limit_s: float = DRAIN_LIMIT_S, split: Split = Split()) -> int:
     from rich.console import Console

@@ -6,13 +6,14 @@ routers when told, never scouts or gossips, and runs until SIGINT/SIGTERM.
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 
 from common.bus import load_config, open_session
 
 
-def main(listen: list[str], connect: list[str], stop: threading.Event, log: object, certs: Path | None = None) -> int:
+def main(listen: list[str], connect: list[str], stop: threading.Event, log: logging.Logger, certs: Path | None = None) -> int:
     config = load_config("router", listen=listen, connect=connect, certs=certs)
     session = open_session(config, "router", stop, attempts=1)
     log.info("router listening on %s%s", ", ".join(listen), f", linked to {', '.join(connect)}" if connect else "")

@@ -1,6 +1,6 @@
 """In-process runner: the world and the agents called directly, with no network.
 
-A `Team` runs B independent runs of one scenario side by side (one world per run, one policy pair
+A `RunBatch` runs B independent runs of one scenario side by side (one world per run, one policy pair
 per UAV), passing each UAV exactly what the distributed runtime carries: its own sensor
 observation per phase and its peers' beacons (tracked sets). It is the reference the distributed
 modes are checked against, and the fast path for experiments.
@@ -36,7 +36,7 @@ class Snapshot:
 
 
 @dataclass
-class Trace:
+class History:
     """Per-cycle metrics of B runs of N UAVs."""
 
     reward: np.ndarray      # (steps, B, N)
@@ -48,12 +48,12 @@ class Trace:
     truth_reward: np.ndarray  # (steps, B, N) the world's ground-truth reward
 
     @classmethod
-    def empty(cls, steps: int, runs: int, uavs: int) -> Trace:
+    def empty(cls, steps: int, runs: int, uavs: int) -> History:
         z = lambda *extra: np.zeros((steps, runs, uavs, *extra))  # noqa: E731
         return cls(z(), z(), z(4), z(4), z(), z(), z())
 
 
-class Team:
+class RunBatch:
     """B runs of a scenario: a batched world and the policy pairs of all its UAVs."""
 
     def __init__(self, scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int],
@@ -77,7 +77,7 @@ class Team:
         destinations = self.agents.decide_move(observe(self.world, MOVE))
         self.world.move(destinations.reshape(b, n, 2))
         aims = self.agents.decide_align(observe(self.world, ALIGN))
-        rewards = self.agents.receive_reward(self._peer_counts())
+        rewards = self.agents.end_cycle(self._peer_counts())
         _, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
         return rewards.reshape(b, n)
 
@@ -121,31 +121,31 @@ class Team:
         return Snapshot(s.uav_pos[run].copy(), s.target_pos[run].copy(), self.world.target_values.copy(),
                         self.agents.aim[sl].copy(), tracked, s.step)
 
-    def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50) -> Trace:
+    def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50) -> History:
         """Run `steps` cycles, recording every cycle's metrics."""
-        trace = Trace.empty(steps, self.runs, self.uavs)
+        history = History.empty(steps, self.runs, self.uavs)
         shape = (self.runs, self.uavs)
         a = self.agents
         for t in range(steps):
-            trace.reward[t] = self.cycle()
-            trace.truth_reward[t] = self.truth_reward
-            trace.epsilon[t] = a.epsilon.reshape(shape)
-            trace.q_motion[t] = a.motion.q.reshape(*shape, 4)
-            trace.q_sensor[t] = a.sensor.q.reshape(*shape, 4)
-            trace.td_motion[t] = a.motion.last_delta.reshape(shape)
-            trace.td_sensor[t] = a.sensor.last_delta.reshape(shape)
+            history.reward[t] = self.cycle()
+            history.truth_reward[t] = self.truth_reward
+            history.epsilon[t] = a.epsilon.reshape(shape)
+            history.q_motion[t] = a.motion.q.reshape(*shape, 4)
+            history.q_sensor[t] = a.sensor.q.reshape(*shape, 4)
+            history.td_motion[t] = a.motion.last_delta.reshape(shape)
+            history.td_sensor[t] = a.sensor.last_delta.reshape(shape)
             if progress and (t + 1) % every == 0:
                 progress(every)
         if progress and steps % every:
             progress(steps % every)
-        return trace
+        return history
 
 
 @dataclass
 class Outcome:
     """Training and greedy-test results of B runs."""
 
-    train: Trace
+    train: History
     test_reward: np.ndarray   # (test_steps, B, N) ground truth (the world's reward, true M_n)
     q_motion: np.ndarray      # (B*N, 4) final
     q_sensor: np.ndarray
@@ -156,11 +156,11 @@ class Outcome:
 def train_and_test(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], lams: Sequence[float],
                    train_steps: int, test_steps: int, progress: ProgressFn | None = None) -> Outcome:
     """Train B runs for `train_steps` cycles, then test each final policy greedily on fresh placements."""
-    team = Team(scenario, labels, seeds, lams)
-    trace = team.run(train_steps, progress)
+    team = RunBatch(scenario, labels, seeds, lams)
+    history = team.run(train_steps, progress)
     snapshot = team.snapshot(0)
     test_reward = evaluate(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q, test_steps, progress)
-    return Outcome(trace, test_reward, team.agents.motion.q.copy(), team.agents.sensor.q.copy(),
+    return Outcome(history, test_reward, team.agents.motion.q.copy(), team.agents.sensor.q.copy(),
                    team.agents.epsilon.copy(), snapshot)
 
 
@@ -168,7 +168,7 @@ def evaluate(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_m
              q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None) -> np.ndarray:
     """Greedy test (learning off, epsilon 0, fresh placements) of given q-values, or all-zero ones: the world's
     ground-truth reward (steps, B, N), which equals the agents' own when no beacon is lost."""
-    team = Team(scenario, labels, seeds, [0.0] * len(seeds), test=True)
+    team = RunBatch(scenario, labels, seeds, [0.0] * len(seeds), test=True)
     if q_motion is not None and q_sensor is not None:
         team.set_q(q_motion, q_sensor)
     return team.run(steps, progress).truth_reward

@@ -8,7 +8,7 @@ from agent.policy import PolicyPair, announced_counts
 from common.config import load_scenario
 from common.observation import ALIGN, MOVE, single
 from common.rng import make_rng
-from prl.runner import Team, Trace, train_and_test
+from prl.runner import History, RunBatch, train_and_test
 from world.sensors import listing, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
@@ -16,17 +16,17 @@ FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
 
 def run(paper, labels, seeds, lams, steps=160):
     """Every cycle's metrics and every cycle's positions of a team."""
-    team = Team(paper, labels, seeds, lams)
-    trace = Trace.empty(steps, len(seeds), paper.world.n_uavs)
+    team = RunBatch(paper, labels, seeds, lams)
+    history = History.empty(steps, len(seeds), paper.world.n_uavs)
     positions = []
     for t in range(steps):
-        trace.reward[t] = team.cycle()
-        a, shape = team.agents, trace.reward.shape[1:]
-        trace.q_motion[t], trace.q_sensor[t] = a.motion.q.reshape(*shape, 4), a.sensor.q.reshape(*shape, 4)
-        trace.td_motion[t], trace.td_sensor[t] = a.motion.last_delta.reshape(shape), a.sensor.last_delta.reshape(shape)
-        trace.epsilon[t] = a.epsilon.reshape(shape)
+        history.reward[t] = team.cycle()
+        a, shape = team.agents, history.reward.shape[1:]
+        history.q_motion[t], history.q_sensor[t] = a.motion.q.reshape(*shape, 4), a.sensor.q.reshape(*shape, 4)
+        history.td_motion[t], history.td_sensor[t] = a.motion.last_delta.reshape(shape), a.sensor.last_delta.reshape(shape)
+        history.epsilon[t] = a.epsilon.reshape(shape)
         positions.append((team.world.state.uav_pos.copy(), team.world.state.target_pos.copy()))
-    return trace, positions
+    return history, positions
 
 
 def test_same_seed_same_run_every_cycle(paper, labels):
@@ -66,7 +66,7 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
     when rows are padded to the widest UAV and some UAVs sense nothing at all."""
     s = load_scenario("team10").replace(**{"world.sensing_range": 0.9, "world.camera_range": 0.7})
     labels, n, lam = load_labels(s), s.world.n_uavs, 0.5
-    team = Team(s, labels, [5], [lam])
+    team = RunBatch(s, labels, [5], [lam])
     alone = [PolicyPair(s, labels, np.array([lam]), [make_rng(5, "agent", k)]) for k in range(1, n + 1)]
     world, empty_rows, padded_rows = team.world, 0, 0
     for _ in range(150):
@@ -82,11 +82,11 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         padded_rows += int((~obs.target_seen).any(axis=1).sum())
         for k, pair in enumerate(alone):
             assert pair.decide_align(single(ALIGN, obs.step, **listing(obs, k)))[0] == aims[k]
-        rewards = team.agents.receive_reward(team._peer_counts())
+        rewards = team.agents.end_cycle(team._peer_counts())
         beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
         for k, pair in enumerate(alone):
             heard = [b for j, b in enumerate(beacons) if j != k]
-            assert pair.receive_reward(announced_counts(pair.target_ids, heard, s.world.n_targets))[0] == rewards[k]
+            assert pair.end_cycle(announced_counts(pair.target_ids, heard, s.world.n_targets))[0] == rewards[k]
     for k, pair in enumerate(alone):
         assert np.array_equal(pair.motion.q[0], team.agents.motion.q[k])
         assert np.array_equal(pair.sensor.q[0], team.agents.sensor.q[k])

@@ -26,7 +26,7 @@ from common.messages import (
     NodeStats,
     WorldState,
 )
-from prl.runner import Team, evaluate
+from prl.runner import RunBatch, evaluate
 
 RUN = "t1"
 
@@ -76,7 +76,7 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
             for sub in subs:
                 sub.undeclare()
 
-    team = Team(scenario, labels, [seed], [lam])
+    team = RunBatch(scenario, labels, [seed], [lam])
     ref_pos, ref_reward = [], []
     for _ in range(steps):
         ref_reward.append(team.cycle()[0].copy())
@@ -218,7 +218,7 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
         dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
     print(f"\nHOSTILE: sent {sent} bad messages ({len(hostile)} kinds) on {len(targets)} keys; dropped: {dropped}")
     assert dropped.get("world", 0) > 0 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (1, 2, 3)), dropped
-    team = Team(scenario, labels, [seed], [0.0])
+    team = RunBatch(scenario, labels, [seed], [0.0])
     for _ in range(steps):
         team.cycle()
     for k in (1, 2, 3):   # the noise changed nothing

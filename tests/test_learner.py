@@ -6,7 +6,7 @@ import pytest
 from agent.learner import TDLambda
 from agent.policy import select
 from common.observation import ALIGN, MOVE
-from prl.runner import Team
+from prl.runner import RunBatch
 from world.sensors import observe
 
 
@@ -43,7 +43,7 @@ def test_no_update_without_a_pending_decision():
 
 
 def test_traces_reset_at_rerandomisation(paper, labels):
-    team = Team(paper, labels, [3], [0.9])
+    team = RunBatch(paper, labels, [3], [0.9])
     period = paper.world.rerandomize_cycles
     for _ in range(period):
         team.cycle()

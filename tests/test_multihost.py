@@ -162,11 +162,11 @@ def reference_q():
     """UAV k's final (q_motion, q_sensor) from the single-host in-process runner."""
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import Team
+    from prl.runner import RunBatch
 
     s = load_scenario("paper").replace(**{"run.clock": "lockstep", "run.train_steps": STEPS,
                                           "run.test_steps": TEST_STEPS, "run.seed": SEED})
-    team = Team(s, load_labels(s), [SEED], [s.learning.td_lambda])
+    team = RunBatch(s, load_labels(s), [SEED], [s.learning.td_lambda])
     for _ in range(STEPS):
         team.cycle()
     return {k: (team.agents.motion.q[k - 1].tolist(), team.agents.sensor.q[k - 1].tolist()) for k in (1, 2, 3)}

@@ -16,7 +16,7 @@ STEPS, TEST_STEPS, SEED = 200, 20, 0
 def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import Team
+    from prl.runner import RunBatch
 
     a, b, c = free_endpoint(), free_endpoint(), free_endpoint()
     common = ["--run", "mission1", "--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]
@@ -37,7 +37,7 @@ def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
 
     s = load_scenario("paper").replace(**{"run.clock": "lockstep", "run.train_steps": STEPS,
                                           "run.test_steps": TEST_STEPS, "run.seed": SEED})
-    team = Team(s, load_labels(s), [SEED], [s.learning.td_lambda])
+    team = RunBatch(s, load_labels(s), [SEED], [s.learning.td_lambda])
     for _ in range(STEPS):
         team.cycle()
     summary = json.loads((tmp_path / "A" / "summary.json").read_text())

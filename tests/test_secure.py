@@ -23,7 +23,7 @@ from cluster import PRL, cluster, free_endpoint
 from common import keys
 from common.bus import load_config
 from common.messages import Command, Limits, Sensors
-from prl.runner import Team
+from prl.runner import RunBatch
 
 RUN = "sec1"
 STEPS = 80
@@ -120,8 +120,8 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config) -> tu
     return {k: json.loads((tmp_path / f"uav-{k}.json").read_text()) for k in (1, 2, 3)}, sent[0][0]
 
 
-def reference(paper, labels) -> Team:
-    team = Team(paper.replace(**{"run.seed": 3}), labels, [3], [0.0])
+def reference(paper, labels) -> RunBatch:
+    team = RunBatch(paper.replace(**{"run.seed": 3}), labels, [3], [0.0])
     for _ in range(STEPS):
         team.cycle()
     return team

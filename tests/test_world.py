@@ -7,7 +7,7 @@ from hypothesis.extra.numpy import arrays
 
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
-from prl.runner import Team
+from prl.runner import RunBatch
 from world.dynamics import World
 from world.sensors import ground_truth, observe
 
@@ -19,7 +19,7 @@ far_coords = arrays(float, (3, 2), elements=st.floats(-50.0, 50.0))
 @settings(max_examples=60, deadline=None)
 @given(uavs=coords, targets=target_coords, goals=far_coords, seed=st.integers(0, 2**32))
 def test_positions_stay_in_arena_and_rewards_are_sane(paper, labels, uavs, targets, goals, seed):
-    team = Team(paper, labels, [seed], [0.5])
+    team = RunBatch(paper, labels, [seed], [0.5])
     s = team.world.state
     s.uav_pos[0], s.target_pos[0] = uavs, targets
     for _ in range(3):
@@ -52,7 +52,7 @@ def test_target_flees_from_a_close_uav(paper):
 
 
 def test_observation_carries_exactly_the_world(paper, labels):
-    team = Team(paper, labels, [5, 6], [0.0, 0.0])
+    team = RunBatch(paper, labels, [5, 6], [0.0, 0.0])
     obs = observe(team.world, MOVE)
     assert obs.size == 6 and obs.phase == MOVE
     assert np.array_equal(obs.own_pos[4], team.world.state.uav_pos[1, 1])
@@ -61,7 +61,7 @@ def test_observation_carries_exactly_the_world(paper, labels):
 
 
 def test_agent_reward_equals_ground_truth(paper, labels):
-    team = Team(paper, labels, [11, 12], [0.5, 0.5])
+    team = RunBatch(paper, labels, [11, 12], [0.5, 0.5])
     for _ in range(120):
         rewards = team.cycle()
         assert np.array_equal(rewards, team.truth_reward)

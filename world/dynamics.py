@@ -16,7 +16,7 @@ MAX_MOVE_SLACK = 1e-6
 
 
 @dataclass
-class WorldState:
+class ArenaState:
     """Positions and headings of B runs (slots by index: UAV id - 1, target index)."""
 
     uav_pos: np.ndarray         # (B, N, 2)
@@ -35,7 +35,7 @@ class World:
         self.rngs = rngs
         self.target_values = np.asarray(config.target_values, dtype=float)
         b, n, t = len(rngs), config.n_uavs, config.n_targets
-        self.state = WorldState(np.zeros((b, n, 2)), np.zeros((b, t, 2)), np.zeros((b, t)),
+        self.state = ArenaState(np.zeros((b, n, 2)), np.zeros((b, t, 2)), np.zeros((b, t)),
                                 np.full(b, -1, dtype=np.int64))
         self._place_all()
 

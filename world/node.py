@@ -16,6 +16,7 @@ ticks every step_s / time_scale wall seconds and applies the latest command of e
 from __future__ import annotations
 
 import json
+import logging
 import os
 import socket
 import threading
@@ -44,7 +45,7 @@ MAX_LATENCY_SAMPLES = 100_000
 class WorldNode:
     """Runs the mission: train_steps cycles of training, then test_steps greedy cycles on a fresh world."""
 
-    def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: object, out: Path | None,
+    def __init__(self, scenario: Scenario, node: Node, stop: threading.Event, log: logging.Logger, out: Path | None,
                  checkpoint: Path | None = None, resume: dict | None = None):
         self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
         self.checkpoint_path = checkpoint
@@ -363,7 +364,7 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
     return data
 
 
-def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: object,
+def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: logging.Logger,
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
     # a bad checkpoint fails here, before the router is contacted

@@ -15,13 +15,13 @@ from agent.labels import load_labels
 from common.config import Scenario, load_scenario
 from prl.bench.report import report
 from prl.console import progress_bar
-from prl.runner import Team
+from prl.runner import RunBatch
 
 
 def decisions_per_second(scenario: Scenario, runs: int, seconds: float) -> float:
     """Cycles of `runs` runs for about `seconds` (at least 3 cycles); returns UAV-decisions per second."""
     labels = load_labels(scenario)
-    team = Team(scenario, labels, list(range(runs)), [scenario.learning.td_lambda] * runs)
+    team = RunBatch(scenario, labels, list(range(runs)), [scenario.learning.td_lambda] * runs)
     team.cycle()  # warm up
     cycles, start = 0, time.perf_counter()
     while (elapsed := time.perf_counter() - start) < seconds or cycles < 3:
