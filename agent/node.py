@@ -20,6 +20,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -324,16 +325,25 @@ def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | 
         check_fits(resume, checkpoint, scenario, k, run)
     config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
     session = open_session(config, f"agent {k}", stop)
-    node = Node(session, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
-    try:
-        if not await_world_scenario(node, scenario, f"agent {k}", stop, log):
-            return 0
-        agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
-        agent.run()
-        agent.publish_final_stats()
-    finally:
-        node.close()
+    with agent_node(session, scenario, run, k) as node:
+        run_agent(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
     return 0
+
+
+def agent_node(transport: Any, scenario: Scenario, run: str, k: int) -> Node:
+    """UAV k's node on a zenoh session or any Transport (common.transport.MemoryTransport: no router)."""
+    return Node(transport, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
+
+
+def run_agent(scenario: Scenario, node: Node, k: int, labels: PolicyLabels, checkpoint: Path | None,
+              resume: Checkpoint | None, stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0) -> None:
+    """UAV k's agent on an open node: joins once the world's scenario is checked, runs until the mission is done or
+    it is stopped, then publishes its final stats."""
+    if not await_world_scenario(node, scenario, f"agent {k}", stop, log):
+        return
+    agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
+    agent.run()
+    agent.publish_final_stats()
 
 
 def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: logging.Logger) -> bool:

@@ -19,7 +19,7 @@ import queue
 import re
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -31,6 +31,7 @@ from common import keys
 from common.config import LinkConfig
 from common.errors import PrlError, RuntimeFailure
 from common.messages import Limits, Message, MessageError, NodeStats
+from common.transport import Handle, Publisher, Transport
 
 log = logging.getLogger("prl.bus")
 
@@ -124,6 +125,67 @@ def try_open(config: zenoh.Config) -> Any | None:
         return None
 
 
+class ZenohTransport(Transport):
+    """The Transport of a zenoh session (what every node process runs on)."""
+
+    def __init__(self, session: Any):
+        self.session = session
+
+    @staticmethod
+    def _handle(entity: Any) -> Handle:
+        def undeclare() -> None:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:     # already gone with its session
+                pass
+        return Handle(undeclare)
+
+    def publisher(self, key: str) -> Publisher:
+        pub = declare_blocking_publisher(self.session, key)
+        return Publisher(pub.put, self._handle(pub).undeclare)
+
+    def subscribe(self, key_expr: str, on_payload: Callable[[str, bytes], None], remote_only: bool) -> Handle:
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        sub = self.session.declare_subscriber(
+            key_expr, direct(lambda sample: on_payload(str(sample.key_expr), sample.payload.to_bytes())),
+            allowed_origin=origin)
+        return self._handle(sub)
+
+    def subscribe_fifo(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        fifo = sub.handler       # kept: after the undeclare, what it holds can still be taken
+
+        def take() -> tuple[str, bytes] | None:
+            try:
+                sample = fifo.try_recv()
+            except zenoh.ZError:        # undeclared and emptied
+                return None
+            return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
+        return take, self._handle(sub)
+
+    def token(self, key: str) -> Handle:
+        return self._handle(self.session.liveliness().declare_token(key))
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> Handle:
+        def on_sample(sample: Any) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+        return self._handle(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+
+    def queryable(self, key: str, reply: Callable[[], bytes]) -> Handle:
+        def on_query(query: Any) -> None:
+            with query:
+                query.reply(key, reply())
+        return self._handle(self.session.declare_queryable(key, on_query))
+
+    def query(self, key: str, timeout_s: float) -> Iterator[bytes]:
+        for reply in self.session.get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                yield reply.ok.payload.to_bytes()
+
+    def close(self) -> None:
+        self.session.close()
+
+
 @dataclass
 class Received:
     """A decoded, validated message and the key it came on."""
@@ -133,11 +195,13 @@ class Received:
 
 
 class Node:
-    """One node's zenoh session: publish with headers, subscribe with validation, liveliness, stats."""
+    """One node on the bus: publish with headers, subscribe with validation, liveliness, stats. Runs on a
+    Transport (a zenoh session is wrapped in ZenohTransport; common.transport.MemoryTransport needs no router).
+    A context manager: `with Node(...) as node:` closes it in order."""
 
     def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits,
                  link: LinkConfig | None = None, link_rng: Any = None):
-        self.session = session
+        self.transport = session if isinstance(session, Transport) else ZenohTransport(session)
         self.link = link if link is not None and link.impaired else None
         self.link_rng = link_rng
         self.link_lost = 0
@@ -164,14 +228,14 @@ class Node:
     def announce(self) -> None:
         """Declare this node's liveliness token. Call it last, once every subscription is declared: peers
         start talking to a node as soon as they see its token."""
-        self._declared.append(self.session.liveliness().declare_token(keys.alive(self.run, self.role, self.ident)))
+        self._declared.append(self.transport.token(keys.alive(self.run, self.role, self.ident)))
 
     # -- publishing ------------------------------------------------------------------------------
     def publish(self, key: str, cls: type[Message], step: int, sim_time: float, **fields: Any) -> Message:
         """Build a message with this node's header and the key's next sequence number, and put it."""
         pub = self._publishers.get(key)
         if pub is None:
-            pub = declare_blocking_publisher(self.session, key)
+            pub = self.transport.publisher(key)
             self._publishers[key] = pub
             self._declared.append(pub)
         seq = self.sent.get(key, 0)
@@ -186,10 +250,9 @@ class Node:
     def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True, remote_only: bool = False) -> None:
         """Deliver valid `cls` messages on `key_expr` to the inbox; drop, count and log the rest. With
         `remote_only`, this session's own puts on the key are not delivered back to it."""
-        def on_sample(sample: Any) -> None:
-            key = str(sample.key_expr)
+        def on_payload(key: str, payload: bytes) -> None:
             try:
-                msg = cls.decode(sample.payload.to_bytes(), self.limits)
+                msg = cls.decode(payload, self.limits)
                 if msg.run != self.run:
                     raise MessageError(f"run {msg.run!r} is not this run")
                 expected = keys.sender_of(key)
@@ -209,48 +272,33 @@ class Node:
                     return
             self.inbox.put(Received(key, msg))
 
-        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self._declared.append(self.session.declare_subscriber(key_expr, direct(on_sample), allowed_origin=origin))
+        self._declared.append(self.transport.subscribe(key_expr, on_payload, remote_only))
 
-    def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Any]:
-        """Queue every sample on `key_expr`, undecoded, in zenoh's own FIFO of `capacity` samples (no Python
-        thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the function
-        that takes the next one as (key, payload), or None when there is none (the recorder), and the subscriber
-        (undeclared, it takes no new samples, and what it holds can still be taken)."""
-        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+    def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
+        """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (with zenoh:
+        no Python thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the
+        function that takes the next one as (key, payload), or None when there is none (the recorder), and the
+        subscription (undeclared, it takes no new samples, and what it holds can still be taken)."""
+        take, sub = self.transport.subscribe_fifo(key_expr, capacity)
         self._declared.append(sub)
-        fifo = sub.handler
-
-        def take() -> tuple[str, bytes] | None:
-            try:
-                sample = fifo.try_recv()
-            except zenoh.ZError:        # undeclared and emptied
-                return None
-            return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
         return take, sub
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""
-        def on_sample(sample: Any) -> None:
-            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
-        self._declared.append(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+        self._declared.append(self.transport.watch_liveliness(key_expr, on_change))
 
     def declare_queryable(self, key: str, reply: Callable[[], bytes]) -> None:
-        def on_query(query: Any) -> None:
-            with query:
-                query.reply(key, reply())
-        self._declared.append(self.session.declare_queryable(key, on_query))
+        self._declared.append(self.transport.queryable(key, reply))
 
     def query_json(self, key: str, timeout_s: float) -> dict[str, Any] | None:
         """The first JSON object a queryable on `key` answers within `timeout_s`, or None."""
-        for reply in self.session.get(key, timeout=timeout_s):
-            if reply.ok is not None:
-                try:
-                    answer = json.loads(reply.ok.payload.to_bytes())
-                except ValueError:
-                    continue
-                if isinstance(answer, dict):
-                    return answer
+        for payload in self.transport.query(key, timeout_s):
+            try:
+                answer = json.loads(payload)
+            except ValueError:
+                continue
+            if isinstance(answer, dict):
+                return answer
         return None
 
     def _impair(self, key: str) -> float | None:
@@ -316,12 +364,15 @@ class Node:
         if self.msgs_out:
             time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass
+            entity.undeclare()
         self._declared.clear()
-        self.session.close()
+        self.transport.close()
+
+    def __enter__(self) -> Node:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def direct(callback: Callable[[Any], None]) -> Any:

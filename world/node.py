@@ -22,6 +22,7 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -371,11 +372,21 @@ def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: thr
     resume = read_world_checkpoint(checkpoint, scenario, run) if checkpoint is not None and checkpoint.is_file() \
         else None
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
-    node = Node(session, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
+    with world_node(session, scenario, run) as node:
+        run_world(scenario, node, stop, log, out, checkpoint, resume)
+    return 0
+
+
+def world_node(transport: Any, scenario: Scenario, run: str) -> Node:
+    """The world's node on a zenoh session or any Transport (common.transport.MemoryTransport: no router)."""
+    return Node(transport, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
+
+
+def run_world(scenario: Scenario, node: Node, stop: threading.Event, log: logging.Logger, out: Path | None,
+              checkpoint: Path | None = None, resume: dict | None = None) -> bool:
+    """The world on an open node: the whole mission (True) or until stopped (False), then its final stats."""
     world = WorldNode(scenario, node, stop, log, out, checkpoint, resume)
     try:
-        world.run()
+        return world.run()
     finally:
         world.publish_final_stats()
-        node.close()
-    return 0

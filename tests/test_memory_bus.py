@@ -1,0 +1,201 @@
+"""The world's and the agents' clocks without a router: the real WorldNode and AgentNodes, each on its own
+MemoryTransport of one MemoryHub, in threads of this process. A lockstep mission equals the in-process runner bit
+for bit; a silent agent is held still; a late joiner joins; a stopped and restarted world carries on exactly;
+the async world never runs ahead of its clock."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+
+import pytest
+
+from agent.checkpoint import load_checkpoint
+from agent.node import agent_node, run_agent
+from common import keys
+from common.messages import WorldState
+from common.transport import MemoryHub, MemoryTransport, matches
+from world.node import read_world_checkpoint, run_world, world_node
+
+RUN = "mem"
+
+
+class Mission:
+    """A world and agents on one MemoryHub, each in a thread with its own stop event."""
+
+    def __init__(self, scenario, labels, folder):
+        self.scenario, self.labels, self.folder = scenario, labels, folder
+        self.hub = MemoryHub()
+        self.threads: dict[str, tuple[threading.Thread, threading.Event]] = {}
+        self.records: list[logging.LogRecord] = []
+        handler = logging.Handler()
+        handler.emit = self.records.append
+        self.log = logging.getLogger(f"test.membus.{id(self)}")
+        self.log.addHandler(handler)
+        self.log.setLevel(logging.INFO)
+
+    def _start(self, name, body):
+        stop = threading.Event()
+        thread = threading.Thread(target=body, args=(stop,), name=name, daemon=True)
+        self.threads[name] = (thread, stop)
+        thread.start()
+
+    def world(self, resume=None):
+        ckpt = self.folder / "world.ckpt.json"
+
+        def body(stop):
+            with world_node(MemoryTransport(self.hub), self.scenario, RUN) as node:
+                run_world(self.scenario, node, stop, self.log, self.folder, ckpt, resume)
+        self._start("world", body)
+
+    def agent(self, k):
+        ckpt = self.folder / f"uav-{k}.ckpt.json"
+
+        def body(stop):
+            resume = load_checkpoint(ckpt) if ckpt.is_file() else None
+            with agent_node(MemoryTransport(self.hub), self.scenario, RUN, k) as node:
+                run_agent(self.scenario, node, k, self.labels, ckpt, resume, stop, self.log)
+        self._start(f"agent-{k}", body)
+
+    def stop(self, name, timeout_s=30):
+        thread, stop = self.threads[name]
+        stop.set()
+        self.join(name, timeout_s)
+
+    def join(self, name, timeout_s=60):
+        thread, _ = self.threads[name]
+        thread.join(timeout_s)
+        assert not thread.is_alive(), f"{name} still running after {timeout_s} s"
+
+    def close(self):
+        for name, (thread, stop) in self.threads.items():
+            stop.set()
+        for thread, _ in self.threads.values():
+            thread.join(10)
+
+    def logged(self, text):
+        return any(text in r.getMessage() for r in self.records)
+
+    def result(self):
+        return json.loads((self.folder / "world-result.json").read_text())
+
+
+@pytest.fixture
+def mission(tmp_path, paper, labels):
+    missions = []
+
+    def make(**overrides):
+        m = Mission(paper.replace(**{"run.clock": "lockstep", "run.test_steps": 10, "run.checkpoint_every": 10,
+                                     **overrides}), labels, tmp_path)
+        missions.append(m)
+        return m
+    yield make
+    for m in missions:
+        m.close()
+
+
+def test_key_expressions_match_as_zenohs_do():
+    assert matches("prl/r/uav/*/cmd", "prl/r/uav/2/cmd") and not matches("prl/r/uav/*/cmd", "prl/r/uav/2/beacon")
+    assert matches("prl/r/**", "prl/r/stats/agent/1") and matches("prl/r/**", "prl/r")
+    assert not matches("prl/r/*", "prl/r/world/state")
+
+
+def reference(scenario, labels, steps):
+    import tempfile
+    from pathlib import Path
+
+    from prl.train import run_train
+    with tempfile.TemporaryDirectory() as d:
+        return run_train(scenario.replace(**{"run.train_steps": steps}), Path(d))
+
+
+def test_a_lockstep_mission_without_a_router_equals_the_in_process_runner(mission, labels):
+    m = mission(**{"run.train_steps": 200})
+    m.world()
+    for k in (1, 2, 3):
+        m.agent(k)
+    m.join("world")
+    for k in (1, 2, 3):
+        m.join(f"agent-{k}")
+    ref = reference(m.scenario, labels, 200)
+    assert m.result()["avg_reward_train"] == ref["avg_reward_train"]
+    assert m.result()["avg_reward_test"] == ref["avg_reward_test"]
+    for k in (1, 2, 3):
+        ckpt = load_checkpoint(m.folder / f"uav-{k}.ckpt.json")
+        assert list(ckpt.q_motion) == ref["q"][str(k)]["motion"] and list(ckpt.q_sensor) == ref["q"][str(k)]["sensor"]
+
+
+def test_a_silent_agent_is_held_still_and_the_mission_goes_on(mission):
+    m = mission(**{"run.train_steps": 15, "run.lockstep_timeout_s": 0.05})
+    states = []
+    watcher = agent_node(MemoryTransport(m.hub), m.scenario, RUN, 9)   # a plain listener of the world's states
+    watcher.subscribe(keys.world_state(RUN), WorldState)
+    silent = agent_node(MemoryTransport(m.hub), m.scenario, RUN, 3)
+    silent.announce()                                   # alive, but it never answers
+    m.world()
+    m.agent(1)
+    m.agent(2)
+    m.join("world")
+    while (item := watcher.next(0.0)) is not None:
+        states.append(item.message)
+    silent.close()
+    watcher.close()
+    assert m.logged("no command from agents [3]")
+    assert m.result()["steps"] == 25
+    train = [s for s in states if s.mode == "train"]
+    moved = [s.step for a, s in zip(train, train[1:]) if s.episode == a.episode and (s.uav_pos[2] != a.uav_pos[2]).any()]
+    assert not moved, f"UAV 3 moved at cycles {moved}"
+    assert all(load_checkpoint(m.folder / f"uav-{k}.ckpt.json").step == 15 for k in (1, 2))
+
+
+def test_a_late_agent_joins_from_a_later_cycle(mission):
+    m = mission(**{"run.train_steps": 200, "run.start_timeout_s": 0.2})
+    m.world()
+    m.agent(1)
+    m.agent(2)
+    deadline = time.monotonic() + 30
+    while not m.logged("starting without agents [3]") and time.monotonic() < deadline:
+        time.sleep(0.01)
+    m.agent(3)
+    m.join("world")
+    for k in (1, 2, 3):
+        m.join(f"agent-{k}")
+    late = load_checkpoint(m.folder / "uav-3.ckpt.json").step
+    assert 0 < late < load_checkpoint(m.folder / "uav-1.ckpt.json").step == 200
+
+
+def test_a_stopped_world_restarted_from_its_checkpoint_carries_on_exactly(mission, labels):
+    m = mission(**{"run.train_steps": 300})
+    m.world()
+    for k in (1, 2, 3):
+        m.agent(k)
+    ckpt = m.folder / "world.ckpt.json"
+    deadline = time.monotonic() + 30
+    while not (ckpt.is_file() and json.loads(ckpt.read_text())["next_step"] >= 50) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    m.stop("world")
+    stopped_at = json.loads(ckpt.read_text())["next_step"]
+    assert 50 <= stopped_at < 300
+    m.world(read_world_checkpoint(ckpt, m.scenario, RUN))
+    m.join("world")
+    for k in (1, 2, 3):
+        m.join(f"agent-{k}")
+    assert m.logged(f"resumed from {ckpt} at cycle {stopped_at}")
+    ref = reference(m.scenario, labels, 300)
+    assert (m.result()["avg_reward_train"], m.result()["avg_reward_test"]) == (ref["avg_reward_train"],
+                                                                                ref["avg_reward_test"])
+    assert list(load_checkpoint(m.folder / "uav-2.ckpt.json").q_motion) == ref["q"]["2"]["motion"]
+
+
+def test_the_async_world_never_runs_ahead_of_its_clock(mission):
+    m = mission(**{"run.clock": "async", "run.train_steps": 40, "run.test_steps": 0, "run.time_scale": 120.0})
+    period = m.scenario.world.step_s / m.scenario.run.time_scale      # 10 ms
+    for k in (1, 2, 3):
+        m.agent(k)
+    m.world()
+    m.join("world")
+    result = m.result()
+    assert result["steps"] == 40 and result["mission_wall_s"] >= 0.95 * 40 * period
+    assert set(result["async_decisions_per_s"]) == {"1", "2", "3"}
