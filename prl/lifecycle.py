@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import _thread
 import logging
 import os
 import signal
@@ -17,10 +18,20 @@ def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set on SIGINT or SIGTERM, so the node's loop ends and closes everything in order."""
+    """An event set on SIGINT or SIGTERM, so the node's loop ends and closes everything in order.
+
+    The handler sets it from a thread of its own, once: setting it inside the handler could deadlock (the
+    handler runs in the main thread, which may be holding the event's lock in `wait`), and signals come
+    repeatedly (the parent-death signal is sent again each time the dying supervisor's next thread exits)."""
     stop = threading.Event()
+    fired: list[bool] = []
+
+    def on_signal(*_: object) -> None:
+        if not fired:
+            fired.append(True)
+            _thread.start_new_thread(stop.set, ())
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     return stop
 
 

@@ -9,20 +9,22 @@ to `max_restarts` times (an agent resumes from its checkpoint); after that the s
 and exits 1. A process that exits 2 refused its configuration (another scenario, a checkpoint that does
 not fit): it is not restarted and the mission stops with exit 2. Stopping signals the world (it finishes
 its cycle and checkpoints), then the agents (they checkpoint the same cycle), each within `STOP_TIMEOUT_S`;
-then the recorder, which may take as long as it keeps making
-progress (up to `--drain-limit`); a recorder that has to be killed has its file recovered and its loss
-counted, and `prl up` exits 1. When the mission is done it writes summary.json, the contract of
-`prl train`, with every UAV's final q-values gathered over zenoh (from their Learning messages).
+then the recorder, which may take as long as it keeps making progress (up to `--drain-limit`); a recorder
+that has to be killed has its file recovered and its loss counted, and `prl up` exits 1. When the mission is
+done it writes summary.json, the contract of `prl train`, with every UAV's final q-values gathered over zenoh
+(from their Learning messages).
+
+Its parts: prl/mission.py (the output folder, fresh or resumed), prl/plan.py (which processes, with which
+arguments), prl/procs.py (one supervised process and its logs), this module (start, watch, restart, stop in
+order), prl/status_view.py (the table and the plain lines), prl/recording_check.py (recovery and loss) and
+prl/mission_summary.py (summary.json and the closing lines).
 """
 
 from __future__ import annotations
 
-import json
 import os
-import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -39,9 +41,10 @@ from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
 from common.errors import EXIT_BAD_INPUT, PrlError, RuntimeFailure
 from common.messages import Learning, Limits, NodeStats, Status
-from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS
+from prl import mission_summary, recording_check, status_view
+from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
+from prl.plan import plan
 from prl.procs import Proc
-from prl.train import summary_dict
 
 BACKOFF_START_S = 0.5
 STOP_TIMEOUT_S = 5.0
@@ -50,7 +53,6 @@ DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this
 DRAIN_REPORT_S = 2.0
 FINAL_LEARNING_WAIT_S = 5.0  # after the mission: how long to wait for every UAV's last Learning message
 PLAIN_STATUS_INTERVAL_S = 5.0
-SUMMARY_UAVS_SHOWN = 10
 
 
 def process_name(role: str, ident: str) -> str:
@@ -107,43 +109,12 @@ class Supervisor:
         scheme = "tls" if options.certs is not None else "tcp"
         self.endpoint = options.connect or options.listen or f"{scheme}/127.0.0.1:{free_port()}"
 
-    # -- building the processes -----------------------------------------------------------------
-    def _cli(self, *args: str) -> list[str]:
-        return [sys.executable, "-m", "prl.cli", *args]
-
-    def _scenario_argv(self) -> list[str]:
-        argv = [self.opt.scenario_spec] if self.opt.scenario_spec else []
-        for o in self.opt.cli_overrides:
-            argv += ["--set", o]
-        return argv
-
-    def _plan(self) -> None:
-        logs, run, out = self.opt.out / "logs", self.opt.run, self.opt.out
-        secure = ["--secure", str(self.opt.certs)] if self.opt.certs is not None else []
-        common = [*self._scenario_argv(), "--run", run, "--connect", self.endpoint, *secure]
-        if not self.opt.connect:
-            links = [arg for ep in self.opt.link for arg in ("--connect", ep)]
-            self.procs["router"] = Proc("router", self._cli("router", "--listen", self.endpoint, *links, *secure), logs)
-        if self.opt.record:
-            live = ["--foxglove", str(self.opt.foxglove_port)] if self.opt.foxglove_port is not None else []
-            self.procs["recorder"] = Proc("recorder", self._cli(
-                "record", *common, "--out", str(self.opt.recordings), "--drain-limit", str(self.opt.drain_limit_s),
-                *self.opt.split_args, *live), logs)
-        if self.opt.start_world:
-            self.procs["world"] = Proc("world", self._cli("world", *common, "--out", str(out), "--checkpoint",
-                                                          str(out / "checkpoints" / "world.ckpt.json")), logs)
-        for k in self.opt.agents:
-            ckpt = out / "checkpoints" / f"uav-{k}.ckpt.json"
-            self.procs[f"agent-{k}"] = Proc(f"agent-{k}", self._cli(
-                "agent", *common, "--uav", str(k), "--checkpoint", str(ckpt)), logs)
-
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
         if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
             self._make_certs()
-        self._plan()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.stop_event.set())
+        self.procs = plan(self.opt, self.endpoint)
+        self.stop_event = stop_on_signals()
         how = "resuming" if self.opt.resumed else "fresh"
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
                            f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
@@ -243,12 +214,15 @@ class Supervisor:
                     live.update(self._table())
                 elif time.monotonic() - last_plain >= PLAIN_STATUS_INTERVAL_S:
                     last_plain = time.monotonic()
-                    self._plain_status()
+                    status_view.plain_line(self.world_state, self.procs, self.stats, self.alive)
                 self.stop_event.wait(0.2)
         finally:
             if live:
                 live.update(self._table())
                 live.stop()
+
+    def _table(self) -> Table:
+        return status_view.table(f"run {self.opt.run}: mission {self.world_state}", self.procs, self.stats, self.alive)
 
     def _drain(self, node: Node) -> None:
         while (item := node.next(0.0)) is not None:
@@ -392,45 +366,12 @@ class Supervisor:
         self._recover_and_report()
 
     def _recover_and_report(self) -> None:
-        """Rewrite each damaged recording of this session into FILE.recovered.mcap (complete and indexed), then
-        count what the whole recording lost."""
-        from prl.mcap_io import McapFileError, read_mcap, recover
-
-        readable = []
-        for path in self.mcap_files(since=self.started_at):
-            if path.name.endswith(".recovered.mcap"):
-                continue
-            try:
-                if read_mcap(path).complete:
-                    readable.append(path)
-                    continue
-                dst = path.with_name(path.stem + ".recovered.mcap")
-                _, count = recover(path, dst)
-                self.console.print(f"prl up: {path} was damaged; recovered {count} messages into {dst}")
-                readable.append(dst)
-            except (McapFileError, OSError) as exc:
-                self.console.print(f"[red]prl up: {path}: cannot be recovered: {exc}[/red]")
-        self._report_loss(readable)
-
-    def _report_loss(self, files: list[Path]) -> None:
-        """Compare what the publishers report having sent (every start of each) with what the recording in
-        `files` holds, per channel; exit status 1."""
-        from prl.mcap_io import read_recordings
-
+        """Recover this session's damaged recordings and report what the whole recording lost (exit status 1)."""
         self.exit_code = self.exit_code or 1
-        recorded: dict[str, int] = {}
-        for contents in read_recordings(files) if files else []:
-            for topic, msgs in contents.by_topic().items():
-                recorded[topic] = recorded.get(topic, 0) + len(msgs)
-        sent: dict[str, int] = {}
-        for name, stats in self.stats.items():
-            for counts in [*self.earlier_sent.get(name, []), stats.sent]:
-                for key, count in counts.items():
-                    sent[key] = sent.get(key, 0) + count
-        lost = {key: count - recorded.get(key, 0) for key, count in sorted(sent.items()) if count > recorded.get(key, 0)}
-        lines = "\n".join(f"  {key}: {n} of {sent[key]} lost" for key, n in lost.items())
-        self.console.print(f"[red]prl up: the recording is incomplete: at least {sum(lost.values())} messages "
-                           f"lost[/red]" + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
+        readable = recording_check.recover_damaged(self.mcap_files(since=self.started_at), self.console)
+        sent = recording_check.sent_totals([[*self.earlier_sent.get(name, []), stats.sent]
+                                            for name, stats in self.stats.items()])
+        recording_check.report_loss(readable, sent, self.console)
 
     # -- the outcome --------------------------------------------------------------------------------
     def _report(self) -> int:
@@ -450,74 +391,16 @@ class Supervisor:
         return self.exit_code
 
     def _write_summary(self) -> None:
-        out, uavs = self.opt.out, self._summary_uavs()
+        uavs = self._summary_uavs()
         missing = [k for k in uavs if not self._final(k)]
         if missing:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
             self.exit_code = self.exit_code or 1
-        have = [k for k in uavs if k not in missing]
-        q_motion = [self.learning[k].q_motion for k in have]
-        q_sensor = [self.learning[k].q_sensor for k in have]
-        r = self.scenario.run
-        if self.opt.start_world:
-            result = json.loads((out / "world-result.json").read_text())
-            averages = result["avg_reward_train"], result["avg_reward_test"]
-        else:
-            averages = float("nan"), float("nan")
-        summary = summary_dict(r.seed, self.scenario.learning.td_lambda, r.train_steps, *averages, q_motion, q_sensor,
-                               scenario=self.scenario.name, runner="distributed", clock=r.clock, run=self.opt.run,
-                               test_steps=r.test_steps, fingerprint=self.scenario.fingerprint)
-        summary["q"] = {str(k): v for k, v in zip(have, summary["q"].values())}
-        if not self.opt.start_world:     # the team's averages are the world's, on its machine
-            summary["avg_reward_train"] = summary["avg_reward_test"] = None
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        self.summary = summary
+        finals = {k: self.learning[k] for k in uavs if k not in missing}
+        self.summary = mission_summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world)
 
     def _print_summary(self) -> None:
-        summary, out = self.summary, self.opt.out
-        have = [int(k) for k in summary["q"]]
-        if self.opt.start_world:
-            print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
-                  f"test {summary['avg_reward_test']:.4f}")
-        else:
-            print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
-                  f"world machine's summary.json)")
-        for k in have[:SUMMARY_UAVS_SHOWN]:
-            q = summary["q"][str(k)]
-            print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")
-        if len(have) > SUMMARY_UAVS_SHOWN:
-            print(f"  ... and {len(have) - SUMMARY_UAVS_SHOWN} more UAVs (every one in summary.json)")
-        print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
-        for path in self.mcap_files():
-            print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")
-
-    # -- display ----------------------------------------------------------------------------------
-    def _rows(self) -> list[list[str]]:
-        rows = []
-        for name, proc in self.procs.items():
-            st = self.stats.get(name)
-            alive = "yes" if name in self.alive else ("-" if name == "router" else "no")
-            rows.append([name, proc.state, st.state if st else "-", str(proc.pid or "-"), str(proc.restarts), alive,
-                         str(st.step) if st else "-", f"{st.steps_per_s:.0f}" if st else "-",
-                         f"{st.reward:.3f}" if st else "-", f"{st.msgs_in}/{st.msgs_out}" if st else "-",
-                         (f"{st.dropped}" + (f" +{st.link_lost} link" if st.link_lost else "")) if st else "-"])
-        return rows
-
-    HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out", "dropped"]
-
-    def _table(self) -> Table:
-        table = Table(title=f"run {self.opt.run}: mission {self.world_state}")
-        for h in self.HEADER:
-            table.add_column(h, justify="right" if h not in ("process", "state", "node state") else "left")
-        for row in self._rows():
-            table.add_row(*row)
-        return table
-
-    def _plain_status(self) -> None:
-        parts = [f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} step={r[6]} rate={r[7]}/s reward={r[8]} "
-                 f"msgs={r[9]} dropped={r[10]}" for r in self._rows()]
-        print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {self.world_state}: " + "; ".join(parts),
-              file=sys.stderr, flush=True)
+        mission_summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())
 
 
 def default_run_id(scenario: Scenario) -> str:

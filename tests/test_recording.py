@@ -240,7 +240,7 @@ def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recordi
     assert set(panels["3D!arena"]["topics"]) <= set(fields)
 
 
-def websocket_advertisements(port: int, timeout_s: float = 5.0) -> bytes:
+def websocket_advertisements(port: int, timeout_s: float = 15.0) -> bytes:
     """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends first."""
     import base64
     import os

@@ -1,0 +1,53 @@
+"""The supervisor's summary of a finished mission: summary.json (the contract `prl train` writes too) from the
+world's result and every UAV's final Learning message, and the lines printed at the end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from common.config import Scenario
+from common.messages import Learning
+from prl.train import summary_dict
+
+UAVS_SHOWN = 10
+
+
+def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], with_world: bool) -> dict[str, Any]:
+    """Write out/summary.json: the world's averages (where it ran; None elsewhere) and the q-values of `finals`
+    (UAV id -> its last Learning message)."""
+    r = scenario.run
+    if with_world:
+        result = json.loads((out / "world-result.json").read_text())
+        averages = result["avg_reward_train"], result["avg_reward_test"]
+    else:
+        averages = float("nan"), float("nan")
+    ids = sorted(finals)
+    summary = summary_dict(r.seed, scenario.learning.td_lambda, r.train_steps, *averages,
+                           [finals[k].q_motion for k in ids], [finals[k].q_sensor for k in ids], scenario=scenario.name,
+                           runner="distributed", clock=r.clock, run=run, test_steps=r.test_steps,
+                           fingerprint=scenario.fingerprint)
+    summary["q"] = {str(k): v for k, v in zip(ids, summary["q"].values())}
+    if not with_world:     # the team's averages are the world's, on its machine
+        summary["avg_reward_train"] = summary["avg_reward_test"] = None
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def show(summary: dict[str, Any], out: Path, with_world: bool, recordings: list[Path]) -> None:
+    have = [int(k) for k in summary["q"]]
+    if with_world:
+        print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
+              f"test {summary['avg_reward_test']:.4f}")
+    else:
+        print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
+              f"world machine's summary.json)")
+    for k in have[:UAVS_SHOWN]:
+        q = summary["q"][str(k)]
+        print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")
+    if len(have) > UAVS_SHOWN:
+        print(f"  ... and {len(have) - UAVS_SHOWN} more UAVs (every one in summary.json)")
+    print(f"wrote {out}/summary.json, checkpoints in {out}/checkpoints, process logs in {out}/logs")
+    for path in recordings:
+        print(f"recording: {path} (open it in Foxglove; `prl inspect {path}`)")
