@@ -146,8 +146,11 @@ def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path
     logs = tmp_path / "out" / "logs"
     resumed = int(re.search(r"resumed from .* at cycle (\d+)", (logs / "world.restart1.log").read_text()).group(1))
     assert 100 <= resumed < steps
-    for k in (1, 2, 3):
-        assert f"the world went back to cycle {resumed}: reloaded my checkpoint" in (logs / f"agent-{k}.log").read_text()
+    went_back = 0
+    for k in (1, 2, 3):      # killed mid-cycle, it goes back; killed right after a checkpoint, it resumes where they are
+        log = (logs / f"agent-{k}.log").read_text()
+        assert "no checkpoint of that cycle" not in log, log[-2000:]
+        went_back += f"the world went back to cycle {resumed}: reloaded my checkpoint" in log
     from prl.train import run_train
     scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": 20,
                                 "run.checkpoint_every": 10})
@@ -156,3 +159,5 @@ def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path
     assert summary["q"] == reference["q"]
     assert (summary["avg_reward_train"], summary["avg_reward_test"]) == (reference["avg_reward_train"],
                                                                          reference["avg_reward_test"])
+    print(f"\nFAULT SIGKILL lockstep world: resumed at cycle {resumed}, {went_back} agents reloaded that cycle, "
+          f"result bit for bit the in-process one")

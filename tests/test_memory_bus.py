@@ -151,12 +151,13 @@ def test_a_silent_agent_is_held_still_and_the_mission_goes_on(mission):
 
 
 def test_a_late_agent_joins_from_a_later_cycle(mission):
-    m = mission(**{"run.train_steps": 200, "run.start_timeout_s": 0.2})
+    m = mission(**{"run.train_steps": 200, "run.start_timeout_s": 1.0})
     m.world()
     m.agent(1)
     m.agent(2)
     deadline = time.monotonic() + 30
-    while not m.logged("starting without agents [3]") and time.monotonic() < deadline:
+    first = m.folder / "uav-1.ckpt.json"          # written after cycle 10: the mission is under way without 3
+    while not (m.logged("starting without agents [3]") and first.is_file()) and time.monotonic() < deadline:
         time.sleep(0.01)
     m.agent(3)
     m.join("world")
