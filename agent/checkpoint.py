@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -67,9 +68,19 @@ def checkpoint_name(uav: int) -> str:
     return f"uav-{uav}.ckpt.json"
 
 
-def save_checkpoint(checkpoint: Checkpoint, path: Path) -> None:
-    """Write atomically (temp file, then rename), so a crash never leaves half a checkpoint."""
+def previous_path(path: Path) -> Path:
+    """Where `save_checkpoint(..., keep_previous=True)` keeps the checkpoint it replaced."""
+    return path.with_name(path.name + ".prev")
+
+
+def save_checkpoint(checkpoint: Checkpoint, path: Path, keep_previous: bool = False) -> None:
+    """Write atomically (temp file, then rename), so a crash never leaves half a checkpoint; with `keep_previous`,
+    the one it replaces is kept beside it (previous_path), also atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    if keep_previous and path.is_file():
+        kept = previous_path(path).with_suffix(".tmp")
+        shutil.copyfile(path, kept)
+        os.replace(kept, previous_path(path))
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps({"format": FORMAT, "version": VERSION, **asdict(checkpoint)}, indent=2) + "\n")
     os.replace(tmp, path)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, save_checkpoint
+from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, previous_path, save_checkpoint
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
@@ -135,8 +135,8 @@ class AgentNode:
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
         elif isinstance(msg, Sensors):
-            if msg.phase == MOVE and msg.step < self.last_step:
-                self._rewind(msg.step)
+            if msg.phase == MOVE and msg.step <= self.last_step:     # a cycle it has begun already: the world
+                self._rewind(msg.step)                                # went back (it was restarted)
             self.own_pos = msg.own_pos
             self._enter_mode(msg.mode)
             if lockstep:
@@ -147,10 +147,11 @@ class AgentNode:
     def _rewind(self, step: int) -> None:
         """The world went back to cycle `step` (it was restarted from its checkpoint): reload this agent's own
         checkpoint of that same cycle if it has one (then the mission goes on exactly as if nothing had happened),
-        else go on with what it has learned since."""
-        ckpt = load_checkpoint(self.checkpoint_path) if self.checkpoint_path and self.checkpoint_path.is_file() \
-            else None
-        if ckpt is not None and ckpt.next_step == step:
+        else go on with what it has learned since. The world may have died before writing the checkpoint the
+        agents already wrote, so the one before it is kept too."""
+        candidates = [self.checkpoint_path, previous_path(self.checkpoint_path)] if self.checkpoint_path else []
+        ckpt = next((c for c in (load_checkpoint(p) for p in candidates if p.is_file()) if c.next_step == step), None)
+        if ckpt is not None:
             self._restore(ckpt)
             self.log.warning("the world went back to cycle %d: reloaded my checkpoint of that cycle", step)
         else:
@@ -294,7 +295,7 @@ class AgentNode:
         try:
             save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, epsilon, p.motion.q[0],
                                           p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0], **state),
-                            self.checkpoint_path)
+                            self.checkpoint_path, keep_previous=True)
         except OSError as exc:
             if exc.errno not in DISK_FULL:
                 raise
