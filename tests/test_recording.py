@@ -240,8 +240,9 @@ def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recordi
     assert set(panels["3D!arena"]["topics"]) <= set(fields)
 
 
-def websocket_advertisements(port: int, timeout_s: float = 15.0) -> bytes:
-    """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends first."""
+def websocket_advertisements(port: int, wanted: tuple[bytes, ...] = (b"/scene",), timeout_s: float = 15.0) -> bytes:
+    """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends until every one of
+    `wanted` has come (channels are advertised as they are first recorded, in no fixed order)."""
     import base64
     import os
     import socket
@@ -251,7 +252,7 @@ def websocket_advertisements(port: int, timeout_s: float = 15.0) -> bytes:
                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
                f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
     data, deadline = b"", time.monotonic() + timeout_s
-    while time.monotonic() < deadline and b"/scene" not in data:
+    while time.monotonic() < deadline and not all(w in data for w in wanted):
         try:
             chunk = s.recv(65536)
         except socket.timeout:
@@ -275,7 +276,7 @@ def test_live_view_serves_the_channels_on_loopback(tmp_path):
             c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
         c.wait_for_log("world", "agent 3 is alive", 30)
         time.sleep(1.5)
-        data = websocket_advertisements(port)
+        data = websocket_advertisements(port, (b"/scene", b"prl/live1/world/state"))
     assert b"101 Switching Protocols" in data and b"serverInfo" in data
     assert b'"advertise"' in data and b"/scene" in data and b"prl/live1/world/state" in data
 
