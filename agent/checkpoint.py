@@ -93,6 +93,9 @@ def load_checkpoint(path: Path) -> Checkpoint:
         raise CheckpointError(f"{path}: cannot read checkpoint: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("version") != VERSION:
         raise CheckpointError(f"{path}: not a {FORMAT} version {VERSION} file")
+    unknown = sorted(set(data) - set(Checkpoint.__dataclass_fields__) - {"format", "version"})
+    if unknown:
+        raise CheckpointError(f"{path}: unknown checkpoint field {', '.join(map(repr, unknown))}")
     try:
         fields = {k: data[k] for k in Checkpoint.__dataclass_fields__ if k in data}
         for name in VECTORS + PENDING:

@@ -29,7 +29,7 @@ from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
 from common.bus import Node, Received, load_config, open_session
-from common.config import Scenario, check_same_scenario
+from common.config import Scenario, check_world_info
 from common.errors import DISK_FULL
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
 from common.observation import ALIGN, MOVE, Observation, single
@@ -169,8 +169,7 @@ class AgentNode:
         self._foreign_checked = now
         info = self.node.query_json(keys.world_info(self.node.run), WORLD_INFO_TIMEOUT_S)
         if info is not None:
-            check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("canonical", "")),
-                                "the world", f"agent {self.k}")
+            check_world_info(self.scenario, info, f"agent {self.k}")
 
     def _store_beacon(self, item: Received) -> None:
         k = keys.parse_uav(item.key)[1]
@@ -354,8 +353,7 @@ def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threadi
     while not stop.is_set():
         info = node.query_json(keys.world_info(node.run), WORLD_INFO_TIMEOUT_S)
         if info is not None:
-            check_same_scenario(scenario, str(info.get("fingerprint")), str(info.get("canonical", "")), "the world",
-                                who)
+            check_world_info(scenario, info, who)
             return True
         if not waited:
             log.info("waiting for the world of run %s to answer", node.run)

@@ -163,18 +163,17 @@ class Scenario:
 
     def resolved_toml(self) -> str:
         """The effective scenario (file plus overrides) as TOML, every field written out (loadable)."""
-        lines = [f"# scenario {self.name} from {self.source}, every field resolved"]
-        for section in SECTIONS:
-            lines.append(f"\n[{section}]")
-            for key, value in dataclasses.asdict(getattr(self, section)).items():
-                lines.append(f"{key} = {toml_value(value)}")
-        return "\n".join(lines) + "\n"
+        sections = {section: dataclasses.asdict(getattr(self, section)) for section in SECTIONS}
+        return f"# scenario {self.name} from {self.source}, every field resolved\n\n" + _as_toml(sections)
 
     def canonical_toml(self) -> str:
         """The scenario's identity as TOML: every resolved field in a fixed order and form, plus the sha256 of
         the calibration file it uses (its contents, not only its name); equal text means an equal mission setup."""
-        return "".join(f"[{section}]\n" + "".join(f"{key} = {toml_value(value)}\n" for key, value in fields.items())
-                       + "\n" for section, fields in self._identity().items())
+        return self._canonical_toml
+
+    @functools.cached_property
+    def _canonical_toml(self) -> str:
+        return _as_toml(self._identity())
 
     @functools.cached_property
     def fingerprint(self) -> str:
@@ -211,6 +210,11 @@ class Scenario:
         return path.parent if path.is_file() else None
 
 
+def _as_toml(sections: dict[str, dict[str, Any]]) -> str:
+    return "\n".join(f"[{section}]\n" + "".join(f"{key} = {toml_value(value)}\n" for key, value in fields.items())
+                     for section, fields in sections.items())
+
+
 def toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -234,7 +238,7 @@ def scenario_differences(here: Scenario, there_toml: str, there: str) -> list[st
         return [f"the scenario in {there} is not valid TOML ({exc})"]
     mine = here.field_values()
     diffs = []
-    for key in sorted(set(mine) | set(other), key=list({**mine, **other}).index):
+    for key in {**mine, **other}:                 # every field of either, in declaration order
         a, b = mine.get(key, "(absent)"), other.get(key, "(absent)")
         if toml_value(a) != toml_value(b):
             diffs.append(f"{key} {toml_value(a)} here, {toml_value(b)} in {there}")
@@ -248,6 +252,11 @@ def scenario_problems(here: Scenario, fingerprint: str, there_toml: str, there: 
         return []
     return scenario_differences(here, there_toml, there) or [
         f"fingerprint {here.fingerprint} here, {fingerprint} in {there}"]
+
+
+def check_world_info(here: Scenario, info: dict[str, Any], who: str) -> None:
+    """Refuse (MismatchError) to join a mission whose world, by its info reply, runs another scenario."""
+    check_same_scenario(here, str(info.get("fingerprint")), str(info.get("canonical", "")), "the world", who)
 
 
 def check_same_scenario(here: Scenario, fingerprint: str, there_toml: str, there: str, who: str) -> None:

@@ -26,7 +26,7 @@ from common.config import (
     toml_value,
 )
 from common.errors import PrlError, ScenarioError
-from prl.lifecycle import DRAIN_LIMIT_S, MAX_RESTARTS
+from prl.lifecycle import DRAIN_LIMIT_S, MAX_RESTARTS, die_with_parent
 
 DEFAULT_RUN = "default"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -207,14 +207,15 @@ def cmd_up(args: argparse.Namespace) -> int:
     listen = check_endpoint(args.listen, args.secure) if args.listen else None
     connect = check_endpoint(args.connect, args.secure) if args.connect else None
     links = [check_endpoint(e, args.secure) for e in args.link]
-    mission = claim(out, args.run, scenario, args.resume, run)
+    record_to = Path(args.record_to).resolve() if args.record_to else None
+    mission = claim(out, args.run, scenario, args.resume, run, record_to)
     certs = (Path(args.certs) if args.certs else out / "certs").resolve() if args.secure else None
     record = args.record if args.record is not None else not args.no_world
     options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out, run=mission.run, listen=listen,
                         connect=connect, agents=agents, start_world=not args.no_world, link=links,
                         max_restarts=args.max_restarts, record=record, foxglove_port=args.foxglove, certs=certs,
                         drain_limit_s=args.drain_limit, resumed=mission.resumed,
-                        record_to=Path(args.record_to).resolve() if args.record_to else None,
+                        record_to=record_to,
                         split_args=[arg for flag, value in (("--split-size", args.split_size),
                                                             ("--split-duration", args.split_duration))
                                     if value is not None for arg in (flag, str(value))])
@@ -257,11 +258,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def _recording_files(names: list[str]) -> list[Path]:
     """The MCAP files named, a folder standing for every recording in it in the order they were started."""
-    from prl.mcap_io import McapFileError
+    from prl.mcap_io import McapFileError, in_start_order
 
     files: list[Path] = []
     for f in map(Path, names):
-        files += sorted(f.glob("*.mcap"), key=lambda p: (p.stat().st_mtime, p.name)) if f.is_dir() else [f]
+        files += in_start_order(list(f.glob("*.mcap"))) if f.is_dir() else [f]
     if not files:
         raise McapFileError(f"{', '.join(names)}: no .mcap files")
     return files
@@ -602,8 +603,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from prl.lifecycle import die_with_parent
-
     die_with_parent()
     args = build_parser().parse_args(argv)
     try:

@@ -138,6 +138,12 @@ def recover(src: Path, dst: Path) -> tuple[McapContents, int]:
     return contents, count
 
 
+def in_start_order(paths: list[Path]) -> list[Path]:
+    """Recordings in the order they were started (by modification time, then name: a file's parts are named in
+    order)."""
+    return sorted(paths, key=lambda p: (p.stat().st_mtime, p.name))
+
+
 def read_recordings(paths: list[Path]) -> list[McapContents]:
     """Read `paths` and join the files of a split recording (same `prl.split` recording, ordered by part) into
     one McapContents each, so a sequence counts as one mission: every message once. Of two files of one part (a

@@ -37,9 +37,10 @@ class Split:
     max_log_ns: int | None = None
 
 
-def _version() -> str:
+def pkg_version(name: str) -> str:
+    """An installed package's version, or "unknown"."""
     try:
-        return metadata.version("prl")
+        return metadata.version(name)
     except metadata.PackageNotFoundError:
         return "unknown"
 
@@ -53,7 +54,7 @@ class McapLog:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.stream = open(path, "wb")
         self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library=f"prl {_version()}")
+        self.writer.start(profile="", library=f"prl {pkg_version('prl')}")
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.sequence: dict[str, int] = defaultdict(int) if sequence is None else sequence

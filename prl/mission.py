@@ -45,9 +45,16 @@ def mission_contents(out: Path) -> list[str]:
     return found
 
 
-def claim(out: Path, run: str | None, scenario: Scenario, resume: bool, default_run: str) -> Mission:
-    """Claim `out` for a fresh mission (refused when it already holds one) or for resuming the mission it holds
-    (refused when there is none, it is finished, or its scenario or run id is another); MismatchError says why."""
+def recording_pattern(run: str) -> str:
+    """The names of a run's recordings (prl.recorder.default_path): RUN-UTCTIME[-N][.partK].mcap."""
+    return f"{run}-????????T??????Z*.mcap"
+
+
+def claim(out: Path, run: str | None, scenario: Scenario, resume: bool, default_run: str,
+          record_to: Path | None = None) -> Mission:
+    """Claim `out` for a fresh mission (refused when it already holds one, or when `record_to` already holds
+    recordings of its run id) or for resuming the mission it holds (refused when there is none, it is finished,
+    or its scenario or run id is another); MismatchError says why."""
     if resume:
         return _resume(out, run, scenario)
     found = mission_contents(out)
@@ -55,6 +62,10 @@ def claim(out: Path, run: str | None, scenario: Scenario, resume: bool, default_
         raise MismatchError(f"{out} already holds a mission: {'; '.join(found)}. Continue it with --resume, "
                             f"or give a new folder with --out")
     run = run or default_run
+    stale = sorted(record_to.glob(recording_pattern(run))) if record_to is not None else []
+    if stale:
+        raise MismatchError(f"--record-to {record_to} already holds recordings of run {run} ({stale[0].name}"
+                            f"{', ...' if len(stale) > 1 else ''}); give another --run or another folder")
     out.mkdir(parents=True, exist_ok=True)
     record = {"run": run, "fingerprint": scenario.fingerprint, "scenario": scenario.name,
               "scenario_toml": scenario.canonical_toml(), "started": datetime.now(timezone.utc).isoformat()}

@@ -31,7 +31,6 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from importlib import metadata as pkg_metadata
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -39,7 +38,7 @@ from typing import Any
 from agent.labels import calibration_path
 from common import keys
 from common.bus import Node, load_config, open_session
-from common.config import Scenario, check_same_scenario
+from common.config import Scenario, check_world_info
 from common.errors import PrlError
 from common.messages import (
     MESSAGE_TYPES,
@@ -51,7 +50,7 @@ from common.messages import (
 )
 from prl.derived import derived_from, derived_schema
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
-from prl.mcap_sequence import McapSequence, Split
+from prl.mcap_sequence import McapSequence, Split, pkg_version
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FLUSH_INTERVAL_S = 0.5
@@ -88,8 +87,7 @@ def schema_bytes(name: str) -> bytes:
     own = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA}.get(name) or derived_schema(name)
     if own is not None:
         return json.dumps(own).encode()
-    cls = next(c for c in MESSAGE_TYPES if f"prl.{c.TYPE}" == name)
-    return json.dumps(cls.json_schema()).encode()
+    return json.dumps(BY_TYPE_NAME[name.removeprefix("prl.")].json_schema()).encode()
 
 
 @dataclass
@@ -116,13 +114,6 @@ class ChannelTally:
             elif seq < self.next_seq:
                 self.repeats += 1
         self.next_seq = seq + 1
-
-
-def pkg_version(name: str) -> str:
-    try:
-        return pkg_metadata.version(name)
-    except pkg_metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def git_revision() -> str:
@@ -185,8 +176,7 @@ class Recorder:
             return
         self.world_info = info
         self.mcap.add_metadata("prl.world", {k: str(v) for k, v in info.items()})
-        check_same_scenario(self.scenario, str(info.get("fingerprint")), str(info.get("canonical", "")), "the world",
-                            "recorder")
+        check_world_info(self.scenario, info, "recorder")
         if self.start_time is None and isinstance(info.get("start_time"), (int, float)):
             self.start_time = float(info["start_time"])
             self._replay_pending()     # now, in arrival order, not at the end of the file

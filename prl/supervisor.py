@@ -25,7 +25,6 @@ from __future__ import annotations
 import os
 import socket
 import subprocess
-import threading
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -43,6 +42,7 @@ from common.errors import EXIT_BAD_INPUT, PrlError, RuntimeFailure
 from common.messages import Learning, Limits, NodeStats, Status
 from prl import mission_summary, recording_check, status_view
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
+from prl.mission import recording_pattern
 from prl.plan import plan
 from prl.procs import Proc
 
@@ -95,7 +95,7 @@ class Supervisor:
     def __init__(self, scenario: Scenario, options: UpOptions):
         self.scenario, self.opt = scenario, options
         self.console = Console(stderr=True, soft_wrap=True)   # long paths and messages stay on one line
-        self.stop_event = threading.Event()
+        self.stop_event = stop_on_signals()       # Ctrl-C / SIGTERM stop the mission in order
         self.procs: dict[str, Proc] = {}
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
@@ -114,7 +114,6 @@ class Supervisor:
         if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
             self._make_certs()
         self.procs = plan(self.opt, self.endpoint)
-        self.stop_event = stop_on_signals()
         how = "resuming" if self.opt.resumed else "fresh"
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
                            f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
@@ -189,9 +188,10 @@ class Supervisor:
     def mcap_files(self, since: float = 0.0) -> list[Path]:
         """This mission's recordings (RUN-UTCTIME*.mcap) in the order they were started, those written since the
         Unix time `since` (a restarted recorder starts a new one; a split one continues in parts)."""
-        files = [p for p in self.opt.recordings.glob(f"{self.opt.run}-????????T??????Z*.mcap")
-                 if p.stat().st_mtime >= since]
-        return sorted(files, key=lambda p: (p.stat().st_mtime, p.name))
+        from prl.mcap_io import in_start_order
+
+        return in_start_order([p for p in self.opt.recordings.glob(recording_pattern(self.opt.run))
+                               if p.stat().st_mtime >= since])
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)

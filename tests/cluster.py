@@ -112,6 +112,17 @@ def start_up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
     return proc, err
 
 
+def stop_up_after(tmp_path: Path, ckpt: Path, step: int, *args: str) -> None:
+    """Run `prl up ARGS` until `ckpt` has reached cycle `step`, then stop it with Ctrl-C (it must exit 0)."""
+    proc, err = start_up(tmp_path, *args)
+    try:
+        wait_until(lambda: checkpoint_step(ckpt) >= step, 60, f"{ckpt.name} past cycle {step}", proc, err)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+
+
 def wait_until(condition, timeout_s: float, what: str, proc: subprocess.Popen, err: Path) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

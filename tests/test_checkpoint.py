@@ -48,3 +48,24 @@ def test_a_checkpoint_of_another_uav_or_run_is_refused(tmp_path, paper):
     save_checkpoint(_ckpt(paper, uav=3, run="other"), path)
     with pytest.raises(CheckpointError, match="uav 2 here, 3 in the checkpoint; run 'r1' here, 'other' in"):
         check_fits(load_checkpoint(path), path, paper, 2, "r1")
+
+
+def test_a_checkpoint_with_a_field_it_does_not_know_is_refused(tmp_path, paper):
+    import json
+    path = tmp_path / "uav-2.ckpt.json"
+    save_checkpoint(_ckpt(paper), path)
+    path.write_text(json.dumps({**json.loads(path.read_text()), "epsilon_decay": 0.5}))
+    with pytest.raises(CheckpointError, match="unknown checkpoint field 'epsilon_decay'"):
+        load_checkpoint(path)
+
+
+def test_a_fresh_mission_refuses_a_recordings_folder_holding_its_run(tmp_path, paper):
+    from common.errors import MismatchError
+    from prl.mission import claim
+    shared = tmp_path / "recordings"
+    shared.mkdir()
+    (shared / "other-20261216T120000Z.mcap").write_bytes(b"")          # another run's: no objection
+    claim(tmp_path / "a", "m1", paper, False, "m1", shared)
+    (shared / "m1-20261216T120000Z.mcap").write_bytes(b"")
+    with pytest.raises(MismatchError, match="already holds recordings of run m1"):
+        claim(tmp_path / "b", "m1", paper, False, "m1", shared)

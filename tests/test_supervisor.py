@@ -10,7 +10,7 @@ import signal
 import subprocess
 import time
 
-from cluster import PRL, checkpoint_step, pids, reap, start_up, wait_until
+from cluster import PRL, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
 
 
 def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):
@@ -85,15 +85,9 @@ def test_a_process_that_keeps_crashing_makes_up_exit_1_naming_it(tmp_path):
 def test_a_process_that_refuses_its_configuration_is_not_restarted_and_up_exits_2(tmp_path):
     """--resume with an agent checkpoint of another scenario: the agent exits 2 naming the field, the supervisor
     does not restart it, shows its last log line and stops the mission with exit 2."""
-    first, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "100000", "--no-record",
-                          "--set", "run.checkpoint_every=5")
     ckpt = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
-    try:
-        wait_until(lambda: checkpoint_step(ckpt) >= 5, 60, "agent 2 past cycle 5", first, err)
-        first.send_signal(signal.SIGINT)
-        assert first.wait(30) == 0
-    finally:
-        reap(first)
+    stop_up_after(tmp_path, ckpt, 5, "--clock", "lockstep", "--steps", "100000", "--no-record",
+                  "--set", "run.checkpoint_every=5")
     data = json.loads(ckpt.read_text())
     data["scenario_toml"] = data["scenario_toml"].replace("alpha = 0.75", "alpha = 0.5")
     data["fingerprint"] = "0123456789abcdef"

@@ -11,7 +11,7 @@ import signal
 import subprocess
 import time
 
-from cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, wait_until
+from cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, stop_up_after, wait_until
 
 LOCKSTEP = ["--clock", "lockstep", "--set", "run.checkpoint_every=10", "--set", "run.test_steps=20"]
 
@@ -21,14 +21,7 @@ def test_a_reused_folder_is_refused_and_resume_continues_the_mission_exactly(tmp
     mission: the world and every agent stop at the same cycle boundary and checkpoint everything the next cycle
     needs (generators, pending decisions, exact reward sums)."""
     steps, mission = 800, [*LOCKSTEP, "--steps", "800", "--no-record"]
-    proc, err = start_up(tmp_path, *mission)
-    ckpt = tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json"
-    try:
-        wait_until(lambda: checkpoint_step(ckpt) >= 100, 60, "agent 1 past cycle 100", proc, err)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(30) == 0
-    finally:
-        reap(proc)
+    stop_up_after(tmp_path, tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json", 100, *mission)
     stopped_at = json.loads((tmp_path / "out" / "checkpoints" / "world.ckpt.json").read_text())["next_step"]
     assert 100 <= stopped_at < steps, stopped_at
     for k in (1, 2, 3):

@@ -357,6 +357,9 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
     missing = [f for f in WORLD_CHECKPOINT_FIELDS if not isinstance(data, dict) or f not in data]
     if missing:
         raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
+    unknown = sorted(set(data) - set(WORLD_CHECKPOINT_FIELDS))
+    if unknown:
+        raise CheckpointError(f"{path}: unknown world checkpoint field {', '.join(map(repr, unknown))}")
     problems = [f"run {run!r} here, {data['run']!r} in the checkpoint"] if data["run"] != run else []
     problems += [f"scenario {d}" for d in scenario_problems(scenario, str(data["fingerprint"]),
                                                             str(data["scenario_toml"]), "the checkpoint")]
