@@ -9,6 +9,7 @@ also exits 3 (stopped at its drain limit) or 4 (a write error stopped the record
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -16,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from common.config import (
+    LearningConfig,
+    LinkConfig,
     Scenario,
     builtin_names,
     builtin_text,
@@ -47,11 +50,14 @@ DISTRIBUTED_ONLY = ("run.clock", "run.time_scale", "run.lockstep_timeout_s", "ru
                     "run.checkpoint_every", "link.delay_s", "link.jitter_s")
 CALIBRATION_ONLY = ("model.calibration_low_pct", "model.calibration_high_pct", "model.calibration_runs",
                     "model.calibration_steps")
+LEARNING = tuple(f"learning.{f.name}" for f in dataclasses.fields(LearningConfig))
+LINK = tuple(f"link.{f.name}" for f in dataclasses.fields(LinkConfig))
 IGNORED_BY: dict[str, tuple[str, ...]] = {
     "train": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
     "experiment table1": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
-    "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
-    "calibrate": DISTRIBUTED_ONLY,
+    "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("run.seed", "run.train_steps", "run.test_steps"),
+    # random-policy rollouts with no learning, for model.calibration_steps cycles, written to --out:
+    "calibrate": DISTRIBUTED_ONLY + LEARNING + LINK + ("run.train_steps", "run.test_steps", "model.calibration_file"),
     "up, world, agent and record": CALIBRATION_ONLY,
 }
 """Fields each kind of command cannot honour: overriding one is refused, never silently ignored."""

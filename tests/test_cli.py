@@ -96,6 +96,8 @@ def test_scenario_listing_and_show():
     (["experiment", "table1", "--set", "learning.td_lambda=0.5"],
      "learning.td_lambda: `prl experiment table1` cannot honour this field"),
     (["train", "--set", "run.clock=\"lockstep\""], "run.clock: `prl train` cannot honour this field"),
+    (["calibrate", "--set", "learning.alpha=0.5"], "learning.alpha: `prl calibrate` cannot honour this field"),
+    (["bench", "core", "--set", "run.train_steps=5"], "run.train_steps: `prl bench core` cannot honour"),
     (["up", "--set", "model.calibration_high_pct=99"], "model.calibration_high_pct: `prl up, world, agent and record` cannot honour"),
 ])
 def test_an_override_a_command_cannot_honour_or_given_twice_exits_2(args, message):
