@@ -10,7 +10,9 @@ Liveliness: prl/{run}/alive/agent/{k}
 Before it declares its token it asks the world for its scenario (prl/{run}/world/info) and refuses to join
 another scenario's mission (exit 2, naming every differing field); a checkpoint it resumes from must be its
 own (UAV, run, scenario). It decides from its own sensor messages and its peers' beacons only, computes its own
-reward, and saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit.
+reward, and saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit. One event loop
+(`AgentNode.run`) reads the inbox; the clock is a strategy (agent/clocks.py). A peer's beacon is heard if it is
+within `link.comm_range` of this UAV's location when the cycle's reward is computed, as in the in-process runner.
 """
 
 from __future__ import annotations
@@ -18,13 +20,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, previous_path, save_checkpoint
+from agent.clocks import CLOCKS
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, announced_counts
 from common import keys
@@ -36,7 +38,6 @@ from common.observation import ALIGN, MOVE, Observation, single
 from common.rng import make_rng
 
 STATS_INTERVAL_S = 1.0
-ASYNC_BEACON_MAX_AGE = 2  # cycles: an older peer beacon no longer counts towards M_n
 WORLD_INFO_TIMEOUT_S = 0.5
 FOREIGN_STATUS_CHECK_S = 5.0
 
@@ -69,9 +70,8 @@ class AgentNode:
         self.beacons: dict[int, Beacon] = {}
         self.done = False
         self.reward = 0.0
-        self.own_pos: np.ndarray | None = None
-        self.deferred: deque[Received] = deque()
-        self._moved_at: int | None = None
+        self.clock = CLOCKS[scenario.run.clock](self)
+        self.moved_at: int | None = None
         self._foreign_checked = -FOREIGN_STATUS_CHECK_S
         self._last_stats = 0.0
         self._stats_window = (time.monotonic(), 0)
@@ -115,18 +115,23 @@ class AgentNode:
 
     # -- the loop -----------------------------------------------------------------------------------
     def run(self) -> None:
-        lockstep = self.scenario.run.clock == "lockstep"
-        while not self.stop.is_set() and not self.done:
-            item = self.deferred.popleft() if self.deferred else self.node.next(0.1)
-            if item is not None:
-                self._dispatch(item, lockstep)
+        """The one event loop: read the inbox, let the clock act, housekeeping; until stopped or the mission is
+        done and no cycle is open. An open cycle is closed with what it has, then everything is saved."""
+        while not self.stop.is_set() and not (self.done and self.clock.idle):
+            self.node.pump(self.clock.wait_s(), self._dispatch)
+            self.clock.advance()
             self._housekeeping()
+        self.clock.close()
         self.save()
 
-    def _dispatch(self, item: Received, lockstep: bool) -> None:
+    def _dispatch(self, item: Received) -> None:
         msg = item.message
         if isinstance(msg, Beacon):
-            self._store_beacon(item)
+            k = keys.parse_uav(item.key)[1]
+            if k != self.k and 1 <= k <= self.n:
+                self.beacons[k] = msg
+        elif isinstance(msg, Sensors):
+            self.clock.on_sensors(msg)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
                 self._foreign_status(item.key)
@@ -134,15 +139,13 @@ class AgentNode:
             if msg.state == "done":
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
-        elif isinstance(msg, Sensors):
-            if msg.phase == MOVE and msg.step <= self.last_step:     # a cycle it has begun already: the world
-                self._rewind(msg.step)                                # went back (it was restarted)
-            self.own_pos = msg.own_pos
-            self._enter_mode(msg.mode)
-            if lockstep:
-                self._lockstep_sensors(msg)
-            else:
-                self._async_sensors(msg)
+
+    def sense(self, msg: Sensors) -> None:
+        """Take in a sensor message the clock acts on: a move for a cycle already begun means the world went back
+        (it was restarted); the test phase starts with the first test message."""
+        if msg.phase == MOVE and msg.step <= self.last_step:
+            self._rewind(msg.step)
+        self._enter_mode(msg.mode)
 
     def _rewind(self, step: int) -> None:
         """The world went back to cycle `step` (it was restarted from its checkpoint): reload this agent's own
@@ -157,7 +160,7 @@ class AgentNode:
         else:
             self.log.warning("the world went back to cycle %d (I was at %d) and I have no checkpoint of that cycle: "
                              "going on with what I learned since", step, self.last_step)
-        self.last_step, self._moved_at, self.beacons = step - 1, None, {}
+        self.last_step, self.moved_at, self.beacons = step - 1, None, {}
 
     def _foreign_status(self, key: str) -> None:
         """A Status of another scenario on this run is dropped; if the world then answers with another scenario
@@ -170,14 +173,6 @@ class AgentNode:
         info = self.node.query_json(keys.world_info(self.node.run), WORLD_INFO_TIMEOUT_S)
         if info is not None:
             check_world_info(self.scenario, info, f"agent {self.k}")
-
-    def _store_beacon(self, item: Received) -> None:
-        k = keys.parse_uav(item.key)[1]
-        if k == self.k or not 1 <= k <= self.n:
-            return
-        if self.own_pos is not None and np.hypot(*(item.message.pos - self.own_pos)) > self.scenario.link.comm_range:
-            return  # out of radio range: not heard
-        self.beacons[k] = item.message
 
     def _enter_mode(self, mode: str, save: bool = True) -> None:
         """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
@@ -195,69 +190,15 @@ class AgentNode:
         self.pair.epsilon = np.zeros(1)        # greedy: what it acts with is what it reports
         self.log.info("test phase: learning off, greedy")
 
-    # -- lockstep: move, align, wait for the peers' beacons, reward ---------------------------------
-    def _lockstep_sensors(self, msg: Sensors) -> None:
-        if msg.phase == MOVE:
-            self._decide_move(msg)
-            return
-        self._decide_align(msg)
-        self._await_beacons(msg.step, {k for k in range(1, self.n + 1) if msg.team[k - 1]})
-        self._finish_cycle(msg, [k for k, b in self.beacons.items() if b.step == msg.step])
-
-    def _await_beacons(self, step: int, team: set[int]) -> None:
-        """Wait for this cycle's beacon from every live peer of the cycle's team (or the timeout); keep other
-        messages for later."""
-        deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
-        while not self.stop.is_set():
-            missing = {k for k in self.peers_alive & team if k not in self.beacons or self.beacons[k].step < step}
-            if not missing:
-                return
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                self.log.warning("cycle %d: no beacon from peers %s; computing the reward without them", step,
-                                 sorted(missing))
-                return
-            item = self.node.next(min(remaining, 0.1))
-            if item is None:
-                continue
-            if isinstance(item.message, Beacon):
-                self._store_beacon(item)
-            else:
-                self.deferred.append(item)
-
-    # -- async: each sensor message closes the previous cycle (align + reward) and starts a new one -
-    def _async_sensors(self, msg: Sensors) -> None:
-        latest = msg
-        while True:  # skip to the newest sensor message, keep everything else
-            item = self.node.next(0.0)
-            if item is None:
-                break
-            if isinstance(item.message, Sensors):
-                latest = item.message
-            elif isinstance(item.message, Beacon):
-                self._store_beacon(item)
-            else:
-                self.deferred.append(item)
-        if latest.step <= self.last_step:
-            return
-        if self.decision_delay_s and self.stop.wait(self.decision_delay_s):
-            return
-        if self._moved_at is not None:
-            self._decide_align(latest)
-            heard = [k for k, b in self.beacons.items()
-                     if k in self.peers_alive and b.step >= latest.step - ASYNC_BEACON_MAX_AGE]
-            self._finish_cycle(latest, heard)
-        self._decide_move(latest)
-
     # -- the three steps of a cycle ------------------------------------------------------------------
-    def _decide_move(self, msg: Sensors) -> None:
+    def decide_move(self, msg: Sensors) -> None:
         destination = self.pair.decide_move(observation(msg, MOVE, self.k))[0]
         self.node.publish(keys.cmd(self.node.run, self.k), Command, msg.step, msg.sim_time, phase=MOVE,
                           destination=destination, aim=-1)
-        self._moved_at = msg.step
+        self.moved_at = msg.step
         self.last_step = msg.step
 
-    def _decide_align(self, msg: Sensors) -> None:
+    def decide_align(self, msg: Sensors) -> None:
         aim = int(self.pair.decide_align(observation(msg, ALIGN, self.k))[0])
         run, p = self.node.run, self.pair
         self.node.publish(keys.cmd(run, self.k), Command, msg.step, msg.sim_time, phase=ALIGN,
@@ -266,9 +207,12 @@ class AgentNode:
                           tracked=p.target_ids[0, p.tracked[0]])
         self.last_step = msg.step
 
-    def _finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
-        p = self.pair
-        beacons = [self.beacons[k].tracked for k in heard_peers]        # ids unique: checked when decoded
+    def finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
+        """The reward from the beacons of `heard_peers` within radio range of this cycle's location, as the
+        in-process runner counts them."""
+        p, limit = self.pair, self.scenario.link.comm_range
+        beacons = [self.beacons[k].tracked for k in heard_peers                 # ids unique: checked when decoded
+                   if np.hypot(*(self.beacons[k].pos - msg.own_pos)) <= limit]
         reward = float(p.end_cycle(announced_counts(p.target_ids, beacons, self.scenario.world.n_targets))[0])
         self.node.publish(keys.learning(self.node.run, self.k), Learning, msg.step, msg.sim_time, mode=self.mode,
                           reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],

@@ -39,6 +39,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})$")
 BAD_INPUT_LOG_INTERVAL_S = 5.0
 CONNECT_ATTEMPTS = 30
+PUMP_BATCH = 1000             # messages one pump hands on before the loop gets its turn again
 
 
 class EndpointError(PrlError):
@@ -332,6 +333,20 @@ class Node:
             return self.inbox.get(timeout=max(timeout_s, 0.0))
         except queue.Empty:
             return None
+
+    def pump(self, timeout_s: float, handle: Callable[[Received], None], batch: int = PUMP_BATCH) -> int:
+        """A node's event loop reads its inbox here: wait up to `timeout_s` for a message, then hand it and those
+        already queued behind it (at most `batch`, so a flood cannot starve the loop) to `handle`, in arrival
+        order. Returns how many were handled."""
+        handled = 0
+        item = self.next(timeout_s)
+        while item is not None:
+            handle(item)
+            handled += 1
+            if handled >= batch:
+                break
+            item = self.next(0.0)
+        return handled
 
     def _deliver_delayed(self) -> None:
         """The link's delay line: move each delayed message to the inbox when its delay is over."""

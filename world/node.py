@@ -8,7 +8,8 @@ Queryable:  prl/{run}/world/info (the scenario as JSON with its fingerprint and 
             recorders to check they run the same scenario, and for late joiners)
 Liveliness: prl/{run}/alive/world/0
 
-Clock `lockstep`: each phase waits for every live agent's command (silent ones are held still after
+One event loop (`WorldNode.run_cycle`) reads the inbox; the clock is a strategy (world/clocks.py). Clock
+`lockstep`: each phase waits for every live agent's command (silent ones are held still after
 `run.lockstep_timeout_s`); deterministic and equal to the in-process runner. Clock `async`: the world
 ticks every step_s / time_scale wall seconds and applies the latest command of each UAV.
 """
@@ -32,15 +33,13 @@ from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
 from common.messages import Command, Limits, Sensors, Status, WorldState
-from common.observation import ALIGN, MOVE
 from common.rng import make_rng
+from world.clocks import CLOCKS
 from world.dynamics import World
 from world.sensors import ground_truth, listing, observe
 
 STATS_INTERVAL_S = 1.0
 STATUS_INTERVAL_S = 1.0
-LATENCY_WINDOW = 50            # cycles a sensor publish time is kept to match commands against
-MAX_LATENCY_SAMPLES = 100_000
 
 
 class WorldNode:
@@ -51,15 +50,12 @@ class WorldNode:
         self.scenario, self.node, self.stop, self.log, self.out = scenario, node, stop, log, out
         self.checkpoint_path = checkpoint
         self.first_step = 0
-        self.decisions: dict[int, int] = {}        # async: move commands received per UAV
-        self.latencies_s: list[float] = []         # async: sensor publish -> matching command arrival
-        self._sensor_sent_at: dict[int, float] = {}
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
         self.world = self._new_world("world")
         self.mode = "train"
         self.aims = np.full(self.n, -1, dtype=np.int64)
-        self.phase_times = PhaseTimes()
+        self.clock = CLOCKS[scenario.run.clock](self)
         self.reward_sums = {"train": ExactSum(), "test": ExactSum()}   # every UAV-cycle reward, exactly
         self.reward_counts = {"train": 0, "test": 0}
         self._last_stats = self._last_status = 0.0
@@ -141,9 +137,7 @@ class WorldNode:
         if not self._wait_for_agents():
             return False
         total = r.train_steps + r.test_steps
-        self._mission_start = time.monotonic()
-        runner = self._lockstep_cycle if r.clock == "lockstep" else self._async_cycle
-        next_tick = time.monotonic()
+        self.mission_start = time.monotonic()
         for t in range(self.first_step, total):
             if self.stop.is_set():
                 if self.checkpoint_path is not None and t > self.first_step:
@@ -153,7 +147,7 @@ class WorldNode:
                 self.world, self.mode = self._new_world("test-world"), "test"
                 self.aims[:] = -1
             self.step = t
-            next_tick = runner(t, next_tick)
+            self.run_cycle(t)
             self._housekeeping("running")
             if self.checkpoint_path is not None and (t + 1) % r.checkpoint_every == 0:
                 self.save(t + 1)
@@ -174,100 +168,30 @@ class WorldNode:
         self._publish_status("running")
         return True
 
-    def _lockstep_cycle(self, t: int, next_tick: float) -> float:
-        self.phase_times.start()
-        lap = self.phase_times.lap
-        self.world.begin_cycle()
-        expected = set(self.live)
-        self._publish_sensors(t, MOVE, expected)
-        lap("sense_move")
-        moves = self._gather(t, MOVE, expected)
-        lap("wait_move")
-        pos = self.world.state.uav_pos[0]
-        destinations = np.array([moves[k].destination if k in moves else pos[k - 1] for k in range(1, self.n + 1)])
-        active = np.array([k in moves for k in range(1, self.n + 1)])
-        self.world.move(destinations[None], active[None])
-        self._publish_sensors(t, ALIGN, expected)
-        lap("fly_sense_align")
-        aligns = self._gather(t, ALIGN, expected)
-        lap("wait_align")
-        self.aims[:] = [aligns[k].aim if k in aligns else -1 for k in range(1, self.n + 1)]
-        self._publish_state(t)
-        lap("ground_truth")
-        return next_tick
+    def run_cycle(self, t: int) -> None:
+        """Cycle t: the one event loop. The clock begins the cycle; the inbox is read here and only here, each
+        command handed to the clock, until the clock says the cycle is over."""
+        self.clock.begin(t)
+        while not self.clock.finished():
+            self.node.pump(self.clock.wait_s(), self._on_command)
 
-    def _async_cycle(self, t: int, next_tick: float) -> float:
-        """One tick: sense, collect commands for the tick's duration, apply the latest ones."""
-        period = self.scenario.world.step_s / self.scenario.run.time_scale
-        if self.world.begin_cycle() or t in (self.first_step, self.scenario.run.train_steps):
-            self._epoch = t  # commands decided before a re-placement are stale
-            self._latest_dest: dict[int, np.ndarray] = {}
-            self.aims[:] = -1
-        self._publish_sensors(t, MOVE, self.live)
-        self._sensor_sent_at[t] = time.monotonic()
-        self._sensor_sent_at.pop(t - LATENCY_WINDOW, None)
-        next_tick += period
-        while (remaining := next_tick - time.monotonic()) > 0 and not self.stop.is_set():
-            got = self.node.next(min(remaining, 0.05))
-            if got is not None:
-                self._apply_async(got)
-        pos = self.world.state.uav_pos[0]
-        destinations = np.array([self._latest_dest.get(k, pos[k - 1]) for k in range(1, self.n + 1)])
-        self.world.move(destinations[None])
-        self._publish_state(t)
-        if next_tick < time.monotonic() - period:
-            next_tick = time.monotonic()  # fell behind: do not try to catch up in a burst
-        return next_tick
-
-    def _apply_async(self, got: Received) -> None:
-        cmd = got.message
-        k = keys.parse_uav(got.key)[1]
-        if not 1 <= k <= self.n or cmd.step < self._epoch:
-            return
-        if cmd.phase == MOVE:
-            self._latest_dest[k] = cmd.destination
-            self.decisions[k] = self.decisions.get(k, 0) + 1
-            sent = self._sensor_sent_at.get(cmd.step)
-            if sent is not None and len(self.latencies_s) < MAX_LATENCY_SAMPLES:
-                self.latencies_s.append(time.monotonic() - sent)   # sensor publish -> its command back
-        elif cmd.aim >= 0:
-            self.aims[k - 1] = cmd.aim
-
-    def _gather(self, t: int, phase: str, expected: set[int]) -> dict[int, Command]:
-        """Commands of cycle t and `phase` from every expected agent that is still alive, with a timeout. A stop
-        request does not cut it short: a cycle is finished, so a stopped mission ends at a cycle boundary."""
-        got: dict[int, Command] = {}
-        deadline = time.monotonic() + self.scenario.run.lockstep_timeout_s
-        while True:
-            waiting = (expected & self.live) - set(got)
-            if not waiting:
-                break
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                self.log.warning("cycle %d %s: no command from agents %s after %.1f s; holding them still",
-                                 t, phase, sorted(waiting), self.scenario.run.lockstep_timeout_s)
-                break
-            item = self.node.next(min(remaining, 0.1))
-            if item is None:
-                continue
-            k = keys.parse_uav(item.key)[1]
-            cmd = item.message
-            if cmd.step == t and cmd.phase == phase and 1 <= k <= self.n:
-                got[k] = cmd
-        return got
+    def _on_command(self, item: Received) -> None:
+        k = keys.parse_uav(item.key)[1]
+        if 1 <= k <= self.n:
+            self.clock.on_command(k, item.message)
 
     # -- publishing -----------------------------------------------------------------------------
     def _sim_time(self, t: int) -> float:
         return t * self.scenario.world.step_s
 
-    def _publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
+    def publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
         obs = observe(self.world, phase)
         in_team = np.array([k in team for k in range(1, self.n + 1)])
         for k in range(1, self.n + 1):
             self.node.publish(keys.sensors(self.node.run, k), Sensors, t, self._sim_time(t), phase=phase,
                               mode=self.mode, team=in_team, **listing(obs, k - 1))
 
-    def _publish_state(self, t: int) -> None:
+    def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
         s = self.world.state
         self.reward_sums[self.mode].add(rewards[0].tolist())
@@ -309,38 +233,10 @@ class WorldNode:
             return
         self.out.mkdir(parents=True, exist_ok=True)
         avg = {m: exact_mean(self.reward_sums[m].partials, self.reward_counts[m]) for m in self.reward_sums}
-        wall = time.monotonic() - self._mission_start
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
-                  "reward_cycles": {m: c // self.n for m, c in self.reward_counts.items()}, "mission_wall_s": wall}
-        if self.phase_times.cycles:
-            result["lockstep_phase_us"] = self.phase_times.means_us()
-        if self.latencies_s:
-            result.update({"async_latency_p50_ms": 1e3 * float(np.percentile(self.latencies_s, 50)),
-                           "async_latency_p99_ms": 1e3 * float(np.percentile(self.latencies_s, 99)),
-                           "async_decisions_per_s": {str(k): n / wall for k, n in sorted(self.decisions.items())}})
+                  "reward_cycles": {m: c // self.n for m, c in self.reward_counts.items()},
+                  "mission_wall_s": time.monotonic() - self.mission_start, **self.clock.result()}
         (self.out / "world-result.json").write_text(json.dumps(result) + "\n")
-
-
-class PhaseTimes:
-    """Wall time spent in each part of a lockstep cycle, summed over cycles: where the cycle time goes."""
-
-    def __init__(self) -> None:
-        self.sums: dict[str, float] = {}
-        self.cycles = 0
-        self._last = 0.0
-
-    def start(self) -> None:
-        self.cycles += 1
-        self._last = time.perf_counter()
-
-    def lap(self, part: str) -> None:
-        """Charge the time since the start or the previous lap to `part`."""
-        now = time.perf_counter()
-        self.sums[part] = self.sums.get(part, 0.0) + now - self._last
-        self._last = now
-
-    def means_us(self) -> dict[str, float]:
-        return {part: 1e6 * total / self.cycles for part, total in self.sums.items()}
 
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",
