@@ -101,6 +101,7 @@ class PolicyPair:
         self._target_dist = np.zeros((size, 1))
         self._target_values = np.zeros((size, 1))
         self._noise = np.zeros((size, NOISE_PER_CYCLE))
+        self.move_choice = np.zeros(size, dtype=np.int64)      # (A,) the candidate each UAV last moved to
         self.on_features: FeatureHook | None = None
 
     @property
@@ -119,8 +120,8 @@ class PolicyPair:
             self.on_features("motion", x1.ravel(), x2.ravel())
         phi = firing_strengths(x1, x2, self.labels.motion)
         valid = np.ones(x1.shape, dtype=bool)
-        choice = self._learn_and_choose(self.motion, phi, valid, obs.episode, self._noise[:, 0:3])
-        return candidates[np.arange(self.size), choice]
+        self.move_choice = self._learn_and_choose(self.motion, phi, valid, obs.episode, self._noise[:, 0:3])
+        return candidates[np.arange(self.size), self.move_choice]
 
     def decide_align(self, obs: Observation) -> np.ndarray:
         """Phase 2: the target index (A,) each UAV aligns its camera with (EMPTY if it senses none); sets the

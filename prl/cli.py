@@ -55,6 +55,7 @@ LINK = tuple(f"link.{f.name}" for f in dataclasses.fields(LinkConfig))
 IGNORED_BY: dict[str, tuple[str, ...]] = {
     "train": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
     "experiment table1": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
+    "experiment baselines": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
     "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("run.seed", "run.train_steps", "run.test_steps"),
     # random-policy rollouts with no learning, for model.calibration_steps cycles, written to --out:
     "calibrate": DISTRIBUTED_ONLY + LEARNING + LINK + ("run.train_steps", "run.test_steps", "model.calibration_file"),
@@ -81,6 +82,16 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
         if value is not None:
             put(field, value, f"{flag} {value}")
     return {field: value for field, (value, _) in given.items()}
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be at least 1")
+    return value
 
 
 def _load(args: argparse.Namespace, command: str) -> Scenario:
@@ -389,6 +400,25 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_baselines(args: argparse.Namespace) -> int:
+    from prl.console import progress_bar
+    from prl.experiments.baselines import run_baselines, total_work
+
+    scenario = _load(args, "experiment baselines")
+    jobs = args.jobs or os.cpu_count() or 1
+    out = Path(args.out or f"logs/baselines/{scenario.name}")
+    reported = [0]
+    with progress_bar(total_work(scenario, args.runs), "baselines (run-cycles)") as advance:
+        def on_progress(done: int, total: int) -> None:
+            advance(done - reported[0])
+            reported[0] = done
+        data = run_baselines(scenario, args.runs, jobs, out, on_progress)
+    print((out / "baselines.md").read_text())
+    print(f"{args.runs} runs x {len(data['policies'])} policies in {data['elapsed_s']:.1f} s on {jobs} processes; "
+          f"wrote {out}/")
+    return 0
+
+
 def cmd_table1(args: argparse.Namespace) -> int:
     from prl.console import progress_bar
     from prl.experiments.table1 import timed_table1, total_work
@@ -475,12 +505,20 @@ def build_parser() -> argparse.ArgumentParser:
     exp_sub = exp.add_subparsers(dest="experiment", required=True)
     t1 = exp_sub.add_parser("table1", help="Table 1: before/after learning for lambda 0, 0.5, 0.9")
     _scenario_args(t1)
-    t1.add_argument("--runs", type=int, default=30, help="runs per column (default 30)")
+    t1.add_argument("--runs", type=_at_least_one, default=30, help="runs per column (default 30)")
     t1.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
     t1.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles per run")
-    t1.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    t1.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
     t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
     t1.set_defaults(fn=cmd_table1)
+    bl = exp_sub.add_parser("baselines", help="the learned teams against random, greedy and oracle teams")
+    _scenario_args(bl)
+    bl.add_argument("--runs", type=_at_least_one, default=30, help="runs per policy (default 30)")
+    bl.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
+    bl.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles of the learned teams")
+    bl.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
+    bl.add_argument("--out", help="output folder (default logs/baselines/SCENARIO)")
+    bl.set_defaults(fn=cmd_baselines)
 
     up = sub.add_parser("up", help="run the whole mission: router, world, one agent process per UAV")
     _scenario_args(up)

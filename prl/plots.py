@@ -26,6 +26,23 @@ def target_colour(value: float, values: np.ndarray) -> str:
 
 def plot_arena(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, target_values: np.ndarray,
                aim: np.ndarray, tracked: np.ndarray, path: Path, title: str) -> None:
+    """Figure 2 written to `path`."""
+    _save(arena_figure(scenario, uav_pos, target_pos, target_values, aim, tracked, title), path)
+
+
+def arena_image(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, target_values: np.ndarray,
+                aim: np.ndarray, tracked: np.ndarray, title: str) -> np.ndarray:
+    """Figure 2 as an (H, W, 3) uint8 RGB array (the environment's render)."""
+    fig = arena_figure(scenario, uav_pos, target_pos, target_values, aim, tracked, title)
+    fig.tight_layout()
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
+
+
+def arena_figure(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, target_values: np.ndarray,
+                 aim: np.ndarray, tracked: np.ndarray, title: str) -> plt.Figure:
     """Figure 2: UAVs with ids and camera cones, targets coloured by value, rays to tracked targets."""
     w = scenario.world
     side = w.arena_side
@@ -56,7 +73,7 @@ def plot_arena(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray, 
     ax.plot([], [], "s", color="tab:blue", label=f"target value {target_values.max():g}")
     ax.plot([], [], "s", color="tab:red", label=f"target value {target_values.min():g}")
     ax.legend(loc="upper right", fontsize=8)
-    _save(fig, path)
+    return fig
 
 
 def plot_q_values(q: np.ndarray, path: Path, title: str) -> None:
@@ -101,3 +118,19 @@ def _save(fig: plt.Figure, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_baselines(rows: list[dict], path: Path, title: str) -> None:
+    """One bar chart per metric of the baselines experiment, each bar with its 95% CI."""
+    from prl.experiments.baselines import METRIC_DOCS
+    fig, axes = plt.subplots(1, len(METRIC_DOCS), figsize=(4 * len(METRIC_DOCS), 4))
+    names = [r["policy"] for r in rows]
+    colours = [UAV_COLOURS(i % 10) for i in range(len(rows))]
+    for ax, (metric, doc) in zip(axes, METRIC_DOCS.items()):
+        means = np.array([r[metric].mean for r in rows])
+        err = np.array([[r[metric].mean - r[metric].low for r in rows], [r[metric].high - r[metric].mean for r in rows]])
+        ax.bar(range(len(rows)), means, yerr=err, capsize=4, color=colours)
+        ax.set_xticks(range(len(rows)), names, rotation=40, ha="right", fontsize=8)
+        ax.set_title(doc, fontsize=10)
+    fig.suptitle(title)
+    _save(fig, path)

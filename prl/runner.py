@@ -46,11 +46,13 @@ class History:
     td_motion: np.ndarray   # (steps, B, N)
     td_sensor: np.ndarray   # (steps, B, N)
     truth_reward: np.ndarray  # (steps, B, N) the world's ground-truth reward
+    tracked: np.ndarray | None = None  # (steps, B, N, T) what each camera really held, when asked for
 
     @classmethod
-    def empty(cls, steps: int, runs: int, uavs: int) -> History:
+    def empty(cls, steps: int, runs: int, uavs: int, targets: int | None = None) -> History:
         z = lambda *extra: np.zeros((steps, runs, uavs, *extra))  # noqa: E731
-        return cls(z(), z(), z(4), z(4), z(), z(), z())
+        tracked = None if targets is None else np.zeros((steps, runs, uavs, targets), dtype=bool)
+        return cls(z(), z(), z(4), z(4), z(), z(), z(), tracked)
 
 
 class RunBatch:
@@ -66,6 +68,7 @@ class RunBatch:
         self.agents = PolicyPair(scenario, labels, np.repeat(np.asarray(lams, dtype=float), self.uavs), agent_rngs)
         self.agents.learning = not test
         self.truth_reward = np.zeros((self.runs, self.uavs))
+        self.truth_tracked = np.zeros((self.runs, self.uavs, scenario.world.n_targets), dtype=bool)
         link_role = "test-link" if test else "link"
         self.link_rngs = [make_rng(s, link_role) for s in seeds] if scenario.link.beacon_heard_probability() < 1 \
             else None
@@ -77,37 +80,10 @@ class RunBatch:
         destinations = self.agents.decide_move(observe(self.world, MOVE))
         self.world.move(destinations.reshape(b, n, 2))
         aims = self.agents.decide_align(observe(self.world, ALIGN))
-        rewards = self.agents.end_cycle(self._peer_counts())
-        _, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
+        rewards = self.agents.end_cycle(peer_counts(self.agents, self.scenario, b, n, self.world.state.uav_pos,
+                                                       self.link_rngs))
+        self.truth_tracked, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
         return rewards.reshape(b, n)
-
-    def _peer_counts(self) -> np.ndarray:
-        """How many peers' beacons, of those reaching each UAV, announce each of its target slots (A, K)."""
-        b, n, a = self.runs, self.uavs, self.agents
-        beacons = a.tracked_targets(self.scenario.world.n_targets).reshape(b, n, -1)   # (B, N, T)
-        ids = np.maximum(a.target_ids, 0)
-        run = np.repeat(np.arange(b), n)[:, None]
-        arriving = self._beacons_arriving()
-        if arriving is True:     # every peer is heard: the team's count less the UAV's own
-            counts = beacons.sum(axis=1)[run, ids] - a.tracked
-        else:
-            heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & arriving                  # (A, N)
-            announced = beacons.transpose(0, 2, 1)[run, ids]                              # (A, K, N)
-            counts = (announced & heard[:, None, :]).sum(axis=-1)
-        return np.where(a.target_ids != EMPTY, counts, 0)
-
-    def _beacons_arriving(self) -> np.ndarray | bool:
-        """Which peer beacons reach each UAV (A, N): the link's loss and communication range; True if all."""
-        link, n = self.scenario.link, self.uavs
-        arriving: np.ndarray | bool = True
-        if self.link_rngs is not None:
-            draws = np.concatenate([rng.random((n, n)) for rng in self.link_rngs])
-            arriving = draws < link.beacon_heard_probability()
-        if np.isfinite(link.comm_range):
-            pos = self.world.state.uav_pos
-            d = np.hypot(pos[:, :, None, 0] - pos[:, None, :, 0], pos[:, :, None, 1] - pos[:, None, :, 1])
-            arriving = arriving & (d <= link.comm_range).reshape(self.runs * n, n)
-        return arriving
 
     def set_q(self, q_motion: np.ndarray, q_sensor: np.ndarray) -> None:
         """Load q-values (B*N, 4) into both rule bases, e.g. a trained policy for testing."""
@@ -121,14 +97,17 @@ class RunBatch:
         return Snapshot(s.uav_pos[run].copy(), s.target_pos[run].copy(), self.world.target_values.copy(),
                         self.agents.aim[sl].copy(), tracked, s.step)
 
-    def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50) -> History:
-        """Run `steps` cycles, recording every cycle's metrics."""
-        history = History.empty(steps, self.runs, self.uavs)
+    def run(self, steps: int, progress: ProgressFn | None = None, every: int = 50,
+            keep_tracked: bool = False) -> History:
+        """Run `steps` cycles, recording every cycle's metrics (and the tracked sets, if asked)."""
+        history = History.empty(steps, self.runs, self.uavs, self.scenario.world.n_targets if keep_tracked else None)
         shape = (self.runs, self.uavs)
         a = self.agents
         for t in range(steps):
             history.reward[t] = self.cycle()
             history.truth_reward[t] = self.truth_reward
+            if history.tracked is not None:
+                history.tracked[t] = self.truth_tracked
             history.epsilon[t] = a.epsilon.reshape(shape)
             history.q_motion[t] = a.motion.q.reshape(*shape, 4)
             history.q_sensor[t] = a.sensor.q.reshape(*shape, 4)
@@ -153,6 +132,38 @@ class Outcome:
     snapshot: Snapshot        # run 0 at the end of training
 
 
+def peer_counts(agents: PolicyPair, scenario: Scenario, runs: int, uavs: int, uav_pos: np.ndarray,
+                link_rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+    """How many peers' beacons, of those reaching each UAV of B runs of N (positions (B, N, 2) at reward time),
+    announce each of its target slots (A, K): the tracked sets of every UAV of the same run, less its own."""
+    b, n, a = runs, uavs, agents
+    beacons = a.tracked_targets(scenario.world.n_targets).reshape(b, n, -1)   # (B, N, T)
+    ids = np.maximum(a.target_ids, 0)
+    run = np.repeat(np.arange(b), n)[:, None]
+    arriving = beacons_arriving(scenario, uav_pos, link_rngs)
+    if arriving is True:     # every peer is heard: the team's count less the UAV's own
+        counts = beacons.sum(axis=1)[run, ids] - a.tracked
+    else:
+        heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & arriving                  # (A, N)
+        announced = beacons.transpose(0, 2, 1)[run, ids]                              # (A, K, N)
+        counts = (announced & heard[:, None, :]).sum(axis=-1)
+    return np.where(a.target_ids != EMPTY, counts, 0)
+
+
+def beacons_arriving(scenario: Scenario, uav_pos: np.ndarray, link_rngs: list[np.random.Generator] | None
+                     ) -> np.ndarray | bool:
+    """Which peer beacons reach each UAV (A, N): the link's loss and communication range; True if all."""
+    link, n = scenario.link, uav_pos.shape[1]
+    arriving: np.ndarray | bool = True
+    if link_rngs is not None:
+        draws = np.concatenate([rng.random((n, n)) for rng in link_rngs])
+        arriving = draws < link.beacon_heard_probability()
+    if np.isfinite(link.comm_range):
+        d = np.hypot(uav_pos[:, :, None, 0] - uav_pos[:, None, :, 0], uav_pos[:, :, None, 1] - uav_pos[:, None, :, 1])
+        arriving = arriving & (d <= link.comm_range).reshape(-1, n)
+    return arriving
+
+
 def train_and_test(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], lams: Sequence[float],
                    train_steps: int, test_steps: int, progress: ProgressFn | None = None) -> Outcome:
     """Train B runs for `train_steps` cycles, then test each final policy greedily on fresh placements."""
@@ -168,7 +179,14 @@ def evaluate(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_m
              q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None) -> np.ndarray:
     """Greedy test (learning off, epsilon 0, fresh placements) of given q-values, or all-zero ones: the world's
     ground-truth reward (steps, B, N), which equals the agents' own when no beacon is lost."""
+    return evaluate_history(scenario, labels, seeds, q_motion, q_sensor, steps, progress).truth_reward
+
+
+def evaluate_history(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_motion: np.ndarray | None,
+                     q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None,
+                     keep_tracked: bool = False) -> History:
+    """`evaluate`'s greedy test, with its whole history."""
     team = RunBatch(scenario, labels, seeds, [0.0] * len(seeds), test=True)
     if q_motion is not None and q_sensor is not None:
         team.set_q(q_motion, q_sensor)
-    return team.run(steps, progress).truth_reward
+    return team.run(steps, progress, keep_tracked=keep_tracked)

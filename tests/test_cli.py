@@ -59,6 +59,27 @@ def test_tiny_table1(tmp_path):
         assert (out / png).stat().st_size > 1000
 
 
+def test_tiny_baselines_random_equals_table1s_before_column_on_the_same_seeds(tmp_path):
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from prl.runner import evaluate
+    from prl.team_metrics import run_means
+
+    out = tmp_path / "bl"
+    prl("experiment", "baselines", "team10", "--runs", "3", "--seed", "5", "--steps", "60", "--set",
+        "run.test_steps=40", "--jobs", "2", "--out", str(out))
+    data = json.loads((out / "baselines.json").read_text())
+    assert data["runs"] == 3 and list(data["policies"]) == ["random", "greedy", "oracle", "learned λ=0",
+                                                            "learned λ=0.5", "learned λ=0.9"]
+    assert all(len(v) == 3 for p in data["policies"].values() for v in p.values())
+    scenario = load_scenario("team10", {"run.test_steps": 40})
+    before = run_means(evaluate(scenario, load_labels(scenario), [5, 6, 7], None, None, 40))
+    assert data["policies"]["random"]["reward"] == before.tolist()        # Table 1's "before learning" column
+    assert "| oracle |" in (out / "baselines.md").read_text()
+    assert len((out / "baselines.csv").read_text().splitlines()) == 7
+    assert (out / "baselines.png").stat().st_size > 1000
+
+
 def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[learning]\nalpha = 'fast'\n")

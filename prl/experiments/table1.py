@@ -9,11 +9,8 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing as mp
-import queue
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,14 +20,13 @@ import numpy as np
 from agent.labels import load_labels
 from common.config import Scenario
 from prl import plots
+from prl.experiments.pool import report, run_pool
 from prl.runner import Snapshot, evaluate, train_and_test
 from prl.stats import Estimate, mean_ci, ratio_ci
+from prl.team_metrics import run_means
 
 LAMBDAS = (0.0, 0.5, 0.9)
 PAPER = {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
-
-_progress_queue: Any = None
-
 
 @dataclass
 class Task:
@@ -56,28 +52,18 @@ def column_key(lam: float) -> str:
     return f"{lam:g}"
 
 
-def _init_worker(progress_queue: Any) -> None:
-    global _progress_queue
-    _progress_queue = progress_queue
-
-
-def _report(count: int) -> None:
-    if _progress_queue is not None:
-        _progress_queue.put(count)
-
-
 def run_task(scenario: Scenario, task: Task) -> TaskResult:
     """Compute one batch of runs (in a worker process or inline)."""
     labels = load_labels(scenario)
     width = len(task.seeds)
-    progress = lambda cycles: _report(cycles * width)  # noqa: E731
+    progress = lambda cycles: report(cycles * width)  # noqa: E731
     if task.lam is None:
         rewards = evaluate(scenario, labels, task.seeds, None, None, task.test_steps, progress)
-        return TaskResult(None, task.seeds, rewards.mean(axis=(0, 2)), None, None, None, None)
+        return TaskResult(None, task.seeds, run_means(rewards), None, None, None, None)
     outcome = train_and_test(scenario, labels, task.seeds, [task.lam] * width, task.train_steps,
                              task.test_steps, progress)
     tr = outcome.train
-    return TaskResult(task.lam, task.seeds, outcome.test_reward.mean(axis=(0, 2)), tr.truth_reward.mean(axis=2),
+    return TaskResult(task.lam, task.seeds, run_means(outcome.test_reward), tr.truth_reward.mean(axis=2),
                       tr.q_sensor[:, 0, 0].copy() if task.keep_detail else None,
                       tr.q_motion[:, 0, 0].copy() if task.keep_detail else None,
                       outcome.snapshot if task.keep_detail else None)
@@ -101,26 +87,9 @@ def total_work(scenario: Scenario, runs: int, train_steps: int, jobs: int) -> in
 def run_table1(scenario: Scenario, runs: int, train_steps: int, jobs: int,
                on_progress: Callable[[int, int], None] | None = None) -> list[TaskResult]:
     """Run every task on `jobs` processes; on_progress(done, total) is called as run-cycles complete."""
-    test_steps = scenario.run.test_steps
-    tasks = plan(runs, train_steps, test_steps, scenario.run.seed, jobs)
-    total = total_work(scenario, runs, train_steps, jobs)
-    ctx = mp.get_context("spawn")
-    progress_queue = ctx.Queue()
-    done = 0
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                             initargs=(progress_queue,)) as pool:
-        futures = [pool.submit(run_task, scenario, t) for t in tasks]
-        while not all(f.done() for f in futures):
-            try:
-                done += progress_queue.get(timeout=0.2)
-            except queue.Empty:
-                pass
-            if on_progress:
-                on_progress(min(done, total), total)
-        results = [f.result() for f in futures]
-    if on_progress:
-        on_progress(total, total)
-    return results
+    tasks = plan(runs, train_steps, scenario.run.test_steps, scenario.run.seed, jobs)
+    return run_pool(run_task, [(scenario, t) for t in tasks], jobs, total_work(scenario, runs, train_steps, jobs),
+                    on_progress)
 
 
 def write_outputs(scenario: Scenario, results: list[TaskResult], runs: int, train_steps: int, out: Path,

@@ -1,0 +1,131 @@
+"""`prl experiment baselines`: the learned team against random, greedy and oracle teams, on the same seeds.
+
+Every policy is tested on Table 1's greedy-test placements of seeds run.seed .. run.seed + runs - 1 for
+run.test_steps cycles. `random`, `greedy` and `oracle` go through the PettingZoo environment (prl.env); the learned
+teams (lambda 0, 0.5, 0.9) are trained for run.train_steps cycles and tested in batches by the in-process runner,
+exactly as `prl experiment table1` does (the env reproduces it bit for bit: tests/test_env.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.labels import load_labels
+from common.config import Scenario
+from prl import plots
+from prl.baselines import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
+from prl.env import UavParallelEnv
+from prl.experiments.pool import report, run_pool
+from prl.experiments.table1 import LAMBDAS, column_key
+from prl.runner import RunBatch, evaluate_history
+from prl.stats import mean_ci, ratio_ci
+from prl.team_metrics import METRICS, team_metrics
+
+HEURISTICS: dict[str, Callable[[], Team]] = {"random": RandomTeam, "greedy": GreedyTeam, "oracle": OracleTeam}
+METRIC_DOCS = {"reward": "team reward per UAV-cycle", "coverage": "share of targets tracked",
+               "redundancy": "share of tracked targets held by 2+ UAVs", "tracked_per_uav": "targets per UAV"}
+
+
+def policy_names() -> list[str]:
+    return [*HEURISTICS, *(f"learned λ={column_key(lam)}" for lam in LAMBDAS)]
+
+
+def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, np.ndarray]:
+    """One heuristic team's test on each seed, through the environment."""
+    env = UavParallelEnv(scenario, max_cycles=scenario.run.test_steps)
+    rewards, tracked = [], []
+    for seed in seeds:
+        r, t = run_episode(env, HEURISTICS[name](), seed, placement="test")
+        rewards.append(r)
+        tracked.append(t)
+        report(scenario.run.test_steps)
+    return team_metrics(np.stack(rewards, axis=1), np.stack(tracked, axis=1))
+
+
+def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, np.ndarray]:
+    """Train a batch of runs, then test them greedily (Table 1's "after learning")."""
+    labels = load_labels(scenario)
+    progress = lambda cycles: report(cycles * len(seeds))  # noqa: E731
+    team = RunBatch(scenario, labels, seeds, [lam] * len(seeds))
+    team.run(scenario.run.train_steps, progress)
+    test = evaluate_history(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q,
+                            scenario.run.test_steps, progress, keep_tracked=True)
+    return team_metrics(test.truth_reward, test.tracked)
+
+
+def plan(scenario: Scenario, runs: int, jobs: int) -> list[tuple[Any, ...]]:
+    """Tasks (function, scenario, policy, seeds), the learned ones split into about `jobs` batches each."""
+    seeds = [scenario.run.seed + i for i in range(runs)]
+    chunks = [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
+    tasks: list[tuple[Any, ...]] = [(run_learned, scenario, lam, c) for lam in LAMBDAS for c in chunks]
+    return tasks + [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
+
+
+def total_work(scenario: Scenario, runs: int) -> int:
+    r = scenario.run
+    return runs * (len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
+
+
+def _call(fn: Callable[..., dict[str, np.ndarray]], *args: Any) -> dict[str, np.ndarray]:
+    return fn(*args)
+
+
+def run_baselines(scenario: Scenario, runs: int, jobs: int, out: Path,
+                  on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run every policy on the same seeds, write baselines.{json,csv,md,png}; returns the json content."""
+    start = time.perf_counter()
+    tasks = plan(scenario, runs, jobs)
+    results = run_pool(_call, tasks, jobs, total_work(scenario, runs), on_progress)
+    policies: dict[str, dict[str, list[float]]] = {}
+    for (_, _, which, _), result in zip(tasks, results):
+        name = which if isinstance(which, str) else f"learned λ={column_key(which)}"
+        for metric in METRICS:
+            policies.setdefault(name, {}).setdefault(metric, []).extend(result[metric].tolist())
+    policies = {name: policies[name] for name in policy_names()}
+    data = {"runs": runs, "scenario": scenario.name, "seed": scenario.run.seed,
+            "train_steps": scenario.run.train_steps, "test_steps": scenario.run.test_steps, "jobs": jobs,
+            "elapsed_s": time.perf_counter() - start, "policies": policies}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "baselines.json").write_text(json.dumps(data, indent=2) + "\n")
+    rows = table_rows(policies)
+    _write_csv(rows, out / "baselines.csv")
+    (out / "baselines.md").write_text(markdown(rows, data))
+    plots.plot_baselines(rows, out / "baselines.png", f"{scenario.name}: {runs} runs, 95% CIs")
+    return data
+
+
+def table_rows(policies: dict[str, dict[str, list[float]]]) -> list[dict[str, Any]]:
+    random_reward = np.array(policies["random"]["reward"])
+    return [{"policy": name, **{m: mean_ci(np.array(v[m])) for m in METRICS},
+             "ratio": ratio_ci(np.array(v["reward"]), random_reward)} for name, v in policies.items()]
+
+
+def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["policy", *(f"{m}{s}" for m in (*METRICS, "ratio_to_random")
+                                for s in ("", "_ci95_low", "_ci95_high"))])
+        for r in rows:
+            w.writerow([r["policy"], *(x for m in (*METRICS, "ratio") for x in (r[m].mean, r[m].low, r[m].high))])
+
+
+def markdown(rows: list[dict[str, Any]], data: dict[str, Any]) -> str:
+    lines = [f"Baselines: scenario `{data['scenario']}`, {data['runs']} runs per policy (seeds {data['seed']}.."
+             f"{data['seed'] + data['runs'] - 1}), {data['test_steps']} test cycles; learned teams trained "
+             f"{data['train_steps']} cycles. Mean [95% bootstrap CI]; {data['elapsed_s']:.1f} s on {data['jobs']} "
+             "processes.", "",
+             "| policy | " + " | ".join(METRIC_DOCS[m] for m in METRICS) + " | reward / random |",
+             "|---|" + "---|" * (len(METRICS) + 1)]
+    for r in rows:
+        cells = [f"{r[m].mean:.3f} [{r[m].low:.3f}, {r[m].high:.3f}]" for m in METRICS]
+        ratio = r["ratio"]
+        lines.append(f"| {r['policy']} | " + " | ".join(cells) + f" | {ratio.mean:.2f}× [{ratio.low:.2f}, "
+                     f"{ratio.high:.2f}] |")
+    return "\n".join(lines) + "\n"

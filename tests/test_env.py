@@ -1,0 +1,123 @@
+"""The PettingZoo environment (prl.env): PettingZoo's own API and seed tests, the AEC view, fidelity to
+`prl train` bit for bit, out-of-mask actions, rendering, bad input; and the baselines run through it."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from agent.labels import load_labels
+from common.config import load_scenario
+from common.errors import ScenarioError
+from prl.baselines import FuzzyTeam, GreedyTeam, OracleTeam, RandomTeam, run_episode
+from prl.env import InvalidActionError, parallel_env
+from prl.runner import evaluate, train_and_test
+
+
+@pytest.mark.parametrize("name", ["paper", "team10"])
+def test_pettingzoos_parallel_api_and_seed_tests_pass(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(parallel_env(name, max_cycles=300), num_cycles=1000)
+        parallel_seed_test(lambda: parallel_env(name, max_cycles=300), num_cycles=200)
+
+
+def test_the_aec_view_passes_pettingzoos_api_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        api_test(parallel_to_aec(parallel_env("paper", max_cycles=100)), num_cycles=300)
+
+
+@pytest.mark.parametrize("name", ["paper", "team10"])
+def test_our_fuzzy_team_through_the_env_is_prl_train_bit_for_bit(name):
+    """Per-cycle rewards (the team's own and the world's) and final q-values of training, then the greedy test,
+    equal the in-process runner `prl train` uses."""
+    seed, steps, test_steps = 3, 240, 60
+    scenario = load_scenario(name, {"run.train_steps": steps, "run.test_steps": test_steps})
+    labels = load_labels(scenario)
+    outcome = train_and_test(scenario, labels, [seed], [0.5], steps, test_steps)
+
+    env = parallel_env(scenario)
+    team = FuzzyTeam(labels, 0.5)
+    world_rewards, _ = run_episode(env, team, seed)
+    assert np.array_equal(world_rewards, outcome.train.truth_reward[:, 0])
+    assert np.array_equal(np.array(team.rewards), outcome.train.reward[:, 0])
+    assert np.array_equal(team.pair.motion.q, outcome.q_motion)
+    assert np.array_equal(team.pair.sensor.q, outcome.q_sensor)
+
+    test_env = parallel_env(scenario, max_cycles=test_steps)
+    greedy = FuzzyTeam(labels, 0.0, test=True, q=(outcome.q_motion, outcome.q_sensor))
+    test_rewards, _ = run_episode(test_env, greedy, seed, placement="test")
+    assert np.array_equal(test_rewards, outcome.test_reward[:, 0])
+
+
+def test_the_random_team_equals_table1s_before_learning_column():
+    scenario = load_scenario("paper", {"run.test_steps": 80})
+    seeds = [0, 1, 2]
+    before = evaluate(scenario, load_labels(scenario), seeds, None, None, 80)     # (steps, B, N)
+    env = parallel_env(scenario, max_cycles=80)
+    for b, seed in enumerate(seeds):
+        rewards, _ = run_episode(env, RandomTeam(), seed, placement="test")
+        assert np.array_equal(rewards, before[:, b])
+
+
+def test_an_action_outside_the_mask_holds_still_or_aims_at_nothing_and_strict_refuses_it():
+    env = parallel_env("paper", max_cycles=5)
+    env.reset(seed=1)
+    start = env.arena()[0]
+    obs, rewards, _, _, infos = env.step({"uav_1": 8, "uav_2": 0, "uav_3": 0})    # a target slot in the move phase
+    assert infos["uav_1"]["invalid_action"] and not infos["uav_2"]["invalid_action"]
+    after = env.arena()[0]
+    assert np.array_equal(after[0], start[0]) and not np.array_equal(after[1], start[1])
+    assert obs["uav_1"]["action_mask"][:8].sum() == 0 and obs["uav_1"]["action_mask"][8:].sum() == 6
+    _, rewards, _, _, infos = env.step({"uav_1": 3, "uav_2": 8, "uav_3": 9})      # a move in the align phase
+    assert infos["uav_1"]["invalid_action"] and rewards["uav_1"] == 0.0 and env.aims[0] == -1
+    assert rewards["uav_2"] > 0.0
+
+    strict = parallel_env("paper", max_cycles=5, strict=True)
+    strict.reset(seed=1)
+    with pytest.raises(InvalidActionError, match=r"uav_2: action 11 is not valid in the move phase"):
+        strict.step({"uav_1": 0, "uav_2": 11, "uav_3": 0})
+
+
+def test_episodes_truncate_after_max_cycles_and_flag_rerandomisation():
+    env = parallel_env("paper", max_cycles=60)     # the paper re-places everything every 50 cycles
+    env.reset(seed=0)
+    flagged, steps = [], 0
+    while env.agents:
+        _, _, terms, truncs, infos = env.step({a: 0 if env.phase == "move" else 8 for a in env.agents})
+        steps += 1
+        flagged += [env.cycle for a, i in infos.items() if a == "uav_1" and i["rerandomized"]]
+        assert not any(terms.values())
+    assert steps == 120 and all(truncs.values()) and flagged == [50]
+
+
+def test_render_gives_the_arena_as_an_rgb_array_and_state_is_in_its_space():
+    env = parallel_env("team10", max_cycles=3, render_mode="rgb_array")
+    env.reset(seed=0)
+    image = env.render()
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.std() > 0
+    assert env.state_space.contains(env.state())
+
+
+def test_a_broken_scenario_or_override_raises_our_clear_error(tmp_path):
+    with pytest.raises(ScenarioError, match="world.n_uavs"):
+        parallel_env("paper", overrides={"world.n_uavs": 0})
+    with pytest.raises(ScenarioError, match="no_such_field"):
+        parallel_env("paper", overrides={"world.no_such_field": 1})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[world\n")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        parallel_env(str(bad))
+
+
+@pytest.mark.parametrize("team", [GreedyTeam(), OracleTeam()], ids=lambda t: t.name)
+def test_the_heuristic_baselines_beat_a_random_team(team):
+    env = parallel_env("paper", max_cycles=150)
+    random_rewards = [run_episode(env, RandomTeam(), s, "test")[0].mean() for s in range(3)]
+    team_rewards = [run_episode(env, team, s, "test")[0].mean() for s in range(3)]
+    assert np.mean(team_rewards) > 1.5 * np.mean(random_rewards)

@@ -1,0 +1,281 @@
+"""The world seen by a trainer: a PettingZoo `ParallelEnv` over the paper's two-phase cycle (`prl.env`).
+
+One `step` is one phase of a cycle (MODEL.md): first every UAV picks one of the 8 candidate moves, then, at the
+new location and with the new sensing, one of its K target slots to align its camera with. The reward, the
+paper's common reward of each UAV (the world's ground truth: true M_n), comes on the align step; the move step
+gives 0. The world re-places everything every `world.rerandomize_s` inside an episode (`infos[a]["rerandomized"]`);
+an episode ends by truncation after `max_cycles` cycles, for every agent at once.
+
+Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. An action outside the phase's mask holds the UAV
+still (move phase) or aims at nothing (align phase) and sets `infos[a]["invalid_action"]`; with `strict=True`
+it raises InvalidActionError instead.
+
+Observation of one UAV (`"observation"`, float32): own x, y; the phase (0 move, 1 align); per target slot
+(x - own x, y - own y, value, sensed); per peer slot (x - own x, y - own y, charge, sensed). Slots hold what the
+UAV senses in ascending target / peer index, then zeros. `sensed()` gives the same sensing at full precision as
+the `Observation` our own agents decide from.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from agent.policy import N_MOVES
+from common.config import Scenario, apply_overrides, load_scenario
+from common.errors import PrlError
+from common.geometry import candidate_points
+from common.observation import ALIGN, EMPTY, MOVE, Observation
+from common.rng import make_rng
+from world.dynamics import World
+from world.sensors import ground_truth, observe
+
+PLACEMENTS = {"train": "world", "test": "test-world"}
+"""reset(options={"placement": ...}): the training worlds' placements (default) or the greedy tests' of Table 1."""
+
+
+class InvalidActionError(PrlError):
+    """strict=True: an action outside the phase's mask."""
+
+
+def agent_name(k: int) -> str:
+    """The PettingZoo agent of UAV k (ids as people count them, from 1)."""
+    return f"uav_{k}"
+
+
+class UavParallelEnv(ParallelEnv):
+    """N UAVs of one scenario's world; see the module docstring for spaces, rewards and episodes."""
+
+    metadata = {"name": "prl_uav_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 4}
+
+    def __init__(self, scenario: Scenario, max_cycles: int | None = None, render_mode: str | None = None,
+                 strict: bool = False):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise PrlError(f"render_mode {render_mode!r}: expected one of {self.metadata['render_modes']} or None")
+        w = scenario.world
+        self.scenario, self.render_mode, self.strict = scenario, render_mode, strict
+        self.max_cycles = scenario.run.train_steps if max_cycles is None else int(max_cycles)
+        if self.max_cycles < 1:
+            raise PrlError(f"max_cycles {max_cycles}: must be at least 1")
+        self.n, self.k_slots, self.m_slots = w.n_uavs, w.n_targets, w.n_uavs - 1
+        self.possible_agents = [agent_name(k) for k in range(1, self.n + 1)]
+        self.agents: list[str] = []
+        self.charges = np.asarray(w.charges, dtype=float)
+        self._obs_space = gymnasium.spaces.Dict({
+            "observation": gymnasium.spaces.Box(*self._observation_bounds(), dtype=np.float32),
+            "action_mask": gymnasium.spaces.Box(0, 1, (N_MOVES + self.k_slots,), dtype=np.int8)})
+        self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
+        self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
+        self.world: World | None = None
+        self.phase, self.cycle = MOVE, 0
+        self.aims = np.full(self.n, EMPTY, dtype=np.int64)
+        self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
+        self._sensed: Observation | None = None
+
+    # -- spaces --------------------------------------------------------------------------------------
+    @functools.lru_cache(maxsize=None)  # noqa: B019  (one object per agent, as PettingZoo asks)
+    def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> gymnasium.spaces.Discrete:
+        return self._act_space
+
+    @property
+    def state_space(self) -> gymnasium.spaces.Box:
+        return self._state_space
+
+    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        side, values = self.scenario.world.arena_side, self.scenario.world.target_values
+        low = [0.0, 0.0, 0.0] + [-side, -side, 0.0, 0.0] * self.k_slots
+        high = [side, side, 1.0] + [side, side, max(values, default=0.0), 1.0] * self.k_slots
+        low += [-side, -side, min(0.0, *self.charges), 0.0] * self.m_slots
+        high += [side, side, max(0.0, *self.charges), 1.0] * self.m_slots
+        return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+
+    def _state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The global state: every UAV's x, y and aim (-1: none), every target's x, y and value, the phase."""
+        side, n, t = self.scenario.world.arena_side, self.n, self.k_slots
+        values = self.scenario.world.target_values
+        low = [0.0, 0.0, -1.0] * n + [0.0, 0.0, 0.0] * t + [0.0]
+        high = [side, side, t - 1.0] * n + [side, side, max(values, default=0.0)] * t + [1.0]
+        return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+
+    # -- the API -------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """A fresh world seeded like `prl train --seed S` (S = `seed`, or the scenario's `run.seed`);
+        options {"placement": "test"} gives Table 1's greedy-test placements instead."""
+        placement = (options or {}).get("placement", "train")
+        if placement not in PLACEMENTS:
+            raise PrlError(f"reset option placement={placement!r}: expected one of {sorted(PLACEMENTS)}")
+        seed = self.scenario.run.seed if seed is None else int(seed)
+        w = self.scenario.world
+        self.world = World(w, self.scenario.model.move_step, [make_rng(seed, PLACEMENTS[placement])])
+        self.agents = list(self.possible_agents)
+        self.cycle, self.phase = 0, MOVE
+        self.aims[:] = EMPTY
+        self.tracked[:] = False
+        self.world.begin_cycle()
+        self._sense()
+        return self._observations(), self._infos(rerandomized=False, invalid=set())
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.agents:
+            raise PrlError("step() after the episode ended: call reset()")
+        chosen = {k: self._action_of(actions, k) for k in range(1, self.n + 1)}
+        invalid = {k for k, a in chosen.items() if not self._valid(k, a)}
+        if self.strict and invalid:
+            k = min(invalid)
+            raise InvalidActionError(f"{agent_name(k)}: action {chosen[k]} is not valid in the {self.phase} phase "
+                                     f"(valid: {np.flatnonzero(self._mask(k - 1)).tolist()})")
+        rewards = dict.fromkeys(self.agents, 0.0)
+        rerandomized, truncated = False, False
+        if self.phase == MOVE:
+            self._move(chosen, invalid)
+            self.phase = ALIGN
+        else:
+            for agent, r in zip(self.possible_agents, self._align(chosen, invalid)):
+                rewards[agent] = float(r)
+            self.cycle += 1
+            truncated = self.cycle >= self.max_cycles
+            if not truncated:
+                rerandomized = self.world.begin_cycle()
+            self.phase = MOVE
+        self._sense()
+        observations, infos = self._observations(), self._infos(rerandomized, invalid)
+        terminations = dict.fromkeys(self.agents, False)
+        truncations = dict.fromkeys(self.agents, truncated)
+        if truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        s = self._require_world().state
+        uavs = np.column_stack([s.uav_pos[0], self.aims]).ravel()
+        targets = np.column_stack([s.target_pos[0], self.world.target_values]).ravel()
+        return np.concatenate([uavs, targets, [float(self.phase == ALIGN)]]).astype(np.float32)
+
+    def render(self) -> np.ndarray | None:
+        """The Figure 2 picture of the current state as an (H, W, 3) uint8 array (render_mode "rgb_array")."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array'")
+            return None
+        from prl.plots import arena_image
+        s = self._require_world().state
+        return arena_image(self.scenario, s.uav_pos[0], s.target_pos[0], self.world.target_values, self.aims,
+                           self.tracked_by_target(), f"cycle {self.cycle} ({self.phase} phase next)")
+
+    def close(self) -> None:
+        self.world = None
+
+    # -- what policies may read ----------------------------------------------------------------------
+    def sensed(self) -> Observation:
+        """What every UAV senses for the coming decision, at full precision: row k - 1 is UAV k's own sensing
+        (exactly what the world's sensor message carries to its agent)."""
+        if self._sensed is None:
+            raise PrlError("sensed() before reset()")
+        return self._sensed
+
+    def arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The whole world (for centralised baselines only): UAV positions (N, 2), target positions (T, 2) and
+        values (T,)."""
+        s = self._require_world().state
+        return s.uav_pos[0].copy(), s.target_pos[0].copy(), self.world.target_values.copy()
+
+    def tracked_by_target(self) -> np.ndarray:
+        """(N, T) which targets each camera held at the end of the last cycle (the ground truth)."""
+        return self.tracked.copy()
+
+    def candidates(self) -> np.ndarray:
+        """(N, 8, 2) the destinations of the 8 move actions of every UAV."""
+        s, m = self._require_world(), self.scenario.model
+        return candidate_points(s.state.uav_pos[0], m.move_step, self.scenario.world.arena_side, N_MOVES)
+
+    # -- internals -----------------------------------------------------------------------------------
+    def _require_world(self) -> World:
+        if self.world is None:
+            raise PrlError("the environment is not reset (call reset())")
+        return self.world
+
+    def _action_of(self, actions: dict[str, Any], k: int) -> int | None:
+        action = actions.get(agent_name(k))
+        if action is None:
+            return None
+        try:
+            return int(action)
+        except (TypeError, ValueError):
+            raise PrlError(f"{agent_name(k)}: action {action!r} is not an integer") from None
+
+    def _valid(self, k: int, action: int | None) -> bool:
+        return action is not None and 0 <= action < N_MOVES + self.k_slots and bool(self._mask(k - 1)[action])
+
+    def _move(self, chosen: dict[int, int | None], invalid: set[int]) -> None:
+        pos = self.world.state.uav_pos[0]
+        goals, active = self.candidates(), np.ones(self.n, dtype=bool)
+        destinations = pos.copy()
+        for k, a in chosen.items():
+            if k in invalid:
+                active[k - 1] = False
+            else:
+                destinations[k - 1] = goals[k - 1, a]
+        self.world.move(destinations[None], active[None])
+
+    def _align(self, chosen: dict[int, int | None], invalid: set[int]) -> np.ndarray:
+        ids = self._sensed.target_ids
+        self.aims[:] = [EMPTY if k in invalid else ids[k - 1, a - N_MOVES] for k, a in chosen.items()]
+        tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
+        self.tracked = tracked[0]
+        return rewards[0]
+
+    def _sense(self) -> None:
+        self._sensed = observe(self.world, self.phase)
+
+    def _mask(self, row: int) -> np.ndarray:
+        mask = np.zeros(N_MOVES + self.k_slots, dtype=np.int8)
+        if self.phase == MOVE:
+            mask[:N_MOVES] = 1
+        else:
+            seen = self._sensed.target_seen[row]
+            mask[N_MOVES:N_MOVES + len(seen)] = seen
+        return mask
+
+    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+        o = self._sensed
+        own = o.own_pos
+        targets = np.zeros((self.n, self.k_slots, 4))
+        width = o.target_ids.shape[1]
+        targets[:, :width, :2] = np.where(o.target_seen[..., None], o.target_pos - own[:, None], 0.0)
+        targets[:, :width, 2] = o.target_values
+        targets[:, :width, 3] = o.target_seen
+        peers = np.zeros((self.n, self.m_slots, 4))
+        width = min(o.uav_ids.shape[1], self.m_slots)
+        seen = o.uav_seen[:, :width]
+        peers[:, :width, :2] = np.where(seen[..., None], o.uav_pos[:, :width] - own[:, None], 0.0)
+        peers[:, :width, 2] = np.where(seen, self.charges[np.maximum(o.uav_ids[:, :width], 0)], 0.0)
+        peers[:, :width, 3] = seen
+        phase = np.full((self.n, 1), float(self.phase == ALIGN))
+        flat = np.concatenate([own, phase, targets.reshape(self.n, -1), peers.reshape(self.n, -1)], axis=1)
+        flat = flat.astype(np.float32)
+        return {agent: {"observation": flat[i], "action_mask": self._mask(i)}
+                for i, agent in enumerate(self.possible_agents) if agent in self.agents}
+
+    def _infos(self, rerandomized: bool, invalid: set[int]) -> dict[str, dict[str, Any]]:
+        return {agent_name(k): {"phase": self.phase, "cycle": self.cycle, "rerandomized": rerandomized,
+                                "invalid_action": k in invalid}
+                for k in range(1, self.n + 1) if agent_name(k) in self.agents}
+
+
+def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
+                 max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False
+                 ) -> UavParallelEnv:
+    """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
+    gives them (a broken scenario or override raises ScenarioError naming it)."""
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    elif overrides:
+        scenario = apply_overrides(scenario, overrides)
+    return UavParallelEnv(scenario, max_cycles, render_mode, strict)
