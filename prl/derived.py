@@ -41,7 +41,14 @@ def derived(source: type[Message], schema_name: str, schema: dict[str, Any] | No
 
 def derived_from(message: Message) -> list[DerivedChannel]:
     """The channels derived from a message of this type (subclasses included)."""
-    return [c for c in CHANNELS if isinstance(message, c.source)]
+    cls = type(message)
+    found = _BY_TYPE.get(cls)
+    if found is None or found[0] != len(CHANNELS):      # a channel registered since: look again
+        found = _BY_TYPE[cls] = (len(CHANNELS), [c for c in CHANNELS if issubclass(cls, c.source)])
+    return found[1]
+
+
+_BY_TYPE: dict[type, tuple[int, list[DerivedChannel]]] = {}
 
 
 def derived_schema(name: str) -> dict[str, Any] | None:

@@ -96,6 +96,7 @@ class McapSequence:
 
     def __init__(self, path: Path, live: Any = None, split: Split = Split()):
         self.first_path, self.live, self.split = path, live, split
+        self.splitting = split.max_bytes is not None or split.max_log_ns is not None
         self.paths: list[Path] = []
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: list[dict[str, Any]] = []
@@ -121,10 +122,12 @@ class McapSequence:
         if self.error is not None:
             self.unwritten += 1
             return
-        if self._due(log_time):
+        if self.splitting and self._due(log_time):
             self._guard(self._rotate)
-        if not self._guard(lambda: self.current.write(topic, schema_name, schema, content, log_time, publish_time,
-                                                      sequence)):
+        try:                        # inline, not through _guard: this is the per-message path
+            self.current.write(topic, schema_name, schema, content, log_time, publish_time, sequence)
+        except OSError as exc:
+            self._fail(exc)
             self.unwritten += 1
 
     def flush(self) -> None:
@@ -173,13 +176,17 @@ class McapSequence:
             action()
             return True
         except OSError as exc:
-            where = self.current.path if self.current is not None else self.first_path
-            cause = errno.errorcode.get(exc.errno, "") if exc.errno else ""
-            self.error = f"write error{' ' + cause if cause else ''}: {exc.strerror or exc}"
-            log.error("cannot write %s (%s): the recording stops here; what was written can be recovered with "
-                      "`prl recover %s --out ELSEWHERE.mcap`; the mission goes on", where, self.error, where)
-            self._close_quietly()
+            self._fail(exc)
             return False
+
+    def _fail(self, exc: OSError) -> None:
+        """Stop the recording with one clear error."""
+        where = self.current.path if self.current is not None else self.first_path
+        cause = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+        self.error = f"write error{' ' + cause if cause else ''}: {exc.strerror or exc}"
+        log.error("cannot write %s (%s): the recording stops here; what was written can be recovered with "
+                  "`prl recover %s --out ELSEWHERE.mcap`; the mission goes on", where, self.error, where)
+        self._close_quietly()
 
     def _close_quietly(self) -> None:
         """Finish the current file if the disk lets it, else just close it (it stays recoverable)."""
