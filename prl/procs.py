@@ -1,17 +1,23 @@
-"""One supervised OS process: started with its own log file per start, told to die with the supervisor."""
+"""The mission's OS processes: `Proc`, one process started with its own log file per start and told to die with
+the supervisor; `ProcessManager`, which starts, watches, restarts with backoff and stops them in order."""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from common.errors import EXIT_BAD_INPUT
 from prl.lifecycle import PARENT_ENV
 
 LOG_TAIL_LINES = 15
+BACKOFF_START_S = 0.5
+STOP_TIMEOUT_S = 5.0
 
 
 @dataclass
@@ -89,3 +95,62 @@ class Proc:
         if self._log is not None:
             self._log.close()
             self._log = None
+
+
+class ProcessManager:
+    """Starts, watches, restarts with exponential backoff (up to `max_restarts` times) and stops the processes;
+    `say` prints what happens to them."""
+
+    def __init__(self, procs: dict[str, Proc], max_restarts: int, say: Callable[[str], None]):
+        self.procs, self.max_restarts, self.say = procs, max_restarts, say
+
+    def start_pending(self) -> None:
+        for proc in self.procs.values():
+            if proc.state == "pending":
+                proc.start()
+
+    def agents(self) -> list[Proc]:
+        return [p for n, p in self.procs.items() if n.startswith("agent")]
+
+    def check(self, mission_done: bool) -> tuple[str, int] | None:
+        """Restart the crashed processes whose backoff is over and schedule the newly crashed; returns (name,
+        exit status for `prl up`) of one that failed for good: it refused its configuration (exit 2, never
+        restarted) or crashed `max_restarts` times (1)."""
+        now = time.monotonic()
+        for name, proc in self.procs.items():
+            if proc.state == "backoff" and now >= proc.restart_at:
+                self.say(f"prl up: restarting {name} (restart {proc.restarts})")
+                proc.start()
+                continue
+            code = proc.poll()
+            if proc.state != "running" or code is None:
+                continue
+            if code == 0 and (name.startswith("agent") or mission_done):
+                proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
+                continue
+            if code == 0:                   # a world stopped from outside before the end: it resumes when restarted
+                self.say("[yellow]prl up: the world exited before the mission was done[/yellow]")
+            if code == EXIT_BAD_INPUT:
+                proc.state = "refused"
+                return name, EXIT_BAD_INPUT
+            self.say(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n{proc.tail()}")
+            if proc.restarts >= self.max_restarts:
+                proc.state = "failed"
+                return name, 1
+            proc.restarts += 1
+            proc.state = "backoff"
+            proc.restart_at = now + BACKOFF_START_S * 2 ** (proc.restarts - 1)
+        return None
+
+    def stop(self, names: list[str]) -> None:
+        """Signal every named process at once, then wait for each, killing those not out within STOP_TIMEOUT_S."""
+        procs = [self.procs[n] for n in names if n in self.procs]
+        for proc in procs:
+            proc.interrupt()
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for proc in procs:
+            if proc.popen is None:
+                continue
+            result = proc.wait_or_kill(deadline - time.monotonic())
+            if result.startswith("KILLED"):
+                self.say(f"[red]prl up: {proc.name}: {result}[/red]")

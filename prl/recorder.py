@@ -7,12 +7,16 @@ Publishes:  prl/{run}/stats/recorder/0 (NodeStats)
 Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; the derived
 channels registered in prl/derived.py (run-independent names, so one Foxglove layout fits every
 recording: `/scene`, `/tf`, `/plot/uav/{k}`); `/alive` (liveliness changes) and `/invalid` (messages
-that failed validation, with the reason). The files are written by prl/mcap_sequence.py (splitting,
-write errors); after a stop request the recorder writes its whole backlog (`drain_until_quiet`). log_time is simulated
-time (the world's start + sim_time), publish_time the sender's clock. Chunks are flushed every
-`FLUSH_INTERVAL_S`, so SIGKILL loses at most that much; SIGINT/SIGTERM finish the file with its
-summary. Sequence numbers are checked as messages arrive, and at the end the count each publisher
-reports having sent is compared with the count recorded, printed and stored as metadata.
+that failed validation, with the reason).
+
+Its parts: the intake (prl/recorder_intake.py: the FIFO and the liveliness changes, in batches), the writer
+(prl/mcap_sequence.py: channels, chunks, metadata, splitting, write errors), the derived channels
+(prl/derived.py) and this module (checking, counting, the drain). After a stop request the recorder writes its
+whole backlog (`drain_until_quiet`). log_time is simulated time (the world's start + sim_time), publish_time
+the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses at most that much;
+SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages arrive, and at the
+end the count each publisher reports having sent is compared with the count recorded, printed and stored as
+metadata.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ import json
 import logging
 import os
 import platform
-import queue
 import socket
 import subprocess
 import threading
@@ -51,11 +54,10 @@ from common.messages import (
 from prl.derived import derived_from, derived_schema
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 from prl.mcap_sequence import McapSequence, Split, pkg_version
+from prl.recorder_intake import ALIVE_EVENT, Intake
 
-ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FLUSH_INTERVAL_S = 0.5
 POLL_S = 0.01            # the recorder's main loop looks for new samples this often when idle
-FIFO_CAPACITY = 1 << 20  # samples zenoh queues for the recorder before it holds back their senders
 STALL_AFTER_S = 3.0
 QUIET_S = 0.3
 LISTEN_S = 2.0           # after a stop request, new samples are taken for at most this long
@@ -132,7 +134,6 @@ class Recorder:
         self.run = node.run
         self.mcap = McapSequence(path, live, split)
         self.limits = Limits.of(scenario)
-        self.events: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()   # liveliness changes
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
         self.reported: dict[str, dict[str, int]] = {}      # sender incarnation -> its last `sent`
         self.incarnation: dict[str, int] = defaultdict(int)
@@ -146,8 +147,7 @@ class Recorder:
         self.running = False
         self.started = time.time()
         self.write_delay_s = float(os.environ.get(WRITE_DELAY_ENV, 0) or 0)   # fault injection: a slow disk
-        self.take_sample, self._subscriber = node.subscribe_polled(keys.everything(self.run), FIFO_CAPACITY)
-        node.watch_liveliness(keys.all_alive(self.run), self._on_alive)
+        self.intake = Intake(node)
         node.announce()
         self._write_run_metadata()
 
@@ -212,7 +212,7 @@ class Recorder:
             now = time.monotonic()
             if listening and (now - last_arrival >= quiet_s or now - start >= listen_s):
                 listening = False
-                self._subscriber.undeclare()     # what it holds can still be taken
+                self.intake.close()     # what it holds can still be taken
             count = self._drain(limit=DRAIN_BATCH)
             if count:
                 last_arrival = time.monotonic()
@@ -250,15 +250,8 @@ class Recorder:
     def _drain(self, limit: int = 10_000) -> int:
         """Record the liveliness changes and up to `limit` samples waiting; returns how many there were."""
         count = 0
-        while True:
-            try:
-                self._handle(*self.events.get_nowait())
-            except queue.Empty:
-                break
-            count += 1
-        now = time.time()      # arrival times are those of the drain, at most POLL_S late
-        while count < limit and (sample := self.take_sample()) is not None:
-            self._handle(*sample, now)
+        for item in self.intake.take(limit):
+            self._handle(*item)
             count += 1
         return count
 
@@ -327,11 +320,6 @@ class Recorder:
         now = int(arrival * 1e9)
         self.mcap.write("/invalid", "prl.Invalid", schema_bytes("prl.Invalid"),
                         content, self._log_time(self.sim_time), now)
-
-    def _on_alive(self, key: str, alive: bool) -> None:
-        parsed = keys.parse_alive(key) or ("", "?", "?")
-        self.events.put((ALIVE_EVENT, json.dumps(
-            {"key": key, "role": parsed[1], "id": parsed[2], "alive": alive}).encode(), time.time()))
 
     def _note_stats(self, msg: NodeStats) -> None:
         previous = self.last_stats.get(msg.sender)

@@ -15,8 +15,9 @@ done it writes summary.json, the contract of `prl train`, with every UAV's final
 (from their Learning messages).
 
 Its parts: prl/mission.py (the output folder, fresh or resumed), prl/plan.py (which processes, with which
-arguments), prl/procs.py (one supervised process and its logs), this module (start, watch, restart, stop in
-order), prl/status_view.py (the table and the plain lines), prl/recording_check.py (recovery and loss) and
+arguments), prl/procs.py (one supervised process and its logs; the process manager: start, watch, restart with
+backoff, stop in order), this module (readiness, the mission's messages, the recorder's drain, the outcome),
+prl/status_view.py (the table and the plain lines), prl/recording_check.py (recovery and loss) and
 prl/mission_summary.py (summary.json and the closing lines).
 """
 
@@ -44,10 +45,8 @@ from prl import mission_summary, recording_check, status_view
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
 from prl.mission import recording_pattern
 from prl.plan import plan
-from prl.procs import Proc
+from prl.procs import Proc, ProcessManager
 
-BACKOFF_START_S = 0.5
-STOP_TIMEOUT_S = 5.0
 READY_TIMEOUT_S = 15.0
 DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this long is killed
 DRAIN_REPORT_S = 2.0
@@ -97,6 +96,7 @@ class Supervisor:
         self.console = Console(stderr=True, soft_wrap=True)   # long paths and messages stay on one line
         self.stop_event = stop_on_signals()       # Ctrl-C / SIGTERM stop the mission in order
         self.procs: dict[str, Proc] = {}
+        self.manager = ProcessManager(self.procs, options.max_restarts, self.console.print)
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
         self.earlier_sent: dict[str, list[dict[str, int]]] = {}   # per process: `sent` of its earlier starts
@@ -114,6 +114,7 @@ class Supervisor:
         if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
             self._make_certs()
         self.procs = plan(self.opt, self.endpoint)
+        self.manager = ProcessManager(self.procs, self.opt.max_restarts, self.console.print)
         how = "resuming" if self.opt.resumed else "fresh"
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
                            f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
@@ -128,9 +129,7 @@ class Supervisor:
                 self._await_alive(self.procs["recorder"])
                 if self.opt.foxglove_port is not None:
                     self.console.print(f"prl up: live view on ws://127.0.0.1:{self.opt.foxglove_port}")
-            for proc in self.procs.values():
-                if proc.state == "pending":
-                    proc.start()
+            self.manager.start_pending()
             self._watch(node)
             if self._mission_complete():
                 self._await_final_learning(node)
@@ -207,7 +206,9 @@ class Supervisor:
         try:
             while not self.stop_event.is_set():
                 self._drain(node)
-                self._check_processes()
+                failure = self.manager.check(self.world_state == "done")
+                if failure is not None:
+                    self.failed, self.exit_code = failure
                 if self.failed or self._mission_complete():
                     break
                 if live:
@@ -247,7 +248,7 @@ class Supervisor:
         world = self.procs.get("world")
         if world is not None:
             return world.poll() == 0 and self.world_state == "done"
-        agents = [p for n, p in self.procs.items() if n.startswith("agent")]
+        agents = self.manager.agents()
         return bool(agents) and all(p.state == "finished" for p in agents)
 
     def _final(self, k: int) -> bool:
@@ -265,62 +266,19 @@ class Supervisor:
         """The UAVs this supervisor's summary covers: the whole team where the world runs, else its own agents."""
         return list(range(1, self.scenario.world.n_uavs + 1)) if self.opt.start_world else self.opt.agents
 
-    def _check_processes(self) -> None:
-        now = time.monotonic()
-        for name, proc in self.procs.items():
-            if proc.state == "backoff" and now >= proc.restart_at:
-                self.console.print(f"prl up: restarting {name} (restart {proc.restarts})")
-                proc.start()
-                continue
-            code = proc.poll()
-            if proc.state != "running" or code is None:
-                continue
-            if code == 0 and (name.startswith("agent") or self.world_state == "done"):
-                proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
-                continue
-            if code == 0:                   # a world stopped from outside before the end: it resumes when restarted
-                self.console.print("[yellow]prl up: the world exited before the mission was done[/yellow]")
-            if code == EXIT_BAD_INPUT:
-                proc.state = "refused"
-                self.failed, self.exit_code = name, EXIT_BAD_INPUT
-                return
-            self.console.print(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n"
-                               f"{proc.tail()}")
-            if proc.restarts >= self.opt.max_restarts:
-                proc.state = "failed"
-                self.failed, self.exit_code = name, 1
-                return
-            proc.restarts += 1
-            proc.state = "backoff"
-            proc.restart_at = now + BACKOFF_START_S * 2 ** (proc.restarts - 1)
-
     # -- stopping ---------------------------------------------------------------------------------
     def _shutdown(self, node: Node | None) -> None:
         """The world (it finishes its cycle and checkpoints before the next one), then the agents (signalled at
         once, then waited for; they checkpoint the same cycle), then the recorder for as long as it makes
         progress, then the router."""
-        agents = [p for n, p in self.procs.items() if n.startswith("agent")]
-        world = [self.procs["world"]] if "world" in self.procs else []
-        for group in (world, agents):
-            self._stop_group(group)
+        self.manager.stop(["world"])
+        self.manager.stop([p.name for p in self.manager.agents()])
         recorder = self.procs.get("recorder")
         if recorder is not None:
             self._stop_recorder(recorder, node)
         if node is not None:
             node.close()
-        if "router" in self.procs:
-            self._stop_group([self.procs["router"]])
-
-    def _stop_group(self, procs: list[Proc]) -> None:
-        for proc in procs:
-            proc.interrupt()
-        deadline = time.monotonic() + STOP_TIMEOUT_S
-        for proc in procs:
-            if proc.popen is None:
-                continue
-            result = proc.wait_or_kill(deadline - time.monotonic())
-            if result.startswith("KILLED"):
-                self.console.print(f"[red]prl up: {proc.name}: {result}[/red]")
+        self.manager.stop(["router"])
 
     def _stop_recorder(self, proc: Proc, node: Node | None) -> None:
         """Let a stopping recorder write what it still holds while it makes progress (its stats count what it
