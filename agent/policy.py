@@ -28,6 +28,7 @@ from agent.fuzzy import Labels, firing_strengths
 from agent.learner import TDLambda
 from common.config import Scenario
 from common.geometry import (
+    N_MOVES,
     candidate_points,
     distances,
     fov_sets,
@@ -41,7 +42,6 @@ from common.observation import ALIGN, EMPTY, MOVE, Observation, by_index
 FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
 """Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
 
-N_MOVES = 8
 NOISE_PER_CYCLE = 6  # 3 per phase (move, align): explore?, random action, tie-break
 
 

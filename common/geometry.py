@@ -73,7 +73,11 @@ def reward(tracked: np.ndarray, distances: np.ndarray, values: np.ndarray, multi
     return ordered_sum(np.where(tracked, share, 0.0))
 
 
-def candidate_points(origin: np.ndarray, radius: float, arena_side: float, count: int = 8) -> np.ndarray:
+N_MOVES = 8
+"""The candidate locations of the motion policy: points on a circle of `move_step` around the UAV."""
+
+
+def candidate_points(origin: np.ndarray, radius: float, arena_side: float, count: int = N_MOVES) -> np.ndarray:
     """`count` points uniformly spaced on a circle of `radius` around origin (..., 2), clamped into the arena."""
     angles = 2.0 * np.pi * np.arange(count) / count
     ring = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)

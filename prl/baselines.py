@@ -21,8 +21,8 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agent.policy import N_MOVES, NOISE_PER_CYCLE, PolicyLabels, PolicyPair, select
-from common.geometry import candidate_points, distances, fov_sets, ordered_sum, potential
+from agent.policy import NOISE_PER_CYCLE, PolicyLabels, PolicyPair, select
+from common.geometry import N_MOVES, candidate_points, distances, fov_sets, ordered_sum, potential
 from common.observation import ALIGN, EMPTY, MOVE, Observation
 from common.rng import make_rng
 from prl.runner import peer_counts

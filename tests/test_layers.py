@@ -36,3 +36,11 @@ def test_zenoh_is_imported_only_at_the_edge():
     importers = {str(p.relative_to(ROOT)) for package in ("common", "world", "agent", "prl")
                  for p in (ROOT / package).rglob("*.py") if "zenoh" in _imports(p)}
     assert importers == ZENOH_ALLOWED, importers
+
+
+def test_the_world_and_the_agent_never_import_each_other_and_common_imports_neither():
+    crossing = {str(p.relative_to(ROOT)): sorted(_imports(p) & forbidden)
+                for package, forbidden in (("world", {"agent", "prl"}), ("agent", {"world", "prl"}),
+                                           ("common", {"world", "agent", "prl"}))
+                for p in (ROOT / package).rglob("*.py") if _imports(p) & forbidden}
+    assert crossing == {}, crossing

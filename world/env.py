@@ -25,10 +25,9 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from agent.policy import N_MOVES
 from common.config import Scenario, apply_overrides, load_scenario
 from common.errors import PrlError
-from common.geometry import candidate_points
+from common.geometry import N_MOVES, candidate_points
 from common.observation import ALIGN, EMPTY, MOVE, Observation
 from common.rng import make_rng
 from world.dynamics import World
@@ -164,7 +163,7 @@ class UavParallelEnv(ParallelEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array'")
             return None
-        from prl.plots import arena_image
+        from world.render import arena_image  # matplotlib only when rendering
         s = self._require_world().state
         return arena_image(self.scenario, s.uav_pos[0], s.target_pos[0], self.world.target_values, self.aims,
                            self.tracked_by_target(), f"cycle {self.cycle} ({self.phase} phase next)")
