@@ -7,7 +7,8 @@ Each policy is told the env and a seed on `reset` and returns every live agent's
 - `GreedyTeam`: decentralised, no learning, on what each UAV senses and its peers' last beacons. Align: the target
   whose camera cone maximises the UAV's own reward share, sum over the cone of V_n / ((1 + A_n) max(d_n, d_floor)^p)
   with A_n the peers announcing n in their last beacons. Move: the candidate location where that best aim's
-  share is largest, minus `peer_weight` times the peer potential there (x2).
+  share is largest. (Subtracting a multiple of the peer potential x2 there, weights 0.002-0.1, changed
+  nothing beyond noise: paper 16.3-16.7, team10 8.0-8.4 over 10 seeds.)
 - `OracleTeam`: centralised, sees the whole world. It assigns UAVs to distinct targets by an optimal assignment
   on V_n / max(d, d_floor)^p (`scipy.optimize.linear_sum_assignment`; targets are repeated when UAVs outnumber
   them), moves each UAV to the candidate nearest its target and aims at it. A reference, not a proven optimum.
@@ -22,7 +23,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agent.policy import NOISE_PER_CYCLE, PolicyLabels, PolicyPair, select
-from common.geometry import N_MOVES, candidate_points, distances, fov_sets, ordered_sum, potential
+from common.geometry import N_MOVES, candidate_points, distances, fov_sets, ordered_sum
 from common.observation import ALIGN, EMPTY, MOVE, Observation
 from common.rng import make_rng
 from prl.runner import peer_counts
@@ -80,9 +81,6 @@ def cone_shares(own: np.ndarray, obs: Observation, announced: np.ndarray, d_floo
 class GreedyTeam:
     name = "greedy"
 
-    def __init__(self, peer_weight: float = 0.0):
-        self.peer_weight = peer_weight
-
     def reset(self, env: UavParallelEnv, seed: int) -> None:
         self.s = env.scenario
 
@@ -107,9 +105,6 @@ class GreedyTeam:
         candidates = candidate_points(obs.own_pos, m.move_step, w.arena_side, N_MOVES)    # (N, 8, 2)
         best = cone_shares(candidates, obs, announced, *args).max(axis=-1)               # (N, 8)
         best = np.where(np.isfinite(best), best, 0.0)
-        if self.peer_weight:
-            charges = np.where(obs.uav_seen, np.asarray(w.charges)[np.maximum(obs.uav_ids, 0)], 0.0)
-            best = best - self.peer_weight * potential(candidates, obs.uav_pos, charges, m.d_floor)
         return _actions(env, best.argmax(axis=-1))
 
 
