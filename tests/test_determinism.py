@@ -8,7 +8,7 @@ from agent.policy import PolicyPair, announced_counts
 from common.config import load_scenario
 from common.observation import ALIGN, MOVE, single
 from common.rng import make_rng
-from prl.runner import History, RunBatch, train_and_test
+from prl.runner import History, RunBatch, peer_counts, train_and_test
 from world.sensors import listing, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
@@ -82,7 +82,7 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         padded_rows += int((~obs.target_seen).any(axis=1).sum())
         for k, pair in enumerate(alone):
             assert pair.decide_align(single(ALIGN, obs.step, **listing(obs, k)))[0] == aims[k]
-        rewards = team.agents.end_cycle(team._peer_counts())
+        rewards = team.agents.end_cycle(peer_counts(team.agents, s, 1, n, world.state.uav_pos))
         beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
         for k, pair in enumerate(alone):
             heard = [b for j, b in enumerate(beacons) if j != k]
