@@ -69,6 +69,12 @@ def select(values: np.ndarray, valid: np.ndarray, epsilon: np.ndarray, u: np.nda
     return np.where(u[:, 0] < epsilon, explore, greedy)
 
 
+def tied(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(A,) whether two or more valid candidates share the best value: a decision the values cannot make."""
+    best = np.where(valid, values, -np.inf).max(axis=-1, keepdims=True)
+    return (valid & (values == best)).sum(axis=-1) > 1
+
+
 def announced_counts(target_ids: np.ndarray, beacons: list[np.ndarray], n_targets: int) -> np.ndarray:
     """How many of the heard beacons' tracked lists (target indices, each without repeats) hold the target in
     each slot (A, K) of target_ids; the peer part of M_n."""
@@ -103,10 +109,15 @@ class PolicyPair:
         self._noise = np.zeros((size, NOISE_PER_CYCLE))
         self.move_choice = np.zeros(size, dtype=np.int64)      # (A,) the candidate each UAV last moved to
         self.on_features: FeatureHook | None = None
+        self.ties: dict[str, np.ndarray] | None = None     # per rule base and UAV, tied decisions (when counted)
 
     @property
     def size(self) -> int:
         return len(self.rngs)
+
+    def count_ties(self) -> None:
+        """From now on, count each UAV's decisions whose best value was tied, per rule base (`ties`)."""
+        self.ties = {"motion": np.zeros(self.size, dtype=np.int64), "sensor": np.zeros(self.size, dtype=np.int64)}
 
     def decide_move(self, obs: Observation) -> np.ndarray:
         """Phase 1: the location (A, 2) each UAV moves to."""
@@ -183,6 +194,8 @@ class PolicyPair:
             epsilon = self.epsilon
         else:
             epsilon = np.zeros(self.size)
+        if self.ties is not None:
+            self.ties["motion" if learner is self.motion else "sensor"] += tied(values, valid)
         choice = select(values, valid, epsilon, u)
         learner.remember(phi[np.arange(self.size), choice], episode)
         return choice

@@ -86,8 +86,13 @@ class ModelConfig:
                                "label breakpoints from `prl calibrate`; relative to the scenario file, then to the built-ins")
     calibration_low_pct: float = _f(10.0, "percentile of a state variable that becomes its LOW breakpoint a", 0.0, 100.0)
     calibration_high_pct: float = _f(90.0, "percentile of a state variable that becomes its HIGH breakpoint b", 0.0, 100.0)
-    calibration_runs: int = _f(16, "random-policy runs that `prl calibrate` collects state variables from", 1, 10_000)
+    calibration_runs: int = _f(16, "runs that `prl calibrate` collects state variables from", 1, 10_000)
     calibration_steps: int = _f(500, "cycles per calibration run", 1, 1_000_000)
+    calibration_policy: str = _f("random", "whose states `prl calibrate` takes the percentiles of: random (the paper's "
+                                 "random-policy rollouts) or learned (then recalibrated on the trained team's own "
+                                 "greedy rollouts, `calibration_rounds` times)", choices=("random", "learned"))
+    calibration_rounds: int = _f(0, "on-policy rounds of a learned calibration: train run.train_steps cycles with the "
+                                 "last labels, recalibrate on the trained team; 0 for a random one", 0, 10)
 
 
 @dataclass(frozen=True)
@@ -423,6 +428,10 @@ def _check_consistency(s: Scenario, where: str) -> None:
                             f"{s.world.sensing_range}; a camera sees only what the UAV senses")
     if s.model.calibration_low_pct >= s.model.calibration_high_pct:
         raise ScenarioError(f"{where}: model.calibration_low_pct: must be below model.calibration_high_pct")
+    if (s.model.calibration_policy == "learned") != (s.model.calibration_rounds > 0):
+        raise ScenarioError(f"{where}: model.calibration_rounds: {s.model.calibration_rounds} does not fit "
+                            f"model.calibration_policy {s.model.calibration_policy!r} (learned needs at least one "
+                            "round, random none)")
 
 
 def field_docs() -> list[tuple[str, str, Any]]:

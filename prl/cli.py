@@ -49,7 +49,7 @@ SHORTCUTS = {"seed": ("--seed", "run.seed"), "lam": ("--lambda", "learning.td_la
 DISTRIBUTED_ONLY = ("run.clock", "run.time_scale", "run.lockstep_timeout_s", "run.start_timeout_s",
                     "run.checkpoint_every", "link.delay_s", "link.jitter_s")
 CALIBRATION_ONLY = ("model.calibration_low_pct", "model.calibration_high_pct", "model.calibration_runs",
-                    "model.calibration_steps")
+                    "model.calibration_steps", "model.calibration_policy", "model.calibration_rounds")
 LEARNING = tuple(f"learning.{f.name}" for f in dataclasses.fields(LearningConfig))
 LINK = tuple(f"link.{f.name}" for f in dataclasses.fields(LinkConfig))
 IGNORED_BY: dict[str, tuple[str, ...]] = {
@@ -59,6 +59,9 @@ IGNORED_BY: dict[str, tuple[str, ...]] = {
     "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("run.seed", "run.train_steps", "run.test_steps"),
     # random-policy rollouts with no learning, for model.calibration_steps cycles, written to --out:
     "calibrate": DISTRIBUTED_ONLY + LEARNING + LINK + ("run.train_steps", "run.test_steps", "model.calibration_file"),
+    "calibrate (learned policy)": DISTRIBUTED_ONLY + ("run.test_steps", "model.calibration_file"),
+    "experiment calibration": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda", "learning.traces",
+                                                                     "model.calibration_file"),
     "up, world, agent and record": CALIBRATION_ONLY,
 }
 """Fields each kind of command cannot honour: overriding one is refused, never silently ignored."""
@@ -97,12 +100,16 @@ def _at_least_one(text: str) -> int:
 def _load(args: argparse.Namespace, command: str) -> Scenario:
     """The scenario with every override applied; refuses a field `command` cannot honour."""
     overrides = overrides_of(args)
+    _refuse_ignored(overrides, command)
+    return load_scenario(args.scenario, overrides)
+
+
+def _refuse_ignored(overrides: dict[str, Any], command: str) -> None:
     ignored = [f for f in overrides if f in IGNORED_BY.get(command, ())]
     if ignored:
         raise ScenarioError(f"{', '.join(ignored)}: `prl {command}` cannot honour "
                             f"{'this field' if len(ignored) == 1 else 'these fields'}; leave "
                             f"{'it' if len(ignored) == 1 else 'them'} out")
-    return load_scenario(args.scenario, overrides)
 
 
 def _mission_args(parser: argparse.ArgumentParser) -> None:
@@ -380,12 +387,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from agent.labels import INPUTS
-    from prl.calibrate import calibrate, save_calibration
+    from prl.calibrate import calibrate, calibration_work, save_calibration
     from prl.console import progress_bar
 
-    scenario = _load(args, "calibrate")
+    overrides = overrides_of(args)
+    scenario = load_scenario(args.scenario, overrides)
     m = scenario.model
-    with progress_bar(m.calibration_steps, f"calibrate {scenario.name} ({m.calibration_runs} random-policy runs)") as adv:
+    _refuse_ignored(overrides, "calibrate" if m.calibration_policy == "random" else "calibrate (learned policy)")
+    how = "random-policy runs" if m.calibration_policy == "random" else f"runs, {m.calibration_rounds} on-policy rounds"
+    with progress_bar(calibration_work(scenario), f"calibrate {scenario.name} ({m.calibration_runs} {how})") as adv:
         result = calibrate(scenario, adv)
     out = Path(args.out or f"{scenario.name}.calibration.json")
     save_calibration(result, scenario, out)
@@ -397,6 +407,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         print("  cumulative firing share: " + ", ".join(
             f"q{r + 1} {100 * s:.1f}%" for r, s in enumerate(result.firing_share[policy])))
     print(f"wrote {out} (point model.calibration_file at it to use it)")
+    return 0
+
+
+def cmd_calibration_study(args: argparse.Namespace) -> int:
+    from prl.console import progress_bar
+    from prl.experiments.calibration import default_arms, run_calibration_study, total_work
+
+    scenario = _load(args, "experiment calibration")
+    jobs = args.jobs or os.cpu_count() or 1
+    out = Path(args.out or f"logs/calibration/{scenario.name}")
+    reported = [0]
+    with progress_bar(total_work(scenario, args.runs, default_arms()), "calibration study (run-cycles)") as advance:
+        def on_progress(done: int, total: int) -> None:
+            advance(done - reported[0])
+            reported[0] = done
+        data = run_calibration_study(scenario, args.runs, jobs, out, on_progress=on_progress)
+    print((out / "calibration.md").read_text())
+    print(f"{len(data['arms'])} arms x {args.runs} runs in {data['elapsed_s']:.0f} s on {jobs} processes; wrote {out}/")
     return 0
 
 
@@ -519,6 +547,14 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
     bl.add_argument("--out", help="output folder (default logs/baselines/SCENARIO)")
     bl.set_defaults(fn=cmd_baselines)
+    cs = exp_sub.add_parser("calibration", help="the learned teams under each label calibration, against the baselines")
+    _scenario_args(cs)
+    cs.add_argument("--runs", type=_at_least_one, default=30, help="runs per arm and lambda (default 30)")
+    cs.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
+    cs.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles of the learned teams")
+    cs.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
+    cs.add_argument("--out", help="output folder (default logs/calibration/SCENARIO)")
+    cs.set_defaults(fn=cmd_calibration_study)
 
     up = sub.add_parser("up", help="run the whole mission: router, world, one agent process per UAV")
     _scenario_args(up)

@@ -82,3 +82,26 @@ def plot_baselines(rows: list[dict], path: Path, title: str) -> None:
         ax.set_title(doc, fontsize=10)
     fig.suptitle(title)
     _save(fig, path)
+
+
+def plot_calibration_study(rows: list[dict], data: dict, path: Path) -> None:
+    """The learned teams' test reward per arm and lambda (95% CIs), with the baselines as horizontal bands."""
+    arms = list(dict.fromkeys(r["arm"] for r in rows))
+    lambdas = list(dict.fromkeys(r["lambda"] for r in rows))
+    fig, ax = plt.subplots(figsize=(max(8, 0.9 * len(arms) * len(lambdas) / 2), 5))
+    width = 0.8 / len(lambdas)
+    for j, lam in enumerate(lambdas):
+        sel = [next(r for r in rows if r["arm"] == a and r["lambda"] == lam) for a in arms]
+        means = np.array([r["reward"].mean for r in sel])
+        err = np.array([[r["reward"].mean - r["reward"].low for r in sel], [r["reward"].high - r["reward"].mean
+                                                                             for r in sel]])
+        ax.bar(np.arange(len(arms)) + (j - (len(lambdas) - 1) / 2) * width, means, width, yerr=err, capsize=2,
+               label=f"learned, λ = {lam}", color=UAV_COLOURS(j))
+    for i, (name, values) in enumerate(data["baselines"].items()):
+        m = float(np.mean(values["reward"]))
+        ax.axhline(m, color=UAV_COLOURS(3 + i), ls="--", lw=1.2, label=f"{name} ({m:.2f})")
+    ax.set_xticks(range(len(arms)), arms, rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("test reward per UAV-cycle")
+    ax.set_title(f"{data['scenario']}: learned team by label calibration ({data['runs']} runs, 95% CIs)")
+    ax.legend(fontsize=8, ncol=2)
+    _save(fig, path)

@@ -186,7 +186,14 @@ def evaluate_history(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[i
                      q_sensor: np.ndarray | None, steps: int, progress: ProgressFn | None = None,
                      keep_tracked: bool = False) -> History:
     """`evaluate`'s greedy test, with its whole history."""
+    return greedy_team(scenario, labels, seeds, q_motion, q_sensor).run(steps, progress, keep_tracked=keep_tracked)
+
+
+def greedy_team(scenario: Scenario, labels: PolicyLabels, seeds: Sequence[int], q_motion: np.ndarray | None,
+                q_sensor: np.ndarray | None) -> RunBatch:
+    """The team of a greedy test (learning off, epsilon 0, the test placements) with given q-values or all-zero
+    ones."""
     team = RunBatch(scenario, labels, seeds, [0.0] * len(seeds), test=True)
     if q_motion is not None and q_sensor is not None:
         team.set_q(q_motion, q_sensor)
-    return team.run(steps, progress, keep_tracked=keep_tracked)
+    return team

@@ -22,9 +22,9 @@ from common.config import Scenario
 from prl import plots
 from prl.baselines import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
 from prl.env import UavParallelEnv
-from prl.experiments.pool import report, run_pool
+from prl.experiments.pool import call, report, run_pool
 from prl.experiments.table1 import LAMBDAS, column_key
-from prl.runner import RunBatch, evaluate_history
+from prl.runner import RunBatch, greedy_team
 from prl.stats import mean_ci, ratio_ci
 from prl.team_metrics import METRICS, team_metrics
 
@@ -50,14 +50,19 @@ def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, 
 
 
 def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, np.ndarray]:
-    """Train a batch of runs, then test them greedily (Table 1's "after learning")."""
+    """Train a batch of runs, then test them greedily (Table 1's "after learning"): the team metrics, plus the
+    share of tied move decisions in the test (`move_ties`) and the largest |q| of training (`max_abs_q`)."""
     labels = load_labels(scenario)
-    progress = lambda cycles: report(cycles * len(seeds))  # noqa: E731
-    team = RunBatch(scenario, labels, seeds, [lam] * len(seeds))
-    team.run(scenario.run.train_steps, progress)
-    test = evaluate_history(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q,
-                            scenario.run.test_steps, progress, keep_tracked=True)
-    return team_metrics(test.truth_reward, test.tracked)
+    b, n = len(seeds), scenario.world.n_uavs
+    progress = lambda cycles: report(cycles * b)  # noqa: E731
+    team = RunBatch(scenario, labels, seeds, [lam] * b)
+    train = team.run(scenario.run.train_steps, progress)
+    test_team = greedy_team(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q)
+    test_team.agents.count_ties()
+    test = test_team.run(scenario.run.test_steps, progress, keep_tracked=True)
+    ties = test_team.agents.ties["motion"].reshape(b, n).sum(axis=1) / (scenario.run.test_steps * n)
+    max_q = np.maximum(np.abs(train.q_motion).max(axis=(0, 2, 3)), np.abs(train.q_sensor).max(axis=(0, 2, 3)))
+    return {**team_metrics(test.truth_reward, test.tracked), "move_ties": ties, "max_abs_q": max_q}
 
 
 def plan(scenario: Scenario, runs: int, jobs: int) -> list[tuple[Any, ...]]:
@@ -73,16 +78,12 @@ def total_work(scenario: Scenario, runs: int) -> int:
     return runs * (len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
 
 
-def _call(fn: Callable[..., dict[str, np.ndarray]], *args: Any) -> dict[str, np.ndarray]:
-    return fn(*args)
-
-
 def run_baselines(scenario: Scenario, runs: int, jobs: int, out: Path,
                   on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run every policy on the same seeds, write baselines.{json,csv,md,png}; returns the json content."""
     start = time.perf_counter()
     tasks = plan(scenario, runs, jobs)
-    results = run_pool(_call, tasks, jobs, total_work(scenario, runs), on_progress)
+    results = run_pool(call, tasks, jobs, total_work(scenario, runs), on_progress)
     policies: dict[str, dict[str, list[float]]] = {}
     for (_, _, which, _), result in zip(tasks, results):
         name = which if isinstance(which, str) else f"learned λ={column_key(which)}"

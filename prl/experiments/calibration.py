@@ -23,7 +23,7 @@ from common.config import Scenario, apply_overrides
 from prl import plots
 from prl.calibrate import calibrate, save_calibration
 from prl.experiments.baselines import HEURISTICS, run_heuristic, run_learned
-from prl.experiments.pool import run_pool
+from prl.experiments.pool import call, run_pool
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.stats import Estimate, mean_ci, ratio_ci
 
@@ -73,6 +73,12 @@ def calibrate_arm(scenario: Scenario, arm: Arm, folder: Path) -> dict[str, Any]:
     return result.to_dict(s)
 
 
+def total_work(scenario: Scenario, runs: int, arms: list[Arm]) -> int:
+    """Run-cycles of the training and test tasks (the arms' calibrations come first, uncounted)."""
+    r = scenario.run
+    return runs * (len(arms) * len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
+
+
 def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, arms: list[Arm] | None = None,
                           on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Calibrate every arm, train and test its learned teams and the heuristic teams on the same seeds; write
@@ -81,16 +87,14 @@ def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, a
     start = time.perf_counter()
     folder = out / "arms"
     folder.mkdir(parents=True, exist_ok=True)
-    calibrations = run_pool(calibrate_arm, [(scenario, arm, folder) for arm in arms], jobs, len(arms))
+    calibrations = run_pool(calibrate_arm, [(scenario, arm, folder) for arm in arms], jobs, 0)
     seeds = [scenario.run.seed + i for i in range(runs)]
     chunks = [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
     tasks = [(run_learned, arm_scenario(scenario, arm, folder), lam, c) for arm in arms for lam in LAMBDAS
              for c in chunks]
     tasks += [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
     r = scenario.run
-    total = runs * (len(arms) * len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
-    from prl.experiments.baselines import _call
-    results = run_pool(_call, tasks, jobs, total, on_progress)
+    results = run_pool(call, tasks, jobs, total_work(scenario, runs, arms), on_progress)
     per_task: dict[tuple[str, str], dict[str, list[float]]] = {}
     for (_, s, which, _), result in zip(tasks, results):
         key = (which, "") if isinstance(which, str) else (_arm_of(arms, s, folder).name, column_key(which))

@@ -26,6 +26,11 @@ def report(count: int) -> None:
         _progress_queue.put(count)
 
 
+def call(fn: Callable[..., Any], *args: Any) -> Any:
+    """fn(*args): a task that names its function, for pools of mixed tasks."""
+    return fn(*args)
+
+
 def run_pool(fn: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], jobs: int, total: int,
              on_progress: Callable[[int, int], None] | None = None) -> list[Any]:
     """fn(*task) for every task on `jobs` worker processes; results in task order."""

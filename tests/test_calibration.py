@@ -1,0 +1,64 @@
+"""Label calibration as a documented choice: random and on-policy (learned) calibrations and the provenance their
+files record, determinism, the tie statistic, the built-in files, and the paper-tuned scenario."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agent.policy import tied
+from common.config import builtin_names, load_scenario
+from common.errors import ScenarioError
+from prl.calibrate import calibrate
+
+TINY = {"model.calibration_runs": 3, "model.calibration_steps": 40, "run.train_steps": 60}
+
+
+def test_a_random_calibration_records_how_it_was_made():
+    s = load_scenario("paper", {**TINY, "model.calibration_low_pct": 5.0, "model.calibration_high_pct": 99.0})
+    made = calibrate(s).to_dict(s)
+    assert {k: made[k] for k in ("policy", "rounds", "percentiles", "runs", "steps", "seed")} == {
+        "policy": "random", "rounds": 0, "percentiles": [5.0, 99.0], "runs": 3, "steps": 40, "seed": 0}
+    assert made["round_labels"] == [made["labels"]] and "train_steps" not in made
+
+
+def test_on_policy_recalibration_records_every_round_and_is_deterministic_for_a_seed():
+    s = load_scenario("paper", {**TINY, "model.calibration_policy": "learned", "model.calibration_rounds": 2,
+                                "run.seed": 7})
+    first, again = calibrate(s).to_dict(s), calibrate(s).to_dict(s)
+    assert first == again
+    assert first["policy"] == "learned" and first["rounds"] == 2 and len(first["round_labels"]) == 3
+    assert first["train_steps"] == 60 and first["td_lambda"] == 0.0 and first["traces"] == "replacing"
+    assert first["labels"] == first["round_labels"][-1] and first["round_labels"][0] != first["round_labels"][1]
+    other = load_scenario("paper", {**TINY, "model.calibration_policy": "learned", "model.calibration_rounds": 2,
+                                    "run.seed": 8})
+    assert calibrate(other).to_dict(other)["labels"] != first["labels"]
+
+
+@pytest.mark.parametrize("policy, rounds", [("learned", 0), ("random", 1)])
+def test_a_policy_and_a_round_count_that_do_not_fit_are_refused(policy, rounds):
+    with pytest.raises(ScenarioError, match="model.calibration_rounds"):
+        load_scenario("paper", {"model.calibration_policy": policy, "model.calibration_rounds": rounds})
+
+
+def test_the_tie_statistic_on_a_hand_made_case():
+    values = np.array([[1.0, 3.0, 3.0, 0.0],      # two best: tied
+                       [5.0, 3.0, 5.0, 9.0],      # one best (9)
+                       [2.0, 2.0, 1.0, 0.0],      # tied best, but slot 1 is not valid: one best
+                       [0.0, 0.0, 0.0, 0.0]])     # all equal: tied
+    valid = np.array([[True] * 4, [True] * 4, [True, False, True, True], [True] * 4])
+    assert tied(values, valid).tolist() == [True, False, False, True]
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_every_built_in_calibration_file_records_how_it_was_made_and_fits_its_scenario(name):
+    s = load_scenario(name)
+    made = json.loads(s.calibration_path().read_text())
+    m = s.model
+    assert made["policy"] == m.calibration_policy and made["rounds"] == m.calibration_rounds
+    assert made["percentiles"] == [m.calibration_low_pct, m.calibration_high_pct]
+    assert made["runs"] == m.calibration_runs and made["steps"] == m.calibration_steps
+    assert made["seed"] == s.run.seed and len(made["round_labels"]) == m.calibration_rounds + 1
+    assert made["labels"] == made["round_labels"][-1]
