@@ -97,9 +97,9 @@ def plot_calibration_study(rows: list[dict], data: dict, path: Path) -> None:
                                                                              for r in sel]])
         ax.bar(np.arange(len(arms)) + (j - (len(lambdas) - 1) / 2) * width, means, width, yerr=err, capsize=2,
                label=f"learned, λ = {lam}", color=UAV_COLOURS(j))
-    for i, (name, values) in enumerate(data["baselines"].items()):
+    for (name, values), colour in zip(data["baselines"].items(), ("0.5", "tab:purple", "black")):
         m = float(np.mean(values["reward"]))
-        ax.axhline(m, color=UAV_COLOURS(3 + i), ls="--", lw=1.2, label=f"{name} ({m:.2f})")
+        ax.axhline(m, color=colour, ls="--", lw=1.2, label=f"{name} ({m:.2f})")
     ax.set_xticks(range(len(arms)), arms, rotation=35, ha="right", fontsize=8)
     ax.set_ylabel("test reward per UAV-cycle")
     ax.set_title(f"{data['scenario']}: learned team by label calibration ({data['runs']} runs, 95% CIs)")

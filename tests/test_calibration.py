@@ -62,3 +62,20 @@ def test_every_built_in_calibration_file_records_how_it_was_made_and_fits_its_sc
     assert made["runs"] == m.calibration_runs and made["steps"] == m.calibration_steps
     assert made["seed"] == s.run.seed and len(made["round_labels"]) == m.calibration_rounds + 1
     assert made["labels"] == made["round_labels"][-1]
+
+
+def test_a_tiny_calibration_study_writes_its_table_and_its_paper_arm_is_table1s_learned_team(tmp_path):
+    from prl.experiments.baselines import run_learned
+    from prl.experiments.calibration import Arm, run_calibration_study
+
+    s = load_scenario("paper", {"run.train_steps": 60, "run.test_steps": 30})      # the paper's calibration
+    arms = [Arm(10.0, 90.0, 0, "replacing"), Arm(5.0, 99.0, 1, "replacing")]
+    data = run_calibration_study(s, 2, 2, tmp_path, arms)
+    assert [a["arm"] for a in data["arms"]] == ["10/90, random, replacing", "5/99, 1 rounds, replacing"]
+    assert set(data["baselines"]) == {"random", "greedy", "oracle"}
+    assert data["arms"][0]["calibration"]["labels"] == json.loads(s.calibration_path().read_text())["labels"]
+    assert data["arms"][0]["lambda"]["0.5"]["reward"] == run_learned(s, 0.5, [0, 1])["reward"].tolist()
+    assert data["arms"][1]["calibration"]["policy"] == "learned"
+    assert len((tmp_path / "calibration.csv").read_text().splitlines()) == 1 + 2 * 3
+    assert "| 5/99, 1 rounds, replacing | 0.9 |" in (tmp_path / "calibration.md").read_text()
+    assert (tmp_path / "calibration.png").stat().st_size > 1000

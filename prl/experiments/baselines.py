@@ -51,7 +51,8 @@ def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, 
 
 def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, np.ndarray]:
     """Train a batch of runs, then test them greedily (Table 1's "after learning"): the team metrics, plus the
-    share of tied move decisions in the test (`move_ties`) and the largest |q| of training (`max_abs_q`)."""
+    shares of tied move and align decisions in the test (`move_ties`, `align_ties`) and the largest |q| of
+    training (`max_abs_q`)."""
     labels = load_labels(scenario)
     b, n = len(seeds), scenario.world.n_uavs
     progress = lambda cycles: report(cycles * b)  # noqa: E731
@@ -60,9 +61,10 @@ def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, n
     test_team = greedy_team(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q)
     test_team.agents.count_ties()
     test = test_team.run(scenario.run.test_steps, progress, keep_tracked=True)
-    ties = test_team.agents.ties["motion"].reshape(b, n).sum(axis=1) / (scenario.run.test_steps * n)
+    ties = {f"{phase}_ties": test_team.agents.ties[policy].reshape(b, n).sum(axis=1) / (scenario.run.test_steps * n)
+            for phase, policy in (("move", "motion"), ("align", "sensor"))}
     max_q = np.maximum(np.abs(train.q_motion).max(axis=(0, 2, 3)), np.abs(train.q_sensor).max(axis=(0, 2, 3)))
-    return {**team_metrics(test.truth_reward, test.tracked), "move_ties": ties, "max_abs_q": max_q}
+    return {**team_metrics(test.truth_reward, test.tracked), **ties, "max_abs_q": max_q}
 
 
 def plan(scenario: Scenario, runs: int, jobs: int) -> list[tuple[Any, ...]]:

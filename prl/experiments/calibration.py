@@ -3,8 +3,9 @@
 Each arm is one calibration (the LOW/HIGH percentiles, random or on-policy rounds) and one trace kind. For each
 arm the labels are calibrated as `prl calibrate` does, then the learned teams (lambda 0, 0.5, 0.9) are trained
 and tested on the seeds of Table 1, and compared on the same seeds with the random, greedy and oracle teams of
-the baselines experiment: mean test reward with 95% CIs, ratios, the paired difference to greedy, the share of
-move decisions whose best value was tied, and the largest |q| reached in training (divergence).
+the baselines experiment: mean test reward with 95% CIs, ratios, the paired difference to greedy, the shares of
+move and align decisions whose best value was tied (in the greedy test), and the largest |q| reached in
+training (divergence).
 """
 
 from __future__ import annotations
@@ -131,7 +132,8 @@ def table_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
                          "to_random": ratio_ci(reward, base["random"]), "to_greedy": ratio_ci(reward, base["greedy"]),
                          "to_oracle": ratio_ci(reward, base["oracle"]),
                          "minus_greedy": mean_ci(reward - base["greedy"]),
-                         "move_ties": float(np.mean(v["move_ties"])), "max_abs_q": float(np.max(v["max_abs_q"]))})
+                         "move_ties": float(np.mean(v["move_ties"])), "align_ties": float(np.mean(v["align_ties"])),
+                         "max_abs_q": float(np.max(v["max_abs_q"]))})
     return rows
 
 
@@ -144,10 +146,10 @@ def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["arm", "lambda", *(f"{m}{s}" for m in estimates for s in ("", "_ci95_low", "_ci95_high")),
-                    "move_ties", "max_abs_q"])
+                    "move_ties", "align_ties", "max_abs_q"])
         for r in rows:
             w.writerow([r["arm"], r["lambda"], *(x for m in estimates for x in (r[m].mean, r[m].low, r[m].high)),
-                        r["move_ties"], r["max_abs_q"]])
+                        r["move_ties"], r["align_ties"], r["max_abs_q"]])
 
 
 def markdown(rows: list[dict[str, Any]], data: dict[str, Any]) -> str:
@@ -158,9 +160,10 @@ def markdown(rows: list[dict[str, Any]], data: dict[str, Any]) -> str:
              f"the same seeds: random {_fmt(b['random'], 3)}, greedy {_fmt(b['greedy'], 3)}, oracle "
              f"{_fmt(b['oracle'], 3)}. Mean [95% bootstrap CI].", "",
              "| arm (percentiles, calibration, traces) | λ | test reward | / random | / greedy | / oracle | "
-             "learned − greedy (paired) | tied moves | max abs q |", "|---|---|---|---|---|---|---|---|---|"]
+             "learned − greedy (paired) | tied moves | tied aligns | max abs q |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['arm']} | {r['lambda']} | {_fmt(r['reward'], 3)} | {_fmt(r['to_random'], 2, '×')} | "
                      f"{_fmt(r['to_greedy'], 2, '×')} | {_fmt(r['to_oracle'], 2, '×')} | "
-                     f"{_fmt(r['minus_greedy'], 2)} | {100 * r['move_ties']:.1f}% | {r['max_abs_q']:.3g} |")
+                     f"{_fmt(r['minus_greedy'], 2)} | {100 * r['move_ties']:.1f}% | {100 * r['align_ties']:.1f}% | "
+                     f"{r['max_abs_q']:.3g} |")
     return "\n".join(lines) + "\n"
