@@ -55,6 +55,7 @@ LINK = tuple(f"link.{f.name}" for f in dataclasses.fields(LinkConfig))
 IGNORED_BY: dict[str, tuple[str, ...]] = {
     "train": DISTRIBUTED_ONLY + CALIBRATION_ONLY,
     "experiment table1": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
+    "sweep": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
     "experiment baselines": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda",),
     "bench core": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("run.seed", "run.train_steps", "run.test_steps"),
     # random-policy rollouts with no learning, for model.calibration_steps cycles, written to --out:
@@ -410,6 +411,49 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from prl.console import progress_bar, stderr
+    from prl.experiments import sweep
+
+    base = _load(args, "sweep")
+    grid = sweep.parse_grid(args.grid)
+    _refuse_ignored({field: None for field, _ in grid}, "sweep")
+    lambdas = _lambdas(args.lambdas)
+    cells = sweep.plan_cells(base, grid)          # every value checked before anything runs
+    backend = sweep.DaskBackend(args.scheduler) if args.scheduler else sweep.LocalBackend(
+        args.workers or sweep.default_workers())
+    out = Path(args.out or f"logs/sweeps/{base.name}")
+    spec = sweep.SweepSpec(grid, lambdas, args.runs, args.batch or sweep.BATCH_RUNS)
+    where = backend.describe()
+    stderr.print(f"prl sweep: {len(cells)} cells x {len(lambdas) + 1} columns x {args.runs} runs on {where}; "
+                 f"output {out}", soft_wrap=True)
+    start = time.perf_counter()
+    total = len(cells) * (len(lambdas) + 1) * args.runs
+    try:
+        with progress_bar(total, "sweep (runs)") as advance:
+            records = sweep.run_sweep(cells, spec, out, backend, advance, stderr.print)
+    except KeyboardInterrupt:
+        stderr.print(f"prl sweep: stopped; the finished cells are in {out / 'cells'} and a rerun skips them")
+        return 130
+    sweep.write_outputs(records, spec, base, out, time.perf_counter() - start, where)
+    print((out / "sweep.md").read_text())
+    print(f"wrote {out}/ (sweep.md, sweep.csv, sweep.json, plots; cells/)")
+    return 0
+
+
+def _lambdas(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ScenarioError(f"--lambda {text}: expected numbers such as 0,0.5,0.9") from None
+    bad = [v for v in values if not 0.0 <= v <= 1.0]
+    if bad or len(set(values)) != len(values):
+        raise ScenarioError(f"--lambda {text}: each lambda must be in [0, 1], each once")
+    return values
+
+
 def cmd_calibration_study(args: argparse.Namespace) -> int:
     from prl.console import progress_bar
     from prl.experiments.calibration import default_arms, run_calibration_study, total_work
@@ -494,6 +538,13 @@ def cmd_bench_async(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_sweep(args: argparse.Namespace) -> int:
+    from prl.bench.sweep import bench_sweep
+
+    bench_sweep(runs=args.runs, workers=args.workers)
+    return 0
+
+
 def cmd_bench_record(args: argparse.Namespace) -> int:
     from prl.bench.record import bench_record
 
@@ -555,6 +606,18 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
     cs.add_argument("--out", help="output folder (default logs/calibration/SCENARIO)")
     cs.set_defaults(fn=cmd_calibration_study)
+
+    sw = sub.add_parser("sweep", help="Table 1 over a grid of scenario fields, locally or on a Dask cluster")
+    _scenario_args(sw)
+    sw.add_argument("--grid", action="append", required=True, metavar="FIELD=V1,V2,...",
+                    help="a scenario field and its values; several --grid make a product")
+    sw.add_argument("--lambda", dest="lambdas", default="0,0.5,0.9", help="the lambda columns (default 0,0.5,0.9)")
+    sw.add_argument("--runs", type=_at_least_one, default=30, help="runs per column and cell (default 30)")
+    sw.add_argument("--out", help="output folder (default logs/sweeps/SCENARIO); a rerun skips finished cells")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster instead of locally")
+    sw.add_argument("--workers", type=_at_least_one, help="local worker processes (default: all cores)")
+    sw.add_argument("--batch", type=_at_least_one, help="runs per unit of work (default 15)")
+    sw.set_defaults(fn=cmd_sweep)
 
     up = sub.add_parser("up", help="run the whole mission: router, world, one agent process per UAV")
     _scenario_args(up)
@@ -679,6 +742,10 @@ def build_parser() -> argparse.ArgumentParser:
     recb.add_argument("--repeats", type=int, default=3, help="pairs of lockstep runs without and with the recorder")
     recb.add_argument("--priority", choices=("idle", "low", "normal"), default="low", help="the recorder's priority")
     recb.set_defaults(fn=cmd_bench_record)
+    swb = bench_sub.add_parser("sweep", help="a 2 x 2-cell sweep on local workers and on a 2-worker local Dask cluster")
+    swb.add_argument("--runs", type=_at_least_one, default=8, help="runs per column and cell (default 8)")
+    swb.add_argument("--workers", type=_at_least_one, default=2, help="workers of each backend (default 2)")
+    swb.set_defaults(fn=cmd_bench_sweep)
     return parser
 
 

@@ -105,3 +105,44 @@ def plot_calibration_study(rows: list[dict], data: dict, path: Path) -> None:
     ax.set_title(f"{data['scenario']}: learned team by label calibration ({data['runs']} runs, 95% CIs)")
     ax.legend(fontsize=8, ncol=2)
     _save(fig, path)
+
+
+def plot_sweep_line(rows: list[dict], field: str, lambdas: list[float], path: Path, title: str) -> None:
+    """A 1-D sweep: the ratio to before learning against the field's value, one line per lambda, 95% bands."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for j, lam in enumerate(lambdas):
+        sel = [r for r in rows if r["policy"] == f"lambda={lam:g}"]
+        x = np.arange(len(sel))
+        ax.plot(x, [r["ratio"] for r in sel], "o-", color=UAV_COLOURS(j), label=f"λ = {lam:g}")
+        ax.fill_between(x, [r["ratio_ci95_low"] for r in sel], [r["ratio_ci95_high"] for r in sel],
+                        color=UAV_COLOURS(j), alpha=0.2)
+        ax.set_xticks(x, [str(r[field]) for r in sel])
+    ax.axhline(1.0, color="0.5", lw=1, ls="--")
+    ax.set_xlabel(field)
+    ax.set_ylabel("after / before learning")
+    ax.set_title(title)
+    ax.legend()
+    _save(fig, path)
+
+
+def plot_sweep_heatmap(rows: list[dict], fields: list[str], lambdas: list[float], path: Path, title: str) -> None:
+    """A 2-D sweep: one annotated heatmap of the ratio to before learning per lambda."""
+    xs = list(dict.fromkeys(r[fields[1]] for r in rows))
+    ys = list(dict.fromkeys(r[fields[0]] for r in rows))
+    fig, axes = plt.subplots(1, len(lambdas), figsize=(4.2 * len(lambdas), 3.8), squeeze=False)
+    for ax, lam in zip(axes[0], lambdas):
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r in rows:
+            if r["policy"] == f"lambda={lam:g}":
+                grid[ys.index(r[fields[0]]), xs.index(r[fields[1]])] = r["ratio"]
+        image = ax.imshow(grid, cmap="viridis", origin="lower", aspect="auto")
+        for (i, j), value in np.ndenumerate(grid):
+            ax.text(j, i, f"{value:.2f}", ha="center", va="center", color="white", fontsize=8)
+        ax.set_xticks(range(len(xs)), [str(x) for x in xs], fontsize=8)
+        ax.set_yticks(range(len(ys)), [str(y) for y in ys], fontsize=8)
+        ax.set_xlabel(fields[1])
+        ax.set_ylabel(fields[0])
+        ax.set_title(f"λ = {lam:g}")
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.suptitle(title)
+    _save(fig, path)

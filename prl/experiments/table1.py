@@ -102,14 +102,14 @@ def write_outputs(scenario: Scenario, results: list[TaskResult], runs: int, trai
              "before": before.tolist(), "after": {k: v.tolist() for k, v in after.items()}, "paper": PAPER,
              "scenario": scenario.name, "seed": scenario.run.seed, "elapsed_s": elapsed_s, "jobs": jobs}
     (out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
-    rows = _table_rows(before, after)
+    rows = table_rows(before, after)
     _write_csv(rows, out / "table1.csv")
     (out / "table1.md").write_text(_markdown(rows, runs, train_steps, scenario))
     _write_figures(scenario, results, out)
     return table
 
 
-def _table_rows(before: np.ndarray, after: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+def table_rows(before: np.ndarray, after: dict[str, np.ndarray]) -> list[dict[str, Any]]:
     b = mean_ci(before)
     rows = [{"column": "before", "estimate": b, "ratio": None, "paper": PAPER["before"], "paper_ratio": 1.0,
              "overlaps_before": None}]
