@@ -9,10 +9,12 @@ also exits 3 (stopped at its drain limit) or 4 (a write error stopped the record
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -455,17 +457,12 @@ def _lambdas(text: str) -> list[float]:
 
 
 def cmd_calibration_study(args: argparse.Namespace) -> int:
-    from prl.console import progress_bar
     from prl.experiments.calibration import default_arms, run_calibration_study, total_work
 
     scenario = _load(args, "experiment calibration")
     jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/calibration/{scenario.name}")
-    reported = [0]
-    with progress_bar(total_work(scenario, args.runs, default_arms()), "calibration study (run-cycles)") as advance:
-        def on_progress(done: int, total: int) -> None:
-            advance(done - reported[0])
-            reported[0] = done
+    with _pool_progress(total_work(scenario, args.runs, default_arms()), "calibration study (run-cycles)") as on_progress:
         data = run_calibration_study(scenario, args.runs, jobs, out, on_progress=on_progress)
     print((out / "calibration.md").read_text())
     print(f"{len(data['arms'])} arms x {args.runs} runs in {data['elapsed_s']:.0f} s on {jobs} processes; wrote {out}/")
@@ -473,17 +470,12 @@ def cmd_calibration_study(args: argparse.Namespace) -> int:
 
 
 def cmd_baselines(args: argparse.Namespace) -> int:
-    from prl.console import progress_bar
     from prl.experiments.baselines import run_baselines, total_work
 
     scenario = _load(args, "experiment baselines")
     jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/baselines/{scenario.name}")
-    reported = [0]
-    with progress_bar(total_work(scenario, args.runs), "baselines (run-cycles)") as advance:
-        def on_progress(done: int, total: int) -> None:
-            advance(done - reported[0])
-            reported[0] = done
+    with _pool_progress(total_work(scenario, args.runs), "baselines (run-cycles)") as on_progress:
         data = run_baselines(scenario, args.runs, jobs, out, on_progress)
     print((out / "baselines.md").read_text())
     print(f"{args.runs} runs x {len(data['policies'])} policies in {data['elapsed_s']:.1f} s on {jobs} processes; "
@@ -491,19 +483,27 @@ def cmd_baselines(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_table1(args: argparse.Namespace) -> int:
+@contextlib.contextmanager
+def _pool_progress(total: int, description: str) -> Iterator[Callable[[int, int], None]]:
+    """A progress bar fed by a worker pool's on_progress(done, total) callback."""
     from prl.console import progress_bar
+
+    reported = [0]
+    with progress_bar(total, description) as advance:
+        def on_progress(done: int, _total: int) -> None:
+            advance(done - reported[0])
+            reported[0] = done
+        yield on_progress
+
+
+def cmd_table1(args: argparse.Namespace) -> int:
     from prl.experiments.table1 import timed_table1, total_work
 
     scenario = _load(args, "experiment table1")
     jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/table1/{scenario.name}")
     steps = scenario.run.train_steps
-    reported = [0]
-    with progress_bar(total_work(scenario, args.runs, steps, jobs), "table1 (run-cycles)") as advance:
-        def on_progress(done: int, total: int) -> None:
-            advance(done - reported[0])
-            reported[0] = done
+    with _pool_progress(total_work(scenario, args.runs, steps, jobs), "table1 (run-cycles)") as on_progress:
         _, elapsed = timed_table1(scenario, args.runs, steps, jobs, out, on_progress)
     print((out / "table1.md").read_text())
     print(f"{args.runs} runs x 4 columns in {elapsed:.1f} s on {jobs} processes; wrote {out}/")
@@ -541,7 +541,7 @@ def cmd_bench_async(args: argparse.Namespace) -> int:
 def cmd_bench_sweep(args: argparse.Namespace) -> int:
     from prl.bench.sweep import bench_sweep
 
-    bench_sweep(runs=args.runs, workers=args.workers)
+    bench_sweep(runs=args.runs, workers=args.workers, steps=args.steps)
     return 0
 
 
@@ -582,30 +582,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     exp = sub.add_parser("experiment", help="the paper's experiments")
     exp_sub = exp.add_subparsers(dest="experiment", required=True)
-    t1 = exp_sub.add_parser("table1", help="Table 1: before/after learning for lambda 0, 0.5, 0.9")
-    _scenario_args(t1)
-    t1.add_argument("--runs", type=_at_least_one, default=30, help="runs per column (default 30)")
-    t1.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
-    t1.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles per run")
-    t1.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
-    t1.add_argument("--out", help="output folder (default logs/table1/SCENARIO)")
-    t1.set_defaults(fn=cmd_table1)
-    bl = exp_sub.add_parser("baselines", help="the learned teams against random, greedy and oracle teams")
-    _scenario_args(bl)
-    bl.add_argument("--runs", type=_at_least_one, default=30, help="runs per policy (default 30)")
-    bl.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
-    bl.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles of the learned teams")
-    bl.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
-    bl.add_argument("--out", help="output folder (default logs/baselines/SCENARIO)")
-    bl.set_defaults(fn=cmd_baselines)
-    cs = exp_sub.add_parser("calibration", help="the learned teams under each label calibration, against the baselines")
-    _scenario_args(cs)
-    cs.add_argument("--runs", type=_at_least_one, default=30, help="runs per arm and lambda (default 30)")
-    cs.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
-    cs.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles of the learned teams")
-    cs.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
-    cs.add_argument("--out", help="output folder (default logs/calibration/SCENARIO)")
-    cs.set_defaults(fn=cmd_calibration_study)
+    for name, what, unit, fn in (
+            ("table1", "Table 1: before/after learning for lambda 0, 0.5, 0.9", "column", cmd_table1),
+            ("baselines", "the learned teams against random, greedy and oracle teams", "policy", cmd_baselines),
+            ("calibration", "the learned teams under each label calibration, against the baselines",
+             "arm and lambda", cmd_calibration_study)):
+        e = exp_sub.add_parser(name, help=what)
+        _scenario_args(e)
+        e.add_argument("--runs", type=_at_least_one, default=30, help=f"runs per {unit} (default 30)")
+        e.add_argument("--seed", type=int, help="alias of --set run.seed=N: the first run's seed")
+        e.add_argument("--steps", type=int, help="alias of --set run.train_steps=N: training cycles per run")
+        e.add_argument("--jobs", type=_at_least_one, help="worker processes (default: all cores)")
+        e.add_argument("--out", help=f"output folder (default logs/{name}/SCENARIO)")
+        e.set_defaults(fn=fn)
 
     sw = sub.add_parser("sweep", help="Table 1 over a grid of scenario fields, locally or on a Dask cluster")
     _scenario_args(sw)
@@ -745,6 +734,7 @@ def build_parser() -> argparse.ArgumentParser:
     swb = bench_sub.add_parser("sweep", help="a 2 x 2-cell sweep on local workers and on a 2-worker local Dask cluster")
     swb.add_argument("--runs", type=_at_least_one, default=8, help="runs per column and cell (default 8)")
     swb.add_argument("--workers", type=_at_least_one, default=2, help="workers of each backend (default 2)")
+    swb.add_argument("--steps", type=_at_least_one, help="training cycles (default the paper's; the test is half)")
     swb.set_defaults(fn=cmd_bench_sweep)
     return parser
 

@@ -15,6 +15,7 @@ from cluster import PRL
     ("lockstep", ["--cycles", "300"], "lockstep3_cycle_over_rtt"),   # long enough for CPU samples mid-mission
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
+    ("sweep", ["--runs", "2", "--steps", "40"], "sweep_dask_over_local"),
 ])
 def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     result = subprocess.run([*PRL, "bench", name, *args], cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -34,6 +35,8 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
         cpu = [figures[f"lockstep3_cpu_{p}_us"] for p in ("world", "agent_mean", "agent_max", "router")]
         assert all(0 < us <= cores * figures["lockstep3_cycle_us"] for us in cpu), cpu
         assert 0 < figures["lockstep3_cores_busy"] <= cores * 1.05
+    elif name == "sweep":    # both backends gave the same bits
+        assert figures["sweep_results_identical"] == 1 and figures[expected] > 0
     else:
         assert figures[expected] > 0
     assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]

@@ -18,7 +18,6 @@ the `Observation` our own agents decide from.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import gymnasium
@@ -76,11 +75,10 @@ class UavParallelEnv(ParallelEnv):
         self._sensed: Observation | None = None
 
     # -- spaces --------------------------------------------------------------------------------------
-    @functools.lru_cache(maxsize=None)  # noqa: B019  (one object per agent, as PettingZoo asks)
     def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
+        """The same object on every call, as PettingZoo asks (every agent has the same space)."""
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> gymnasium.spaces.Discrete:
         return self._act_space
 

@@ -12,10 +12,12 @@ from prl.bench.report import report
 from prl.experiments import sweep
 
 
-def bench_sweep(cells_per_field: int = 2, runs: int = 8, workers: int = 2) -> dict[str, float]:
+def bench_sweep(cells_per_field: int = 2, runs: int = 8, workers: int = 2, steps: int | None = None
+                ) -> dict[str, float]:
+    """`steps` (default the paper's 1500 + 500) shortens training to `steps` and the test to half of it."""
     from distributed import LocalCluster
 
-    base = load_scenario("paper")
+    base = load_scenario("paper", {"run.train_steps": steps, "run.test_steps": max(1, steps // 2)} if steps else None)
     grid = sweep.parse_grid([f"world.flee_distance={','.join(str(0.2 + 0.1 * i) for i in range(cells_per_field))}",
                              f"model.move_step={','.join(str(0.1 + 0.1 * i) for i in range(cells_per_field))}"])
     cells = sweep.plan_cells(base, grid)
@@ -36,5 +38,5 @@ def bench_sweep(cells_per_field: int = 2, runs: int = 8, workers: int = 2) -> di
                "sweep_dask_s": times["dask"], "sweep_dask_over_local": times["dask"] / times["local"],
                "sweep_results_identical": float(same)}
     report("sweep", f"sweep of {len(cells)} cells x 4 columns x {runs} runs: local vs Dask ({workers} workers)",
-           figures, {"cells": len(cells), "runs": runs, "workers": workers})
+           figures, {"cells": len(cells), "runs": runs, "workers": workers, "train_steps": base.run.train_steps})
     return figures
