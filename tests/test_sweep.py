@@ -54,6 +54,8 @@ def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field()
     bad = subprocess.run([*CLI, "sweep", "--grid", "learning.traces=replacing,bogus", "--out", "/nonexistent/x"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "cell learning.traces=bogus" in bad.stderr and "learning.traces" in bad.stderr
+    with pytest.raises(ScenarioError, match="expected tcp://HOST:PORT"):
+        sweep.DaskBackend("foo")
 
 
 def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batch_and_on_dask(tmp_path, cluster):

@@ -16,6 +16,7 @@ import itertools
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -31,6 +32,7 @@ from common.errors import PrlError, RuntimeFailure, ScenarioError
 from prl.experiments.table1 import Task, column_key, run_task, table_rows
 
 BATCH_RUNS = 15             # runs per unit of work (the model batches them)
+SCHEDULER_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}$")
 
 
 class SweepMismatchError(PrlError):
@@ -135,6 +137,8 @@ class DaskBackend:
 
     def __init__(self, address: str, timeout_s: float = 30.0):
         from distributed import Client
+        if not SCHEDULER_ADDRESS.match(address):
+            raise ScenarioError(f"--scheduler {address}: expected tcp://HOST:PORT (or tls://HOST:PORT)")
         try:
             self.client = Client(address, timeout=timeout_s)
         except OSError as exc:
