@@ -152,6 +152,8 @@ class FuzzyTeam:
         if self.q is not None:
             self.pair.motion.q, self.pair.sensor.q = (np.array(q, dtype=float) for q in self.q)
         self.rewards: list[np.ndarray] = []      # the team's own reward of every cycle (N,)
+        lossy = env.scenario.link.beacon_heard_probability() < 1      # beacons lost as the runner loses them
+        self.link_rngs = [make_rng(seed, "test-link" if self.test else "link")] if lossy else None
 
     def act(self, env: UavParallelEnv) -> dict[str, int]:
         obs, p = env.sensed(), self.pair
@@ -159,7 +161,7 @@ class FuzzyTeam:
             p.decide_move(obs)
             return _actions(env, p.move_choice)
         aims = p.decide_align(obs)
-        self.rewards.append(p.end_cycle(peer_counts(p, env.scenario, 1, env.n, env.sensed().own_pos[None])))
+        self.rewards.append(p.end_cycle(peer_counts(p, env.scenario, 1, env.n, obs.own_pos[None], self.link_rngs)))
         slots = np.argmax(obs.target_ids == aims[:, None], axis=-1)
         return {agent: (int(slots[i]) + N_MOVES if aims[i] != EMPTY else 0)
                 for i, agent in enumerate(env.possible_agents) if agent in env.agents}

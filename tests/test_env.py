@@ -121,3 +121,13 @@ def test_the_heuristic_baselines_beat_a_random_team(team):
     random_rewards = [run_episode(env, RandomTeam(), s, "test")[0].mean() for s in range(3)]
     team_rewards = [run_episode(env, team, s, "test")[0].mean() for s in range(3)]
     assert np.mean(team_rewards) > 1.5 * np.mean(random_rewards)
+
+
+def test_our_fuzzy_team_through_the_env_equals_the_runner_under_beacon_loss_too():
+    scenario = load_scenario("paper", {"link.beacon_loss": 0.5, "run.train_steps": 120})
+    labels = load_labels(scenario)
+    outcome = train_and_test(scenario, labels, [2], [0.0], 120, 1)
+    team = FuzzyTeam(labels, 0.0)
+    run_episode(parallel_env(scenario), team, 2)
+    assert np.array_equal(np.array(team.rewards), outcome.train.reward[:, 0])
+    assert np.array_equal(team.pair.motion.q, outcome.q_motion)

@@ -6,9 +6,9 @@ paper's common reward of each UAV (the world's ground truth: true M_n), comes on
 gives 0. The world re-places everything every `world.rerandomize_s` inside an episode (`infos[a]["rerandomized"]`);
 an episode ends by truncation after `max_cycles` cycles, for every agent at once.
 
-Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. An action outside the phase's mask holds the UAV
-still (move phase) or aims at nothing (align phase) and sets `infos[a]["invalid_action"]`; with `strict=True`
-it raises InvalidActionError instead.
+Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. An action outside the phase's mask (or none
+given for a live agent) holds the UAV still (move phase) or aims at nothing (align phase) and sets
+`infos[a]["invalid_action"]`; with `strict=True` it raises InvalidActionError instead.
 
 Observation of one UAV (`"observation"`, float32): own x, y; the phase (0 move, 1 align); per target slot
 (x - own x, y - own y, value, sensed); per peer slot (x - own x, y - own y, charge, sensed). Slots hold what the
