@@ -434,8 +434,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     total = len(cells) * (len(lambdas) + 1) * args.runs
     try:
-        with progress_bar(total, "sweep (runs)") as advance:
-            records = sweep.run_sweep(cells, spec, out, backend, advance, stderr.print)
+        with progress_bar(total, f"sweep: cells 0/{len(cells)}") as advance:
+            def on_cell(done: int, of: int, label: str) -> None:
+                workers = f", {backend.describe()}" if args.scheduler else ""
+                advance.describe(f"sweep: cells {done}/{of}, last {label}{workers}")
+            records = sweep.run_sweep(cells, spec, out, backend, advance, stderr.print, on_cell)
     except KeyboardInterrupt:
         stderr.print(f"prl sweep: stopped; the finished cells are in {out / 'cells'} and a rerun skips them")
         return 130

@@ -13,6 +13,7 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
@@ -26,27 +27,49 @@ stderr = Console(stderr=True)
 class Advance(Protocol):
     def __call__(self, amount: int) -> None: ...
 
+    def describe(self, text: str) -> None:
+        """Show `text` as the bar's description from now on (e.g. what is being worked on)."""
+
+
+class _RichAdvance:
+    def __init__(self, progress: Progress, task: TaskID):
+        self.progress, self.task = progress, task
+
+    def __call__(self, amount: int) -> None:
+        self.progress.advance(self.task, amount)
+
+    def describe(self, text: str) -> None:
+        self.progress.update(self.task, description=text)
+
+
+class _PlainAdvance:
+    """Plain lines on a redirected stream: one every PLAIN_INTERVAL_S and one at the end."""
+
+    def __init__(self, total: int, description: str):
+        self.total, self.description = total, description
+        self.done, self.last = 0, time.monotonic()
+
+    def __call__(self, amount: int) -> None:
+        before = self.done
+        self.done += amount
+        now = time.monotonic()
+        finished = self.done >= self.total > before
+        if finished or (now - self.last >= PLAIN_INTERVAL_S and self.done < self.total):
+            self.last = now
+            print(f"{self.description}: {self.done}/{self.total} ({100 * self.done / max(self.total, 1):.0f}%)",
+                  file=sys.stderr, flush=True)
+
+    def describe(self, text: str) -> None:
+        self.description = text
+
 
 @contextmanager
 def progress_bar(total: int, description: str) -> Iterator[Advance]:
-    """Yield a function that advances the display by `amount` of `total` units of work."""
+    """Yield a function that advances the display by `amount` of `total` units of work (and can `describe`)."""
     if stderr.is_terminal:
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TimeElapsedColumn(), TimeRemainingColumn())
         with Progress(*columns, console=stderr, transient=False) as progress:
-            task = progress.add_task(description, total=total)
-            yield lambda amount: progress.advance(task, amount)
+            yield _RichAdvance(progress, progress.add_task(description, total=total))
         return
-    state = {"done": 0, "last": time.monotonic()}
-
-    def advance(amount: int) -> None:
-        before = state["done"]
-        state["done"] += amount
-        now = time.monotonic()
-        finished = state["done"] >= total > before
-        if finished or (now - state["last"] >= PLAIN_INTERVAL_S and state["done"] < total):
-            state["last"] = now
-            print(f"{description}: {state['done']}/{total} ({100 * state['done'] / max(total, 1):.0f}%)",
-                  file=sys.stderr, flush=True)
-
-    yield advance
+    yield _PlainAdvance(total, description)

@@ -212,10 +212,10 @@ def _write_atomic(path: Path, data: dict[str, Any]) -> None:
 
 
 def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Any,
-              on_runs: Callable[[int], None] | None = None, say: Callable[[str], None] = print
-              ) -> list[dict[str, Any]]:
+              on_runs: Callable[[int], None] | None = None, say: Callable[[str], None] = print,
+              on_cell: Callable[[int, int, str], None] | None = None) -> list[dict[str, Any]]:
     """Compute every cell not yet in `out/cells`, writing each as soon as it is complete; the records of all
-    cells in grid order."""
+    cells in grid order. on_cell(done, total, label) follows the cells as they finish."""
     folder = out / "cells"
     folder.mkdir(parents=True, exist_ok=True)
     records = check_folder(cells, spec, folder)
@@ -234,8 +234,6 @@ def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Any,
             rewards = future.result()
             column = "before" if unit.lam is None else column_key(unit.lam)
             partial[unit.cell].setdefault(column, {}).update(zip(unit.seeds, rewards.tolist()))
-            if on_runs:
-                on_runs(len(unit.seeds))
             pending[unit.cell] -= 1
             if pending[unit.cell] == 0:
                 cell = cells[unit.cell]
@@ -244,6 +242,10 @@ def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Any,
                 _write_atomic(folder / f"{cell.key}.json", record)
                 records[unit.cell] = record
                 say(f"sweep: cell {len(records)}/{len(cells)} done: {cell.label} ({record['wall_s']:.1f} s)")
+                if on_cell:
+                    on_cell(len(records), len(cells), cell.label)
+            if on_runs:
+                on_runs(len(unit.seeds))
     except BaseException:              # Ctrl-C or a failed unit: the finished cells are on disk already
         backend.cancel(list(futures))
         raise
