@@ -87,8 +87,7 @@ class GreedyTeam:
     def _announced(self, env: UavParallelEnv, obs: Observation) -> np.ndarray:
         """(N, K) how many peers announced each sensed target in their last beacons (heard within comm range)."""
         tracked = env.tracked_by_target()                                            # (N, T) last cycle's
-        pos = obs.own_pos
-        heard = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1)) <= self.s.link.comm_range
+        heard = distances(obs.own_pos, obs.own_pos[None]) <= self.s.link.comm_range           # (N, N)
         np.fill_diagonal(heard, False)
         counts = heard.astype(np.int64) @ tracked.astype(np.int64)                   # (N, T)
         ids = np.maximum(obs.target_ids, 0)
@@ -121,13 +120,12 @@ class OracleTeam:
         if obs.phase == MOVE:
             uav_pos, target_pos, values = env.arena()
             repeat = -(-env.n // len(values))
-            d = distances(uav_pos, np.tile(target_pos, (repeat, 1))[None].repeat(env.n, axis=0))
+            d = distances(uav_pos, np.tile(target_pos, (repeat, 1))[None])                        # (N, T * repeat)
             worth = np.tile(values, repeat) / np.maximum(d, m.d_floor) ** m.reward_exponent
             rows, cols = linear_sum_assignment(-worth)
             self.assigned[rows] = cols % len(values)
             goal = target_pos[self.assigned]
-            d_goal = np.hypot(*(env.candidates() - goal[:, None, :]).transpose(2, 0, 1))
-            return _actions(env, d_goal.argmin(axis=-1))
+            return _actions(env, distances(goal, env.candidates()).argmin(axis=-1))
         slots = np.argmax(obs.target_ids == self.assigned[:, None], axis=-1)
         held = (obs.target_ids == self.assigned[:, None]).any(axis=-1)
         fallback = np.argmax(obs.target_seen, axis=-1)            # the target it is assigned is not sensed

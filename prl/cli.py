@@ -66,6 +66,7 @@ IGNORED_BY: dict[str, tuple[str, ...]] = {
     "experiment calibration": DISTRIBUTED_ONLY + CALIBRATION_ONLY + ("learning.td_lambda", "learning.traces",
                                                                      "model.calibration_file"),
     "up, world, agent and record": CALIBRATION_ONLY,
+    "env": DISTRIBUTED_ONLY + CALIBRATION_ONLY,        # prl.env.parallel_env: the in-process world, as prl train
 }
 """Fields each kind of command cannot honour: overriding one is refused, never silently ignored."""
 
@@ -103,14 +104,15 @@ def _at_least_one(text: str) -> int:
 def _load(args: argparse.Namespace, command: str) -> Scenario:
     """The scenario with every override applied; refuses a field `command` cannot honour."""
     overrides = overrides_of(args)
-    _refuse_ignored(overrides, command)
+    refuse_ignored(overrides, command)
     return load_scenario(args.scenario, overrides)
 
 
-def _refuse_ignored(overrides: dict[str, Any], command: str) -> None:
+def refuse_ignored(overrides: dict[str, Any], command: str, who: str | None = None) -> None:
+    """ScenarioError naming the fields (by `section.field`) among `overrides` that `command` cannot honour."""
     ignored = [f for f in overrides if f in IGNORED_BY.get(command, ())]
     if ignored:
-        raise ScenarioError(f"{', '.join(ignored)}: `prl {command}` cannot honour "
+        raise ScenarioError(f"{', '.join(ignored)}: {who or f'`prl {command}`'} cannot honour "
                             f"{'this field' if len(ignored) == 1 else 'these fields'}; leave "
                             f"{'it' if len(ignored) == 1 else 'them'} out")
 
@@ -396,7 +398,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     overrides = overrides_of(args)
     scenario = load_scenario(args.scenario, overrides)
     m = scenario.model
-    _refuse_ignored(overrides, "calibrate" if m.calibration_policy == "random" else "calibrate (learned policy)")
+    refuse_ignored(overrides, "calibrate" if m.calibration_policy == "random" else "calibrate (learned policy)")
     how = "random-policy runs" if m.calibration_policy == "random" else f"runs, {m.calibration_rounds} on-policy rounds"
     with progress_bar(calibration_work(scenario), f"calibrate {scenario.name} ({m.calibration_runs} {how})") as adv:
         result = calibrate(scenario, adv)
@@ -421,7 +423,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     base = _load(args, "sweep")
     grid = sweep.parse_grid(args.grid)
-    _refuse_ignored({field: None for field, _ in grid}, "sweep")
+    refuse_ignored({field: None for field, _ in grid}, "sweep")
     lambdas = _lambdas(args.lambdas)
     cells = sweep.plan_cells(base, grid)          # every value checked before anything runs
     backend = sweep.DaskBackend(args.scheduler) if args.scheduler else sweep.LocalBackend(

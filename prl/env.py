@@ -6,6 +6,23 @@ in world/env.py).
     observations, infos = env.reset(seed=0)
 """
 
-from world.env import InvalidActionError, UavParallelEnv, agent_name, parallel_env
+from __future__ import annotations
+
+from typing import Any
+
+from common.config import Scenario, resolve_field
+from prl.cli import refuse_ignored
+from world import env as world_env
+from world.env import InvalidActionError, UavParallelEnv, agent_name
 
 __all__ = ["InvalidActionError", "UavParallelEnv", "agent_name", "parallel_env"]
+
+
+def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
+                 max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False
+                 ) -> UavParallelEnv:
+    """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
+    gives them. A broken scenario or override, or one the in-process world cannot honour (the distributed
+    runtime's and the calibration's fields, as for `prl train`), raises ScenarioError naming it."""
+    refuse_ignored({resolve_field(k): v for k, v in (overrides or {}).items()}, "env", "prl.env.parallel_env")
+    return world_env.parallel_env(scenario, overrides, max_cycles, render_mode, strict)

@@ -109,6 +109,8 @@ def test_a_broken_scenario_or_override_raises_our_clear_error(tmp_path):
         parallel_env("paper", overrides={"world.n_uavs": 0})
     with pytest.raises(ScenarioError, match="no_such_field"):
         parallel_env("paper", overrides={"world.no_such_field": 1})
+    with pytest.raises(ScenarioError, match=r"run.clock: prl.env.parallel_env cannot honour"):
+        parallel_env("paper", overrides={"clock": "lockstep"})        # the distributed runtime's field
     bad = tmp_path / "bad.toml"
     bad.write_text("[world\n")
     with pytest.raises(ScenarioError, match="not valid TOML"):

@@ -22,7 +22,7 @@ from common.config import Scenario
 from prl import plots
 from prl.baselines import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
 from prl.env import UavParallelEnv
-from prl.experiments.pool import call, report, run_pool
+from prl.experiments.pool import call, report, run_pool, seed_chunks
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.runner import RunBatch, greedy_team
 from prl.stats import mean_ci, ratio_ci
@@ -67,12 +67,20 @@ def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, n
     return {**team_metrics(test.truth_reward, test.tracked), **ties, "max_abs_q": max_q}
 
 
+def learned_tasks(scenario: Scenario, chunks: list[list[int]]) -> list[tuple[Any, ...]]:
+    """Pool tasks (function, scenario, lambda, seeds) of the learned teams, one per lambda and batch of seeds."""
+    return [(run_learned, scenario, lam, c) for lam in LAMBDAS for c in chunks]
+
+
+def heuristic_tasks(scenario: Scenario, chunks: list[list[int]]) -> list[tuple[Any, ...]]:
+    """Pool tasks (function, scenario, policy name, seeds) of the heuristic teams."""
+    return [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
+
+
 def plan(scenario: Scenario, runs: int, jobs: int) -> list[tuple[Any, ...]]:
-    """Tasks (function, scenario, policy, seeds), the learned ones split into about `jobs` batches each."""
-    seeds = [scenario.run.seed + i for i in range(runs)]
-    chunks = [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
-    tasks: list[tuple[Any, ...]] = [(run_learned, scenario, lam, c) for lam in LAMBDAS for c in chunks]
-    return tasks + [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
+    """Every task, split into about `jobs` batches of seeds per policy."""
+    chunks = seed_chunks(scenario.run.seed, runs, jobs)
+    return learned_tasks(scenario, chunks) + heuristic_tasks(scenario, chunks)
 
 
 def total_work(scenario: Scenario, runs: int) -> int:

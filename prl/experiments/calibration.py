@@ -23,8 +23,8 @@ import numpy as np
 from common.config import Scenario, apply_overrides
 from prl import plots
 from prl.calibrate import calibrate, save_calibration
-from prl.experiments.baselines import HEURISTICS, run_heuristic, run_learned
-from prl.experiments.pool import call, run_pool
+from prl.experiments.baselines import HEURISTICS, heuristic_tasks, learned_tasks
+from prl.experiments.pool import call, run_pool, seed_chunks
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.stats import Estimate, mean_ci, ratio_ci
 
@@ -89,16 +89,19 @@ def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, a
     folder = out / "arms"
     folder.mkdir(parents=True, exist_ok=True)
     calibrations = run_pool(calibrate_arm, [(scenario, arm, folder) for arm in arms], jobs, 0)
-    seeds = [scenario.run.seed + i for i in range(runs)]
-    chunks = [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
-    tasks = [(run_learned, arm_scenario(scenario, arm, folder), lam, c) for arm in arms for lam in LAMBDAS
-             for c in chunks]
-    tasks += [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
+    chunks = seed_chunks(scenario.run.seed, runs, jobs)
+    tasks, keys = [], []          # keys: (arm name, lambda column) of a learned task, (policy, "") of a heuristic
+    for arm in arms:
+        arm_tasks = learned_tasks(arm_scenario(scenario, arm, folder), chunks)
+        tasks += arm_tasks
+        keys += [(arm.name, column_key(lam)) for _, _, lam, _ in arm_tasks]
+    baseline_tasks = heuristic_tasks(scenario, chunks)
+    tasks += baseline_tasks
+    keys += [(name, "") for _, _, name, _ in baseline_tasks]
     r = scenario.run
     results = run_pool(call, tasks, jobs, total_work(scenario, runs, arms), on_progress)
     per_task: dict[tuple[str, str], dict[str, list[float]]] = {}
-    for (_, s, which, _), result in zip(tasks, results):
-        key = (which, "") if isinstance(which, str) else (_arm_of(arms, s, folder).name, column_key(which))
+    for key, result in zip(keys, results):
         for metric, values in result.items():
             per_task.setdefault(key, {}).setdefault(metric, []).extend(np.asarray(values).tolist())
     data = {"runs": runs, "scenario": scenario.name, "seed": scenario.run.seed, "train_steps": r.train_steps,
@@ -114,10 +117,6 @@ def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, a
     (out / "calibration.md").write_text(markdown(rows, data))
     plots.plot_calibration_study(rows, data, out / "calibration.png")
     return data
-
-
-def _arm_of(arms: list[Arm], s: Scenario, folder: Path) -> Arm:
-    return next(a for a in arms if s.model.calibration_file.endswith(f"{a.slug}.calibration.json"))
 
 
 def table_rows(data: dict[str, Any]) -> list[dict[str, Any]]:

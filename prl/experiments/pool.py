@@ -12,6 +12,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+import numpy as np
+
 _progress_queue: Any = None
 
 
@@ -24,6 +26,12 @@ def report(count: int) -> None:
     """Tell the parent that `count` more run-cycles are done (a no-op outside a pool)."""
     if _progress_queue is not None:
         _progress_queue.put(count)
+
+
+def seed_chunks(first_seed: int, runs: int, jobs: int) -> list[list[int]]:
+    """Seeds first_seed .. first_seed + runs - 1 in about `jobs` batches of consecutive seeds."""
+    seeds = [first_seed + i for i in range(runs)]
+    return [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
 
 
 def call(fn: Callable[..., Any], *args: Any) -> Any:

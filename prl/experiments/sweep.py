@@ -173,6 +173,8 @@ class SweepSpec:
 
 
 def cell_record(cell: Cell, spec: SweepSpec, results: dict[str, list[float]], wall_s: float) -> dict[str, Any]:
+    """A finished cell's file. `wall_s` runs from the submission of this sweep's work to the cell's last unit
+    (units of many cells share the workers, so it is not the cell's own compute time)."""
     return {"values": [[f, v] for f, v in cell.values], "fingerprint": cell.scenario.fingerprint,
             "canonical": cell.scenario.canonical_toml(), "lambdas": spec.lambdas, "runs": spec.runs,
             "results": results, "wall_s": wall_s}

@@ -20,7 +20,7 @@ import numpy as np
 from agent.labels import load_labels
 from common.config import Scenario
 from prl import plots
-from prl.experiments.pool import report, run_pool
+from prl.experiments.pool import report, run_pool, seed_chunks
 from prl.runner import Snapshot, evaluate, train_and_test
 from prl.stats import Estimate, mean_ci, ratio_ci
 from prl.team_metrics import run_means
@@ -71,8 +71,7 @@ def run_task(scenario: Scenario, task: Task) -> TaskResult:
 
 def plan(runs: int, train_steps: int, test_steps: int, base_seed: int, jobs: int) -> list[Task]:
     """Split every column's runs into about `jobs` batches of consecutive seeds."""
-    seeds = [base_seed + i for i in range(runs)]
-    chunks = [c.tolist() for c in np.array_split(np.array(seeds), max(1, min(jobs, runs)))]
+    chunks = seed_chunks(base_seed, runs, jobs)
     tasks = [Task(lam, chunk, train_steps, test_steps, i == 0) for lam in LAMBDAS for i, chunk in enumerate(chunks)]
     tasks += [Task(None, chunk, 0, test_steps, False) for chunk in chunks]
     return tasks
