@@ -1,8 +1,10 @@
-"""The agent's two clocks, as strategies of one event loop (`AgentNode.run`).
+"""The agent's two clocks, as strategies of one event loop (`AgentHost.run`), over all the UAVs a process hosts.
 
-The loop reads the inbox, stores peers' beacons itself and hands each sensor message to the clock
-(`on_sensors`); then it lets the clock act (`advance`). The clock tells the loop how long it may block on the
-inbox (`wait_s`) and whether a cycle is still open (`idle`); `close` ends an open cycle when the agent stops.
+The loop reads the inbox, keeps peers' beacons itself and hands each sensor message to the clock with its hosted
+UAV's row (`on_sensors`); then it lets the clock act (`advance`). Each hosted UAV goes through its own cycles
+exactly as a lone agent would; the clock hands the host the UAVs that are ready for the same step together, so
+they decide in one batch. The clock tells the loop how long it may block on the inbox (`wait_s`) and whether a
+cycle is still open (`idle`); `close` ends the open cycles when the agent stops.
 """
 
 from __future__ import annotations
@@ -11,106 +13,126 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from common.messages import Sensors
 from common.observation import MOVE
 
 if TYPE_CHECKING:
-    from agent.node import AgentNode
+    from agent.node import AgentHost, Batch
 
 MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeeping, stop requests)
 ASYNC_BEACON_MAX_AGE = 2        # cycles: an older peer beacon no longer counts towards M_n
+MAX_LISTED = 10                 # peers named in one warning
 
 
 class LockstepClock:
-    """Move on the move-phase sensors; on the align-phase sensors align, then wait for this cycle's beacon from
-    every live peer of the cycle's team (or `run.lockstep_timeout_s`) before the reward closes the cycle. Sensor
-    messages that come while it waits are taken in order after."""
+    """Per hosted UAV: move on the move-phase sensors; on the align-phase sensors align, then wait for this cycle's
+    beacon from every live peer of the cycle's team (or `run.lockstep_timeout_s`) before the reward closes the
+    cycle. Sensor messages that come while it waits are taken in order after."""
 
-    def __init__(self, agent: AgentNode):
-        self.a = agent
-        self.queue: deque[Sensors] = deque()
-        self.open: tuple[Sensors, set[int], float] | None = None    # align message, team, beacon deadline
+    def __init__(self, host: AgentHost):
+        self.h = host
+        self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
+        self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
+        self.teams = np.zeros((len(host.uavs), host.n + 1), dtype=bool)
 
-    def on_sensors(self, msg: Sensors) -> None:
-        self.queue.append(msg)
+    def on_sensors(self, row: int, msg: Sensors) -> None:
+        self.queues[row].append(msg)
 
     @property
     def idle(self) -> bool:
-        return self.open is None and not self.queue
+        return not self.open and not any(self.queues)
 
     def wait_s(self) -> float:
-        if self.open is None:
+        if not self.open:
             return MAX_WAIT_S
-        return min(max(self.open[2] - time.monotonic(), 0.0), MAX_WAIT_S)
+        deadline = min(d for _, d in self.open.values())
+        return min(max(deadline - time.monotonic(), 0.0), MAX_WAIT_S)
 
     def advance(self) -> None:
-        a = self.a
+        h = self.h
         while True:
-            if self.open is not None:
-                if not self._beacons_in():
-                    return
-                self.close()
-            if not self.queue:
+            self._close_complete()
+            ready = [i for i, q in enumerate(self.queues) if q and i not in self.open]
+            if not ready:
                 return
-            msg = self.queue.popleft()
-            a.sense(msg)
-            if msg.phase == MOVE:
-                a.decide_move(msg)
-                continue
-            a.decide_align(msg)
-            team = {k for k in range(1, a.n + 1) if msg.team[k - 1]}
-            self.open = (msg, team, time.monotonic() + a.scenario.run.lockstep_timeout_s)
+            batch = [(i, self.queues[i].popleft()) for i in ready]
+            for i, msg in batch:
+                h.sense(i, msg)
+            moves = [(i, m) for i, m in batch if m.phase == MOVE]
+            aligns = [(i, m) for i, m in batch if m.phase != MOVE]
+            if moves:
+                h.decide_move(moves)
+            if aligns:
+                h.decide_align(aligns)
+                deadline = time.monotonic() + h.scenario.run.lockstep_timeout_s
+                for i, m in aligns:
+                    self.open[i] = (m, deadline)
+                    self.teams[i, 1:] = m.team
 
-    def _beacons_in(self) -> bool:
-        msg, team, deadline = self.open
-        a = self.a
-        missing = {k for k in a.peers_alive & team if k not in a.beacons or a.beacons[k].step < msg.step}
-        if not missing:
-            return True
-        if time.monotonic() < deadline:
-            return False
-        a.log.warning("cycle %d: no beacon from peers %s; computing the reward without them", msg.step,
-                      sorted(missing))
-        return True
+    def _close_complete(self) -> None:
+        """Close the open cycles whose peers' beacons are all in, or whose wait is over."""
+        if not self.open:
+            return
+        h = self.h
+        rows = np.array(sorted(self.open))
+        steps = np.array([self.open[i][0].step for i in rows])
+        missing = h.alive[None] & self.teams[rows] & ~h.own[rows] & (h.book.heard[rows] < steps[:, None])
+        waiting = missing.any(axis=1)
+        late = waiting & (np.array([self.open[i][1] for i in rows]) <= time.monotonic())
+        for j in np.flatnonzero(late):
+            peers = np.flatnonzero(missing[j]).tolist()
+            h.log.warning("UAV %d, cycle %d: no beacon from peers %s; computing the reward without them",
+                          h.uavs[rows[j]].k, steps[j], peers[:MAX_LISTED] + (["..."] if len(peers) > MAX_LISTED else []))
+        self._finish(rows[~waiting | late])
+
+    def _finish(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        h = self.h
+        batch: Batch = [(int(i), self.open.pop(int(i))[0]) for i in rows]
+        steps = np.array([m.step for _, m in batch])
+        h.finish_cycle(batch, (h.book.heard[rows] == steps[:, None]) & ~h.own[rows])
 
     def close(self) -> None:
-        """Close the open cycle with the beacons heard so far."""
-        if self.open is not None:
-            msg = self.open[0]
-            self.open = None
-            self.a.finish_cycle(msg, [k for k, b in self.a.beacons.items() if b.step == msg.step])
+        """Close the open cycles with the beacons heard so far."""
+        self._finish(np.array(sorted(self.open), dtype=np.int64))
 
 
 class AsyncClock:
-    """Act on the newest sensor message only: it closes the previous cycle (align at the new location, reward
-    from the beacons heard in the last few cycles) and starts the next one (move)."""
+    """Per hosted UAV, act on its newest sensor message only: it closes the previous cycle (align at the new
+    location, reward from the beacons heard in the last few cycles) and starts the next one (move)."""
 
-    def __init__(self, agent: AgentNode):
-        self.a = agent
-        self.latest: Sensors | None = None
+    def __init__(self, host: AgentHost):
+        self.h = host
+        self.latest: dict[int, Sensors] = {}
         self.idle = True
 
-    def on_sensors(self, msg: Sensors) -> None:
-        self.latest = msg
+    def on_sensors(self, row: int, msg: Sensors) -> None:
+        self.latest[row] = msg
 
     def wait_s(self) -> float:
         return MAX_WAIT_S
 
     def advance(self) -> None:
-        msg, self.latest = self.latest, None
-        a = self.a
-        if msg is None:
+        h = self.h
+        batch, self.latest = sorted(self.latest.items()), {}
+        for i, msg in batch:
+            h.sense(i, msg)
+        batch = [(i, m) for i, m in batch if m.step > h.uavs[i].last_step]
+        if not batch:
             return
-        a.sense(msg)
-        if msg.step <= a.last_step:
+        if h.decision_delay_s and h.stop.wait(h.decision_delay_s):
             return
-        if a.decision_delay_s and a.stop.wait(a.decision_delay_s):
-            return
-        if a.moved_at is not None:
-            a.decide_align(msg)
-            a.finish_cycle(msg, [k for k, b in a.beacons.items()
-                                 if k in a.peers_alive and b.step >= msg.step - ASYNC_BEACON_MAX_AGE])
-        a.decide_move(msg)
+        closing = [(i, m) for i, m in batch if h.uavs[i].moved_at is not None]
+        if closing:
+            h.decide_align(closing)
+            rows = np.array([i for i, _ in closing])
+            oldest = np.array([m.step for _, m in closing])[:, None] - ASYNC_BEACON_MAX_AGE
+            heard = h.book.heard[rows]
+            h.finish_cycle(closing, h.alive[None] & ~h.own[rows] & (heard >= 0) & (heard >= oldest))
+        h.decide_move(batch)
 
     def close(self) -> None:
         """Nothing is open between sensor messages."""

@@ -15,6 +15,9 @@ import numpy as np
 
 from agent.fuzzy import N_RULES, rule_output
 
+STATE = ("q", "trace", "last_phi", "pending", "episode", "last_delta")
+"""The per-UAV arrays of a TDLambda (leading axis A)."""
+
 
 @dataclass
 class TDLambda:
@@ -36,6 +39,18 @@ class TDLambda:
         self.pending = np.zeros(self.size, dtype=bool)
         self.episode = np.full(self.size, -1, dtype=np.int64)
         self.last_delta = np.zeros(self.size)
+
+    def take(self, rows: np.ndarray) -> TDLambda:
+        """A copy of the learners of `rows` (a batch of those UAVs alone)."""
+        sub = TDLambda(len(rows), self.replacing)
+        for name in STATE:
+            setattr(sub, name, getattr(self, name)[rows])
+        return sub
+
+    def put(self, rows: np.ndarray, sub: TDLambda) -> None:
+        """Write back the learners `take(rows)` returned, after they have been used."""
+        for name in STATE:
+            getattr(self, name)[rows] = getattr(sub, name)
 
     def values(self, phi: np.ndarray) -> np.ndarray:
         """Q of every candidate (A, C, 4) -> (A, C)."""

@@ -1,45 +1,60 @@
-"""The agent node (`prl agent --uav K`): one UAV's brain as a process, on any machine that reaches a router.
+"""The agent node (`prl agent --uav K`, or an agent host: `--uav 1-100`, `--uav 1,4,7-9`): the brains of one or
+many UAVs in one process, on any machine that reaches a router.
 
+For each hosted UAV k:
 Publishes:  prl/{run}/uav/{k}/cmd (Command), prl/{run}/uav/{k}/beacon (Beacon),
             prl/{run}/uav/{k}/learning (Learning, every cycle), prl/{run}/stats/agent/{k} (NodeStats)
-Subscribes: prl/{run}/uav/{k}/sensors (Sensors), prl/{run}/uav/*/beacon (peers' Beacons),
-            prl/{run}/world/status (Status), liveliness prl/{run}/alive/agent/*
-Queries:    prl/{run}/world/info (the world's scenario fingerprint and resolved TOML)
+Subscribes: prl/{run}/uav/{k}/sensors (Sensors)
 Liveliness: prl/{run}/alive/agent/{k}
+Once per process: subscribes prl/{run}/uav/*/beacon (peers' Beacons, its own UAVs' too: decoded once, then heard by
+each hosted UAV through its own link model), prl/{run}/world/status (Status) and liveliness
+prl/{run}/alive/agent/*; queries prl/{run}/world/info (the world's scenario fingerprint and resolved TOML).
 
-Before it declares its token it asks the world for its scenario (prl/{run}/world/info) and refuses to join
-another scenario's mission (exit 2, naming every differing field); a checkpoint it resumes from must be its
-own (UAV, run, scenario). It decides from its own sensor messages and its peers' beacons only, computes its own
-reward, and saves its rule bases to a checkpoint every `run.checkpoint_every` cycles and on exit. One event loop
-(`AgentNode.run`) reads the inbox; the clock is a strategy (agent/clocks.py). A peer's beacon is heard if it is
-within `link.comm_range` of this UAV's location when the cycle's reward is computed, as in the in-process runner.
+Before its UAVs declare their tokens it asks the world for its scenario and refuses to join another scenario's
+mission (exit 2, naming every differing field). Each hosted UAV is a full agent of its own: its own keys and sender
+identity, generator, link model, checkpoint (which must be its own: UAV, run, scenario) and stats. It decides from
+its own sensor messages and the beacons that reached it only (its process peers' beacons come back over the bus
+like everyone's), computes its own reward, and saves its rule bases every `run.checkpoint_every` cycles and on
+exit. What the host adds is batching: the UAVs that are ready at the same moment decide together, as rows of one
+PolicyPair, so the per-decision Python cost is paid once per batch; the model is the same code at any batch size
+and gives the same bits. One event loop (`AgentHost.run`) reads the inbox; the clock is a strategy
+(agent/clocks.py). A peer's beacon is heard if it is within `link.comm_range` of the UAV's location when the
+cycle's reward is computed, as in the in-process runner.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agent.beacons import BeaconBook
 from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, previous_path, save_checkpoint
 from agent.clocks import CLOCKS
 from agent.labels import load_labels
-from agent.policy import PolicyLabels, PolicyPair, announced_counts
+from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
-from common.bus import Node, Received, load_config, open_session
+from common.bus import Node, Received, ZenohTransport, close_all, load_config, open_session
 from common.config import Scenario, check_world_info
-from common.errors import DISK_FULL
+from common.errors import DISK_FULL, CheckpointError, MismatchError
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation, single
+from common.observation import ALIGN, MOVE, Observation, single, stack
 from common.rng import make_rng
+from common.transport import Transport
 
 STATS_INTERVAL_S = 1.0
 WORLD_INFO_TIMEOUT_S = 0.5
 FOREIGN_STATUS_CHECK_S = 5.0
+
+Batch = list[tuple[int, Sensors]]
+"""Sensor messages of hosted UAVs as (row, message), one per row."""
 
 
 def observation(msg: Sensors, phase: str, k: int) -> Observation:
@@ -49,54 +64,91 @@ def observation(msg: Sensors, phase: str, k: int) -> Observation:
                   msg.target_ids, msg.target_pos, msg.target_values)
 
 
-class AgentNode:
-    """UAV k's policy pair driven by messages."""
+@dataclass
+class Hosted:
+    """One hosted UAV's own part: its node (keys, identity, link model, counters) and where it stands."""
 
-    def __init__(self, scenario: Scenario, node: Node, k: int, labels: PolicyLabels, checkpoint: Path | None,
-                 resume: Checkpoint | None, stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0):
-        self.scenario, self.node, self.k, self.stop, self.log = scenario, node, k, stop, log
-        self.n = scenario.world.n_uavs
-        self.checkpoint_path = checkpoint
+    k: int
+    node: Node
+    checkpoint: Path | None
+    train_epsilon: float
+    mode: str = "train"
+    cycles: int = 0
+    next_step: int = -1                   # the world cycle after the last one it finished
+    last_step: int = -1
+    moved_at: int | None = None
+    reward: float = 0.0
+    stats_window: tuple[float, int] = field(default_factory=lambda: (time.monotonic(), 0))
+
+
+class AgentHost:
+    """The policy pairs of the hosted UAVs (rows of one PolicyPair), driven by messages."""
+
+    def __init__(self, scenario: Scenario, transport: Transport, uavs: list[int], labels: PolicyLabels,
+                 checkpoints: dict[int, Path | None], resumes: dict[int, Checkpoint], stop: threading.Event,
+                 log: logging.Logger, decision_delay_s: float = 0.0, run: str = ""):
+        self.scenario, self.stop, self.log, self.labels = scenario, stop, log, labels
         self.decision_delay_s = decision_delay_s
-        self.labels = labels
-        self.pair = PolicyPair(scenario, self.labels, np.array([scenario.learning.td_lambda]),
-                               [make_rng(scenario.run.seed, "agent", k)])
-        self.mode = "train"
-        self.train_epsilon = scenario.learning.epsilon_start
-        self.cycles = 0
-        self.next_step = -1                   # the world cycle after the last one this agent finished
-        self.last_step = -1
-        self.peers_alive: set[int] = set()
-        self.beacons: dict[int, Beacon] = {}
+        self.n = n = scenario.world.n_uavs
+        self.transport = transport
+        limits, seed = Limits.of(scenario), scenario.run.seed
+        inbox: queue.SimpleQueue[Received] = queue.SimpleQueue()
+        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, inbox=inbox,
+                           owns_transport=False)
+        self.run_id = self.shared.run
+        self.uavs = [Hosted(k, Node(transport, run, "agent", k, limits, scenario.link, make_rng(seed, "link", k),
+                                    inbox=inbox, owns_transport=False),
+                            checkpoints.get(k), scenario.learning.epsilon_start) for k in uavs]
+        self.row_of = {k: i for i, k in enumerate(uavs)}
+        self.impaired = self.uavs[0].node.link is not None
+        self.pair = PolicyPair(scenario, labels, np.full(len(uavs), scenario.learning.td_lambda),
+                               [make_rng(seed, "agent", k) for k in uavs])
+        self.book = BeaconBook(len(uavs), n)
+        self.alive = np.zeros(n + 1, dtype=bool)        # the agents' liveliness, by UAV id
+        self.own = np.zeros((len(uavs), n + 1), dtype=bool)
+        self.own[np.arange(len(uavs)), uavs] = True
         self.done = False
-        self.reward = 0.0
         self.clock = CLOCKS[scenario.run.clock](self)
-        self.moved_at: int | None = None
         self._foreign_checked = -FOREIGN_STATUS_CHECK_S
         self._last_stats = 0.0
-        self._stats_window = (time.monotonic(), 0)
-        if resume is not None:
-            self._restore(resume)
-            log.info("resumed from %s at cycle %d in %s (epsilon %.4f)", checkpoint, resume.step, resume.mode,
-                     resume.epsilon)
-        run = node.run
-        node.watch_liveliness(keys.all_alive(run, "agent"), self._on_alive)
-        node.subscribe(keys.sensors(run, k), Sensors)
-        node.subscribe(keys.all_uavs(run, "beacon"), Beacon, remote_only=True)   # not its own
-        node.subscribe(keys.world_status(run), Status)
-        node.announce()
+        for k, ckpt in resumes.items():
+            self._restore(self.row_of[k], ckpt)
+            log.info("UAV %d resumed from %s at cycle %d in %s (epsilon %.4f)", k, checkpoints[k], ckpt.step,
+                     ckpt.mode, ckpt.epsilon)
+        self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
+        self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon)
+        self.shared.subscribe(keys.world_status(self.run_id), Status)
+        for h in self.uavs:
+            h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors)
+        for h in self.uavs:
+            h.node.announce()
 
-    def _restore(self, ckpt: Checkpoint) -> None:
+    @property
+    def nodes(self) -> list[Node]:
+        return [h.node for h in self.uavs] + [self.shared]
+
+    def close(self) -> None:
+        close_all(self.nodes, self.transport)
+
+    # -- one UAV's state ----------------------------------------------------------------------------
+    def _fresh(self, k: int, mode: str) -> PolicyPair:
+        """UAV k's policy pair as it starts a phase: learning from zero (train), or greedy with a fresh generator
+        and learning off (test, as the in-process test)."""
+        s = self.scenario
+        if mode == "train":
+            return PolicyPair(s, self.labels, np.array([s.learning.td_lambda]), [make_rng(s.run.seed, "agent", k)])
+        pair = PolicyPair(s, self.labels, np.array([0.0]), [make_rng(s.run.seed, "test-agent", k)])
+        pair.learning = False
+        pair.epsilon = np.zeros(1)        # greedy: what it acts with is what it reports
+        return pair
+
+    def _restore(self, i: int, ckpt: Checkpoint) -> None:
         """Carry on exactly where the checkpoint was saved: rule bases, exploration, generator, pending decisions."""
-        self.mode = "train"
-        self.pair = PolicyPair(self.scenario, self.labels, np.array([self.scenario.learning.td_lambda]),
-                               [make_rng(self.scenario.run.seed, "agent", self.k)])
-        if ckpt.mode == "test":
-            self._enter_mode("test", save=False)
-        p = self.pair
+        h = self.uavs[i]
+        p = self._fresh(h.k, ckpt.mode)
         p.motion.q, p.sensor.q = np.array([ckpt.q_motion]), np.array([ckpt.q_sensor])
         p.motion.trace, p.sensor.trace = np.array([ckpt.trace_motion]), np.array([ckpt.trace_sensor])
-        self.train_epsilon = ckpt.epsilon
+        h.train_epsilon = ckpt.epsilon
         if ckpt.mode == "train":
             p.epsilon = np.array([ckpt.epsilon])
         if ckpt.rng_state is not None:
@@ -106,188 +158,293 @@ class AgentNode:
                                       (p.sensor, ckpt.pending_sensor, ckpt.episode_sensor)):
             if phi:
                 learner.remember(np.array([phi]), np.array([episode]))
-        self.cycles, self.next_step = ckpt.step, ckpt.next_step
+        h.mode, h.cycles, h.next_step = ckpt.mode, ckpt.step, ckpt.next_step
+        self.pair.put(np.array([i]), p)
+
+    def _enter_mode(self, i: int, mode: str, save: bool = True) -> None:
+        """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
+        h = self.uavs[i]
+        if mode == h.mode:
+            return
+        if save:
+            self.save(i)
+        h.train_epsilon = float(self.pair.epsilon[i])
+        h.mode = mode
+        p = self._fresh(h.k, mode)
+        p.motion.q, p.sensor.q = self.pair.motion.q[[i]].copy(), self.pair.sensor.q[[i]].copy()
+        self.pair.put(np.array([i]), p)
+        self.log.info("UAV %d: %s phase%s", h.k, mode, ": learning off, greedy" if mode == "test" else "")
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
-        if parsed and parsed[2].isdigit() and int(parsed[2]) != self.k:
-            (self.peers_alive.add if alive else self.peers_alive.discard)(int(parsed[2]))
+        if parsed and parsed[2].isdigit() and 1 <= int(parsed[2]) <= self.n:
+            self.alive[int(parsed[2])] = alive
 
     # -- the loop -----------------------------------------------------------------------------------
     def run(self) -> None:
         """The one event loop: read the inbox, let the clock act, housekeeping; until stopped or the mission is
-        done and no cycle is open. An open cycle is closed with what it has, then everything is saved."""
+        done and no cycle is open. Open cycles are closed with what they have, then everything is saved."""
         while not self.stop.is_set() and not (self.done and self.clock.idle):
-            self.node.pump(self.clock.wait_s(), self._dispatch)
+            self.shared.pump(self.clock.wait_s(), self._dispatch)
             self.clock.advance()
             self._housekeeping()
         self.clock.close()
-        self.save()
+        for i in range(len(self.uavs)):
+            self.save(i)
 
     def _dispatch(self, item: Received) -> None:
         msg = item.message
         if isinstance(msg, Beacon):
-            k = keys.parse_uav(item.key)[1]
-            if k != self.k and 1 <= k <= self.n:
-                self.beacons[k] = msg
+            self._on_beacon(item)
         elif isinstance(msg, Sensors):
-            self.clock.on_sensors(msg)
+            row = self.row_of.get(keys.parse_uav(item.key)[1])
+            if row is not None:
+                self.clock.on_sensors(row, msg)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
                 self._foreign_status(item.key)
                 return                      # never acted on, whatever world sent it
-            if msg.state == "done":
+            if msg.state == "done" and not self.done:
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
 
-    def sense(self, msg: Sensors) -> None:
+    def _on_beacon(self, item: Received) -> None:
+        """Keep a peer's beacon once; each hosted UAV (not its sender) hears it through its own link model."""
+        k, msg = keys.parse_uav(item.key)[1], item.message
+        if not 1 <= k <= self.n:
+            return
+        if item.to is not None:                     # a delayed beacon reaching one hosted UAV now
+            self.book.hear(item.to, k, msg.step)
+            return
+        self.book.keep(k, msg)
+        if not self.impaired:
+            self.book.hear(slice(None), k, msg.step)
+            return
+        for i, h in enumerate(self.uavs):
+            if h.k == k:
+                continue
+            delay = h.node.link_delay(item.key)
+            if delay is None:
+                continue
+            if delay > 0:
+                h.node.delay(Received(item.key, msg, to=i), delay)
+            else:
+                self.book.hear(i, k, msg.step)
+
+    def sense(self, i: int, msg: Sensors) -> None:
         """Take in a sensor message the clock acts on: a move for a cycle already begun means the world went back
         (it was restarted); the test phase starts with the first test message."""
-        if msg.phase == MOVE and msg.step <= self.last_step:
-            self._rewind(msg.step)
-        self._enter_mode(msg.mode)
+        if msg.phase == MOVE and msg.step <= self.uavs[i].last_step:
+            self._rewind(i, msg.step)
+        self._enter_mode(i, msg.mode)
 
-    def _rewind(self, step: int) -> None:
-        """The world went back to cycle `step` (it was restarted from its checkpoint): reload this agent's own
+    def _rewind(self, i: int, step: int) -> None:
+        """The world went back to cycle `step` (it was restarted from its checkpoint): reload this UAV's own
         checkpoint of that same cycle if it has one (then the mission goes on exactly as if nothing had happened),
         else go on with what it has learned since. The world may have died before writing the checkpoint the
         agents already wrote, so the one before it is kept too."""
-        candidates = [self.checkpoint_path, previous_path(self.checkpoint_path)] if self.checkpoint_path else []
+        h = self.uavs[i]
+        candidates = [h.checkpoint, previous_path(h.checkpoint)] if h.checkpoint else []
         ckpt = next((c for c in (load_checkpoint(p) for p in candidates if p.is_file()) if c.next_step == step), None)
         if ckpt is not None:
-            self._restore(ckpt)
-            self.log.warning("the world went back to cycle %d: reloaded my checkpoint of that cycle", step)
+            self._restore(i, ckpt)
+            self.log.warning("UAV %d: the world went back to cycle %d: reloaded my checkpoint of that cycle", h.k,
+                             step)
         else:
-            self.log.warning("the world went back to cycle %d (I was at %d) and I have no checkpoint of that cycle: "
-                             "going on with what I learned since", step, self.last_step)
-        self.last_step, self.moved_at, self.beacons = step - 1, None, {}
+            self.log.warning("UAV %d: the world went back to cycle %d (I was at %d) and I have no checkpoint of that "
+                             "cycle: going on with what I learned since", h.k, step, h.last_step)
+        h.last_step, h.moved_at = step - 1, None
+        self.book.forget(i)
 
     def _foreign_status(self, key: str) -> None:
         """A Status of another scenario on this run is dropped; if the world then answers with another scenario
-        too (asked at most every few seconds), this agent is in the wrong mission (MismatchError)."""
-        self.node.reject(key, "a status of another scenario")
+        too (asked at most every few seconds), this process is in the wrong mission (MismatchError)."""
+        self.shared.reject(key, "a status of another scenario")
         now = time.monotonic()
         if now - self._foreign_checked < FOREIGN_STATUS_CHECK_S:
             return
         self._foreign_checked = now
-        info = self.node.query_json(keys.world_info(self.node.run), WORLD_INFO_TIMEOUT_S)
+        info = self.shared.query_json(keys.world_info(self.run_id), WORLD_INFO_TIMEOUT_S)
         if info is not None:
-            check_world_info(self.scenario, info, f"agent {self.k}")
+            check_world_info(self.scenario, info, f"agent {self.uavs[0].k}")
 
-    def _enter_mode(self, mode: str, save: bool = True) -> None:
-        """At the start of the test phase: learning off, greedy, a fresh generator (as the in-process test)."""
-        if mode == self.mode:
-            return
-        if save:
-            self.save()
-        self.train_epsilon = float(self.pair.epsilon[0])
-        self.mode = mode
-        q_motion, q_sensor = self.pair.motion.q, self.pair.sensor.q
-        self.pair = PolicyPair(self.scenario, self.labels, np.array([0.0]),
-                               [make_rng(self.scenario.run.seed, "test-agent", self.k)])
-        self.pair.motion.q, self.pair.sensor.q = q_motion.copy(), q_sensor.copy()
-        self.pair.learning = False
-        self.pair.epsilon = np.zeros(1)        # greedy: what it acts with is what it reports
-        self.log.info("test phase: learning off, greedy")
+    # -- the three steps of a cycle, for the hosted UAVs ready together -------------------------------
+    def _by_mode(self, batch: Batch) -> Iterator[tuple[np.ndarray, PolicyPair, list[int]]]:
+        """Per phase (train, test) of the batch: its rows, their policies as one pair (to use, then written back
+        when the loop body is done) and their positions in the batch."""
+        for mode in ("train", "test"):
+            where = [j for j, (i, _) in enumerate(batch) if self.uavs[i].mode == mode]
+            if not where:
+                continue
+            rows = np.array([batch[j][0] for j in where])
+            sub = self.pair.take(rows)
+            sub.learning = mode == "train"
+            yield rows, sub, where
+            self.pair.put(rows, sub)
 
-    # -- the three steps of a cycle ------------------------------------------------------------------
-    def decide_move(self, msg: Sensors) -> None:
-        destination = self.pair.decide_move(observation(msg, MOVE, self.k))[0]
-        self.node.publish(keys.cmd(self.node.run, self.k), Command, msg.step, msg.sim_time, phase=MOVE,
-                          destination=destination, aim=-1)
-        self.moved_at = msg.step
-        self.last_step = msg.step
+    def decide_move(self, batch: Batch) -> None:
+        for _, sub, where in self._by_mode(batch):
+            chosen = [batch[j] for j in where]
+            destinations = sub.decide_move(stack([observation(m, MOVE, self.uavs[i].k) for i, m in chosen]))
+            for (i, m), destination in zip(chosen, destinations):
+                h = self.uavs[i]
+                h.node.publish(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time, phase=MOVE,
+                               destination=destination, aim=-1)
+                h.moved_at = h.last_step = m.step
 
-    def decide_align(self, msg: Sensors) -> None:
-        aim = int(self.pair.decide_align(observation(msg, ALIGN, self.k))[0])
-        run, p = self.node.run, self.pair
-        self.node.publish(keys.cmd(run, self.k), Command, msg.step, msg.sim_time, phase=ALIGN,
-                          destination=msg.own_pos, aim=aim)
-        self.node.publish(keys.beacon(run, self.k), Beacon, msg.step, msg.sim_time, pos=msg.own_pos, aim=aim,
-                          tracked=p.target_ids[0, p.tracked[0]])
-        self.last_step = msg.step
+    def decide_align(self, batch: Batch) -> None:
+        for _, sub, where in self._by_mode(batch):
+            chosen = [batch[j] for j in where]
+            aims = sub.decide_align(stack([observation(m, ALIGN, self.uavs[i].k) for i, m in chosen]))
+            for j, ((i, m), aim) in enumerate(zip(chosen, aims)):
+                h = self.uavs[i]
+                h.node.publish(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time, phase=ALIGN,
+                               destination=m.own_pos, aim=int(aim))
+                h.node.publish(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time, pos=m.own_pos,
+                               aim=int(aim), tracked=sub.target_ids[j, sub.tracked[j]])
+                h.last_step = m.step
 
-    def finish_cycle(self, msg: Sensors, heard_peers: list[int]) -> None:
-        """The reward from the beacons of `heard_peers` within radio range of this cycle's location, as the
-        in-process runner counts them."""
-        p, limit = self.pair, self.scenario.link.comm_range
-        beacons = [self.beacons[k].tracked for k in heard_peers                 # ids unique: checked when decoded
-                   if np.hypot(*(self.beacons[k].pos - msg.own_pos)) <= limit]
-        reward = float(p.end_cycle(announced_counts(p.target_ids, beacons, self.scenario.world.n_targets))[0])
-        self.node.publish(keys.learning(self.node.run, self.k), Learning, msg.step, msg.sim_time, mode=self.mode,
-                          reward=reward, epsilon=float(p.epsilon[0]), q_sensor=p.sensor.q[0], q_motion=p.motion.q[0],
-                          td_sensor=float(p.sensor.last_delta[0]), td_motion=float(p.motion.last_delta[0]))
-        self.cycles += self.mode == "train"
-        self.next_step = msg.step + 1
-        self.reward = reward
-        if (msg.step + 1) % self.scenario.run.checkpoint_every == 0:    # at the world's checkpoints' cycles
-            self.save()
+    def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None:
+        """The reward of each UAV of the batch from the beacons of the peers `counted` (len(batch), n + 1) marks
+        that are within radio range of this cycle's location, as the in-process runner counts them."""
+        rows = np.array([i for i, _ in batch])
+        own_pos = np.array([m.own_pos for _, m in batch])
+        announced = self.book.announced(rows, counted, own_pos, self.scenario.link.comm_range,
+                                        self.scenario.world.n_targets)
+        every = self.scenario.run.checkpoint_every
+        for _, sub, where in self._by_mode(batch):
+            rewards = sub.end_cycle(slot_counts(sub.target_ids, announced[where]))
+            for j, b in enumerate(where):
+                i, m = batch[b]
+                h = self.uavs[i]
+                h.node.publish(keys.learning(self.run_id, h.k), Learning, m.step, m.sim_time, mode=h.mode,
+                               reward=float(rewards[j]), epsilon=float(sub.epsilon[j]), q_sensor=sub.sensor.q[j],
+                               q_motion=sub.motion.q[j], td_sensor=float(sub.sensor.last_delta[j]),
+                               td_motion=float(sub.motion.last_delta[j]))
+                h.cycles += h.mode == "train"
+                h.next_step = m.step + 1
+                h.reward = float(rewards[j])
+        for i, m in batch:
+            if (m.step + 1) % every == 0:     # at the world's checkpoints' cycles
+                self.save(i)
 
     # -- checkpoints and stats ------------------------------------------------------------------------
-    def save(self) -> None:
-        """Checkpoint everything the next cycle needs (call it between cycles)."""
-        if self.checkpoint_path is None:
+    def save(self, i: int) -> None:
+        """Checkpoint everything UAV row i's next cycle needs (call it between its cycles)."""
+        h, p, s = self.uavs[i], self.pair, self.scenario
+        if h.checkpoint is None:
             return
-        p, s = self.pair, self.scenario
-        epsilon = float(p.epsilon[0]) if self.mode == "train" else self.train_epsilon
-        pending = {f"pending_{name}": tuple(learner.last_phi[0]) if learner.pending[0] else ()
+        epsilon = float(p.epsilon[i]) if h.mode == "train" else h.train_epsilon
+        pending = {f"pending_{name}": tuple(map(float, learner.last_phi[i])) if learner.pending[i] else ()
                    for name, learner in (("motion", p.motion), ("sensor", p.sensor))}
-        state = dict(mode=self.mode, next_step=self.next_step, rng_state=p.rngs[0].bit_generator.state,
-                     last_reward=float(p.last_reward[0]),
-                     episode_motion=int(p.motion.episode[0]), episode_sensor=int(p.sensor.episode[0]), **pending)
+        state = dict(mode=h.mode, next_step=h.next_step, rng_state=p.rngs[i].bit_generator.state,
+                     last_reward=float(p.last_reward[i]),
+                     episode_motion=int(p.motion.episode[i]), episode_sensor=int(p.sensor.episode[i]), **pending)
         try:
-            save_checkpoint(Checkpoint.of(s, self.k, self.node.run, self.cycles, epsilon, p.motion.q[0],
-                                          p.sensor.q[0], p.motion.trace[0], p.sensor.trace[0], **state),
-                            self.checkpoint_path, keep_previous=True)
+            save_checkpoint(Checkpoint.of(s, h.k, self.run_id, h.cycles, epsilon, p.motion.q[i], p.sensor.q[i],
+                                          p.motion.trace[i], p.sensor.trace[i], **state),
+                            h.checkpoint, keep_previous=True)
         except OSError as exc:
             if exc.errno not in DISK_FULL:
                 raise
-            self.log.error("cannot save %s (%s); learning goes on, the last saved checkpoint stays",
-                           self.checkpoint_path, exc.strerror)
+            self.log.error("UAV %d: cannot save %s (%s); learning goes on, the last saved checkpoint stays", h.k,
+                           h.checkpoint, exc.strerror)
 
     def publish_final_stats(self) -> None:
         """Last NodeStats before closing, so the recorder can compare complete counts."""
         self._housekeeping(force=True)
 
     def _housekeeping(self, force: bool = False) -> None:
+        """Each hosted UAV's NodeStats about once a second; the first one's also count what the process receives
+        once for all of them (beacons, status)."""
         now = time.monotonic()
-        if force or now - self._last_stats >= STATS_INTERVAL_S:
-            start, steps = self._stats_window
-            step = max(self.last_step, 0)
-            self.node.publish_stats(self.mode, step, step * self.scenario.world.step_s,
-                                    (step - steps) / max(now - start, 1e-9), self.reward)
-            self._stats_window = (now, step)
-            self._last_stats = now
+        if not force and now - self._last_stats < STATS_INTERVAL_S:
+            return
+        self._last_stats = now
+        for i, h in enumerate(self.uavs):
+            start, steps = h.stats_window
+            step = max(h.last_step, 0)
+            h.node.publish_stats(h.mode, step, step * self.scenario.world.step_s,
+                                 (step - steps) / max(now - start, 1e-9), h.reward,
+                                 also=self.shared if i == 0 else None)
+            h.stats_window = (now, step)
 
 
-def main(scenario: Scenario, run: str, k: int, connect: str, checkpoint: Path | None, stop: threading.Event,
-         log: logging.Logger, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
+def parse_uavs(text: str, n: int) -> list[int]:
+    """UAV ids from `K`, `A-B` and comma lists of them (`1,4,7-9`), sorted, each 1..n (ScenarioError if not)."""
+    from common.errors import ScenarioError
+
+    ids: set[int] = set()
+    for part in (p.strip() for p in text.split(",")):
+        try:
+            low, _, high = part.partition("-")
+            first, last = int(low), int(high or low)
+        except ValueError:
+            raise ScenarioError(f"--uav {text}: expected UAV ids like 3, 1-100 or 1,4,7-9") from None
+        if first > last or first < 1 or last > n:
+            raise ScenarioError(f"--uav {text}: {part} is not within the scenario's UAVs 1..{n}")
+        ids.update(range(first, last + 1))
+    return sorted(ids)
+
+
+def load_resumes(scenario: Scenario, run: str, checkpoints: dict[int, Path | None],
+                 log: logging.Logger) -> tuple[dict[int, Checkpoint], dict[int, str]]:
+    """The checkpoints the hosted UAVs resume from, and why the UAVs whose checkpoint is broken or not theirs
+    cannot run (each such UAV is left out alone; a lone agent's refusal is the process's)."""
+    resumes: dict[int, Checkpoint] = {}
+    refused: dict[int, str] = {}
+    for k, path in checkpoints.items():
+        if path is None or not path.is_file():
+            continue
+        try:
+            ckpt = load_checkpoint(path)
+            check_fits(ckpt, path, scenario, k, run)
+        except (CheckpointError, MismatchError) as exc:
+            if len(checkpoints) == 1:
+                raise
+            refused[k] = str(exc)
+            log.error("UAV %d is left out of this process: %s", k, exc)
+            continue
+        resumes[k] = ckpt
+    return resumes, refused
+
+
+def main(scenario: Scenario, run: str, uavs: list[int], connect: str, checkpoints: dict[int, Path | None],
+         stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
+    """Run the hosted UAVs until the mission is done or stopped. Exit 2 if a hosted UAV had to be left out (the
+    others ran)."""
     labels = load_labels(scenario)             # bad input fails here, before the router is contacted
-    resume = None
-    if checkpoint is not None and checkpoint.is_file():
-        resume = load_checkpoint(checkpoint)
-        check_fits(resume, checkpoint, scenario, k, run)
-    config = load_config("client", connect=[connect], certs=certs, identity=f"agent-{k}")
-    session = open_session(config, f"agent {k}", stop)
-    with agent_node(session, scenario, run, k) as node:
-        run_agent(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
-    return 0
+    resumes, refused = load_resumes(scenario, run, checkpoints, log)
+    hosted = [k for k in uavs if k not in refused]
+    if not hosted:
+        raise CheckpointError("no UAV of this process can run: " + "; ".join(refused.values()))
+    identity = f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}"
+    config = load_config("client", connect=[connect], certs=certs, identity=identity)
+    session = open_session(config, identity, stop)
+    run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s)
+    return 2 if refused else 0
 
 
-def agent_node(transport: Any, scenario: Scenario, run: str, k: int) -> Node:
-    """UAV k's node on a zenoh session or any Transport (common.transport.MemoryTransport: no router)."""
-    return Node(transport, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))
-
-
-def run_agent(scenario: Scenario, node: Node, k: int, labels: PolicyLabels, checkpoint: Path | None,
-              resume: Checkpoint | None, stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0) -> None:
-    """UAV k's agent on an open node: joins once the world's scenario is checked, runs until the mission is done or
-    it is stopped, then publishes its final stats."""
-    if not await_world_scenario(node, scenario, f"agent {k}", stop, log):
+def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int], labels: PolicyLabels,
+             checkpoints: dict[int, Path | None], resumes: dict[int, Checkpoint], stop: threading.Event,
+             log: logging.Logger, decision_delay_s: float = 0.0) -> None:
+    """The hosted UAVs on a transport (zenoh, or common.transport.MemoryTransport: no router): they join once the
+    world's scenario is checked, run until the mission is done or they are stopped, then publish their final
+    stats; the transport is closed at the end."""
+    probe = Node(transport, run, "host", "probe", Limits.of(scenario), owns_transport=False)
+    try:
+        joined = await_world_scenario(probe, scenario, f"agent {uavs[0]}", stop, log)
+    finally:
+        probe.close(linger=False)
+    if not joined:
+        transport.close()
         return
-    agent = AgentNode(scenario, node, k, labels, checkpoint, resume, stop, log, decision_delay_s)
-    agent.run()
-    agent.publish_final_stats()
+    host = AgentHost(scenario, transport, uavs, labels, checkpoints, resumes, stop, log, decision_delay_s, run)
+    try:
+        host.run()
+        host.publish_final_stats()
+    finally:
+        host.close()
 
 
 def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: logging.Logger) -> bool:
@@ -304,3 +461,8 @@ def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threadi
             waited = True
         stop.wait(WORLD_INFO_TIMEOUT_S)
     return False
+
+
+def agent_node(transport: Any, scenario: Scenario, run: str, k: int) -> Node:
+    """UAV k's node on a zenoh session or any Transport, publishing as agent k (tests use it as a plain listener)."""
+    return Node(transport, run, "agent", k, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", k))

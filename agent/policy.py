@@ -19,6 +19,7 @@ chosen and contribute nothing, so a UAV's decisions do not depend on how its row
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,6 +44,10 @@ FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
 """Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
 
 NOISE_PER_CYCLE = 6  # 3 per phase (move, align): explore?, random action, tie-break
+ROW_STATE = ("lam", "epsilon", "last_reward", "aim", "_noise", "move_choice")
+SLOT_STATE = {"target_ids": EMPTY, "tracked": False, "_target_dist": 0.0, "_target_values": 0.0}
+"""The per-UAV arrays of a PolicyPair: one value per UAV, and one per target slot of the last align phase (rows
+padded to the widest with slots that contribute nothing)."""
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,13 @@ def announced_counts(target_ids: np.ndarray, beacons: list[np.ndarray], n_target
     announced = np.zeros(n_targets, dtype=np.int64)
     for tracked in beacons:
         announced[tracked] += 1
-    return np.where(target_ids != EMPTY, announced[np.maximum(target_ids, 0)], 0)
+    return slot_counts(target_ids, np.broadcast_to(announced, (target_ids.shape[0], n_targets)))
+
+
+def slot_counts(target_ids: np.ndarray, announced: np.ndarray) -> np.ndarray:
+    """Per target slot (A, K), how many heard peers announce its target, from the counts by target index (A, T)."""
+    counts = np.take_along_axis(announced, np.maximum(target_ids, 0), axis=1)
+    return np.where(target_ids != EMPTY, counts, 0)
 
 
 class PolicyPair:
@@ -114,6 +125,34 @@ class PolicyPair:
     @property
     def size(self) -> int:
         return len(self.rngs)
+
+    def take(self, rows: np.ndarray) -> PolicyPair:
+        """The policies of `rows` alone, as a pair of their own (copies; `put` writes them back). An agent host
+        decides for the UAVs that are ready with it, in one batch."""
+        sub = copy.copy(self)
+        sub.rngs = [self.rngs[i] for i in rows]
+        for name in (*ROW_STATE, *SLOT_STATE):
+            setattr(sub, name, getattr(self, name)[rows])
+        sub.motion, sub.sensor = self.motion.take(rows), self.sensor.take(rows)
+        sub.ties = None if self.ties is None else {name: count[rows] for name, count in self.ties.items()}
+        return sub
+
+    def put(self, rows: np.ndarray, sub: PolicyPair) -> None:
+        """Write back the policies of `rows` that `take(rows)` (or a pair of len(rows) UAVs) holds."""
+        for i, rng in zip(rows, sub.rngs):
+            self.rngs[i] = rng
+        for name in ROW_STATE:
+            getattr(self, name)[rows] = getattr(sub, name)
+        width = max(self.target_ids.shape[1], sub.target_ids.shape[1])
+        for name, fill in SLOT_STATE.items():
+            mine = _widen(getattr(self, name), width, fill)
+            mine[rows] = _widen(getattr(sub, name), width, fill)
+            setattr(self, name, mine)
+        self.motion.put(rows, sub.motion)
+        self.sensor.put(rows, sub.sensor)
+        if self.ties is not None and sub.ties is not None:
+            for name, count in sub.ties.items():
+                self.ties[name][rows] = count
 
     def count_ties(self) -> None:
         """From now on, count each UAV's decisions whose best value was tied, per rule base (`ties`)."""
@@ -199,3 +238,10 @@ class PolicyPair:
         choice = select(values, valid, epsilon, u)
         learner.remember(phi[np.arange(self.size), choice], episode)
         return choice
+
+
+def _widen(slots: np.ndarray, width: int, fill: object) -> np.ndarray:
+    """`slots` (A, K) padded on the right with `fill` to (A, width)."""
+    if slots.shape[1] == width:
+        return slots
+    return np.concatenate([slots, np.full((slots.shape[0], width - slots.shape[1]), fill, dtype=slots.dtype)], axis=1)

@@ -193,6 +193,7 @@ class Received:
 
     key: str
     message: Any
+    to: int | None = None     # the hosted UAV (row) a delayed beacon is for; None: as the key says
 
 
 class Node:
@@ -201,8 +202,10 @@ class Node:
     A context manager: `with Node(...) as node:` closes it in order."""
 
     def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits,
-                 link: LinkConfig | None = None, link_rng: Any = None):
+                 link: LinkConfig | None = None, link_rng: Any = None,
+                 inbox: queue.SimpleQueue[Received] | None = None, owns_transport: bool = True):
         self.transport = session if isinstance(session, Transport) else ZenohTransport(session)
+        self.owns_transport = owns_transport    # False: nodes of one agent host share its session
         self.link = link if link is not None and link.impaired else None
         self.link_rng = link_rng
         self.link_lost = 0
@@ -213,7 +216,7 @@ class Node:
         self.role, self.ident = role, ident
         self.sender = f"{role}-{ident}" if role != "world" else "world"
         self.limits = limits
-        self.inbox: queue.SimpleQueue[Received] = queue.SimpleQueue()   # C: no Python-level locking
+        self.inbox: queue.SimpleQueue[Received] = queue.SimpleQueue() if inbox is None else inbox  # C: no Python locks
         self.msgs_in = 0
         self.msgs_out = 0
         self.dropped = 0
@@ -268,8 +271,7 @@ class Node:
                 if delay is None:
                     return
                 if delay > 0:
-                    heapq.heappush(self._delayed, (time.monotonic() + delay, next(self._tiebreak), Received(key, msg)))
-                    self._wake.notify()
+                    self._delay_locked(Received(key, msg), delay)
                     return
             self.inbox.put(Received(key, msg))
 
@@ -301,6 +303,14 @@ class Node:
             if isinstance(answer, dict):
                 return answer
         return None
+
+    def link_delay(self, key: str) -> float | None:
+        """This node's link model for a message on `key` it hears through another node's subscription (an agent
+        host decodes beacons once for all its UAVs): None if it is lost, else its delay (s)."""
+        if self.link is None:
+            return 0.0
+        with self._lock:
+            return self._impair(key)
 
     def _impair(self, key: str) -> float | None:
         """The link model for one received message on a UAV key: None if it is lost, else its delay (s)."""
@@ -348,6 +358,15 @@ class Node:
             item = self.next(0.0)
         return handled
 
+    def delay(self, item: Received, delay_s: float) -> None:
+        """Put `item` in the inbox after `delay_s` (the link's delay line)."""
+        with self._lock:
+            self._delay_locked(item, delay_s)
+
+    def _delay_locked(self, item: Received, delay_s: float) -> None:
+        heapq.heappush(self._delayed, (time.monotonic() + delay_s, next(self._tiebreak), item))
+        self._wake.notify()
+
     def _deliver_delayed(self) -> None:
         """The link's delay line: move each delayed message to the inbox when its delay is over."""
         with self._wake:
@@ -362,32 +381,46 @@ class Node:
                 self.inbox.put(heapq.heappop(self._delayed)[2])
 
     # -- stats and shutdown ----------------------------------------------------------------------
-    def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float) -> None:
-        """Publish NodeStats; its `sent` counts the messages put on each key before this one."""
+    def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float,
+                      also: Node | None = None) -> None:
+        """Publish NodeStats; its `sent` counts the messages put on each key before this one. `also`: a node whose
+        received, dropped and lost counts are added (the subscriptions an agent host shares among its UAVs)."""
+        extra = (also.msgs_in, also.dropped, also.link_lost) if also is not None else (0, 0, 0)
         self.publish(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, role=self.role,
-                     state=state, msgs_in=self.msgs_in, msgs_out=self.msgs_out, dropped=self.dropped,
-                     link_lost=self.link_lost,
+                     state=state, msgs_in=self.msgs_in + extra[0], msgs_out=self.msgs_out,
+                     dropped=self.dropped + extra[1], link_lost=self.link_lost + extra[2],
                      steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,
                      sent=dict(self.sent))
 
-    def close(self) -> None:
-        """Give the last puts time to leave, undeclare everything, then close the session (the order that
-        never hangs). Without the linger, a put made just before close was sometimes never delivered."""
+    def close(self, linger: bool = True) -> None:
+        """Give the last puts time to leave, undeclare everything, then close the session if this node owns it
+        (the order that never hangs). Without the linger, a put made just before close was sometimes never
+        delivered; nodes sharing a session linger once, together (`close_all`)."""
         with self._wake:
             self._closing = True
             self._wake.notify()
-        if self.msgs_out:
+        if linger and self.msgs_out:
             time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):
             entity.undeclare()
         self._declared.clear()
-        self.transport.close()
+        if self.owns_transport:
+            self.transport.close()
 
     def __enter__(self) -> Node:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def close_all(nodes: list[Node], transport: Transport) -> None:
+    """Close nodes that share one transport (an agent host's): one linger for all, then the transport."""
+    if any(node.msgs_out for node in nodes):
+        time.sleep(CLOSE_LINGER_S)
+    for node in nodes:
+        node.close(linger=False)
+    transport.close()
 
 
 def direct(callback: Callable[[Any], None]) -> Any:

@@ -55,6 +55,23 @@ def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np
                        target_ids[None], target_pos[None], target_values[None])
 
 
+def stack(rows: list[Observation]) -> Observation:
+    """Single-UAV observations of one phase as one batch, each row padded to the widest with empty slots."""
+    m = max(o.uav_ids.shape[1] for o in rows)
+    k = max(o.target_ids.shape[1] for o in rows)
+
+    def pad(a: np.ndarray, width: int, fill: float) -> np.ndarray:
+        extra = width - a.shape[1]
+        return a if not extra else np.concatenate([a, np.full((1, extra, *a.shape[2:]), fill, dtype=a.dtype)], axis=1)
+    return Observation(rows[0].phase, rows[0].step, np.concatenate([o.episode for o in rows]),
+                       np.concatenate([o.own_pos for o in rows]),
+                       np.concatenate([pad(o.uav_ids, m, EMPTY) for o in rows]),
+                       np.concatenate([pad(o.uav_pos, m, 0.0) for o in rows]),
+                       np.concatenate([pad(o.target_ids, k, EMPTY) for o in rows]),
+                       np.concatenate([pad(o.target_pos, k, 0.0) for o in rows]),
+                       np.concatenate([pad(o.target_values, k, 0.0) for o in rows]))
+
+
 def _at_least_one(ids: np.ndarray, pos: np.ndarray, own_pos: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
     if len(ids):
         return (ids, pos, *values)

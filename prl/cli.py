@@ -193,17 +193,24 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 def cmd_agent(args: argparse.Namespace) -> int:
     from agent import node
+    from agent.checkpoint import checkpoint_name
     from common.bus import check_endpoint
     from common.keys import check_run
 
     scenario = _load_mission(args)
-    if not 1 <= args.uav <= scenario.world.n_uavs:
-        raise ScenarioError(f"--uav {args.uav}: the scenario has UAVs 1..{scenario.world.n_uavs}")
+    uavs = node.parse_uavs(args.uav, scenario.world.n_uavs)
     run, connect = check_run(args.run), check_endpoint(args.connect)
-    ckpt = Path(args.checkpoint) if args.checkpoint else None
+    if args.checkpoint and len(uavs) > 1:
+        raise ScenarioError(f"--checkpoint names one file, for one UAV: with --uav {args.uav} give --checkpoint-dir")
+    if args.checkpoint:
+        ckpts: dict[int, Path | None] = {uavs[0]: Path(args.checkpoint)}
+    else:
+        folder = Path(args.checkpoint_dir) if args.checkpoint_dir else None
+        ckpts = {k: folder / checkpoint_name(k) if folder else None for k in uavs}
     certs = _certs(args)
-    return _node_main(f"agent-{args.uav}", lambda stop, log: node.main(
-        scenario, run, args.uav, connect, ckpt, stop, log, args.decision_delay, certs))
+    name = f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}"
+    return _node_main(name, lambda stop, log: node.main(
+        scenario, run, uavs, connect, ckpts, stop, log, args.decision_delay, certs))
 
 
 def _agent_list(text: str, n: int) -> list[int]:
@@ -664,8 +671,12 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(agent)
     _mission_args(agent)
     _node_args(agent)
-    agent.add_argument("--uav", type=int, required=True, help="UAV id, 1..n_uavs")
-    agent.add_argument("--checkpoint", help="checkpoint file: resumed from when it exists, saved periodically and on exit")
+    agent.add_argument("--uav", required=True, help="the UAVs this process hosts: an id (3), a range (1-100) or a "
+                       "list of both (1,4,7-9), each 1..n_uavs")
+    ckpt = agent.add_mutually_exclusive_group()
+    ckpt.add_argument("--checkpoint", help="one UAV's checkpoint file: resumed from when it exists, saved "
+                      "periodically and on exit")
+    ckpt.add_argument("--checkpoint-dir", help="a folder of the hosted UAVs' checkpoints (uav-K.ckpt.json each)")
     agent.add_argument("--decision-delay", type=float, default=0.0, help="seconds to wait before each decision "
                        "(simulates a slow UAV)")
     agent.set_defaults(fn=cmd_agent)

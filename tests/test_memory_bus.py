@@ -10,10 +10,11 @@ import logging
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from agent.checkpoint import load_checkpoint
-from agent.node import agent_node, run_agent
+from agent.node import agent_node, load_resumes, run_host
 from common import keys
 from common.messages import WorldState
 from common.transport import MemoryHub, MemoryTransport, matches
@@ -50,14 +51,15 @@ class Mission:
                 run_world(self.scenario, node, stop, self.log, self.folder, ckpt, resume)
         self._start("world", body)
 
-    def agent(self, k):
-        ckpt = self.folder / f"uav-{k}.ckpt.json"
+    def agent(self, *uavs):
+        """One agent process hosting `uavs` (one UAV: a lone agent)."""
+        ckpts = {k: self.folder / f"uav-{k}.ckpt.json" for k in uavs}
 
         def body(stop):
-            resume = load_checkpoint(ckpt) if ckpt.is_file() else None
-            with agent_node(MemoryTransport(self.hub), self.scenario, RUN, k) as node:
-                run_agent(self.scenario, node, k, self.labels, ckpt, resume, stop, self.log)
-        self._start(f"agent-{k}", body)
+            resumes, _ = load_resumes(self.scenario, RUN, ckpts, self.log)
+            run_host(self.scenario, MemoryTransport(self.hub), RUN, list(uavs), self.labels, ckpts, resumes, stop,
+                     self.log)
+        self._start(f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}", body)
 
     def stop(self, name, timeout_s=30):
         thread, stop = self.threads[name]
@@ -200,3 +202,58 @@ def test_the_async_world_never_runs_ahead_of_its_clock(mission):
     result = m.result()
     assert result["steps"] == 40 and result["mission_wall_s"] >= 0.95 * 40 * period
     assert set(result["async_decisions_per_s"]) == {"1", "2", "3"}
+
+
+@pytest.mark.parametrize("team, hosts", [("team10", [(1, 5), (6, 10)]), ("team10", [(1, 3), (4, 10)]),
+                                         ("team30", [(1, 10), (11, 20), (21, 30)])])
+def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hosts):
+    """Hosts of many UAVs (even and uneven splits): positions and world rewards every cycle, every UAV's own reward
+    and final q-values, and the mission's averages are those of the in-process runner (which lone agents equal,
+    above): being in one process gives a UAV nothing its own messages do not."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from common.messages import Learning
+    from prl.runner import RunBatch, evaluate
+
+    steps, test_steps = 40, 8
+    scenario = load_scenario(team, {"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
+                                    "run.checkpoint_every": 20})
+    labels = load_labels(scenario)
+    m = Mission(scenario, labels, tmp_path)
+    try:
+        watcher = agent_node(MemoryTransport(m.hub), scenario, RUN, 1)   # a plain listener
+        watcher.subscribe(keys.world_state(RUN), WorldState)
+        watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
+        m.world()
+        for first, last in hosts:
+            m.agent(*range(first, last + 1))
+        m.join("world", 120)
+        for first, last in hosts:
+            m.join(f"host-{first}-{last}")
+        received = []
+        while (item := watcher.next(0.0)) is not None:
+            received.append(item)
+        watcher.close()
+    finally:
+        m.close()
+    states = {i.message.step: i.message for i in received if isinstance(i.message, WorldState)}
+    own = {(keys.parse_uav(i.key)[1], i.message.step): i.message.reward for i in received
+           if isinstance(i.message, Learning)}
+    ref = RunBatch(scenario, labels, [scenario.run.seed], [scenario.learning.td_lambda])
+    for t in range(steps):
+        ref.cycle()
+        assert np.array_equal(states[t].uav_pos, ref.world.state.uav_pos[0]), f"positions differ at cycle {t}"
+        assert np.array_equal(states[t].rewards, ref.truth_reward[0]), f"world rewards differ at cycle {t}"
+    test = evaluate(scenario, labels, [scenario.run.seed], ref.agents.motion.q, ref.agents.sensor.q, test_steps)
+    for i in range(test_steps):
+        assert np.array_equal(states[steps + i].rewards, test[i, 0]), f"test rewards differ at test cycle {i}"
+    n = scenario.world.n_uavs
+    assert len(own) == n * (steps + test_steps)
+    assert all(r == states[t].rewards[k - 1] for (k, t), r in own.items()), "a UAV's own reward is not the world's"
+    for k in range(1, n + 1):
+        ckpt = load_checkpoint(tmp_path / f"uav-{k}.ckpt.json")
+        assert list(ckpt.q_motion) == ref.agents.motion.q[k - 1].tolist()
+        assert list(ckpt.q_sensor) == ref.agents.sensor.q[k - 1].tolist()
+    summary = reference(scenario, labels, steps)
+    assert m.result()["avg_reward_train"] == summary["avg_reward_train"]
+    assert m.result()["avg_reward_test"] == summary["avg_reward_test"]

@@ -1,0 +1,65 @@
+"""The peers' beacons an agent process's UAVs have heard, and the peer counts M_n they give each of them.
+
+A beacon is decoded once per process and kept once per peer and cycle; what each hosted UAV heard is the cycle of
+the last beacon that reached it from each peer (its own link model decides, so UAVs of one process may hear
+different beacons, exactly as separate processes would).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.messages import Beacon
+
+KEEP_CYCLES = 8       # beacons kept per peer (a UAV counts a beacon at most a couple of cycles old)
+
+
+class BeaconBook:
+    """For A hosted UAVs of an n-UAV team: `heard` (A, n + 1), the cycle of the last beacon each has heard from
+    each peer k (column k; -1: none), and the beacons themselves."""
+
+    def __init__(self, hosted: int, n: int):
+        self.heard = np.full((hosted, n + 1), -1, dtype=np.int64)
+        self._kept: dict[int, dict[int, Beacon]] = {}
+
+    def keep(self, k: int, msg: Beacon) -> None:
+        by_step = self._kept.setdefault(k, {})
+        by_step[msg.step] = msg
+        if len(by_step) > KEEP_CYCLES:
+            del by_step[min(by_step)]
+
+    def hear(self, rows: slice | int, k: int, step: int) -> None:
+        """The hosted UAVs `rows` heard peer k's beacon of cycle `step` (kept before)."""
+        self.heard[rows, k] = step
+
+    def forget(self, row: int) -> None:
+        self.heard[row] = -1
+
+    def announced(self, rows: np.ndarray, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
+                  n_targets: int) -> np.ndarray:
+        """(G, n_targets) how many of the beacons each hosted UAV of `rows` heard announce each target: those of the
+        peers `counted` (G, n + 1) marks, within `comm_range` of its location `own_pos` (G, 2)."""
+        steps = self.heard[rows]
+        counts = np.zeros(len(rows) * n_targets, dtype=np.int64)
+        for step in np.unique(steps[counted]):
+            chosen = counted & (steps == step)
+            peers = [int(k) for k in np.flatnonzero(chosen.any(axis=0)) if step in self._kept.get(int(k), {})]
+            if not peers:
+                continue
+            beacons = [self._kept[k][step] for k in peers]
+            hears = chosen[:, peers]
+            if np.isfinite(comm_range):
+                pos = np.array([b.pos for b in beacons])
+                hears &= np.hypot(pos[None, :, 0] - own_pos[:, None, 0], pos[None, :, 1] - own_pos[:, None, 1]) \
+                    <= comm_range
+            lengths = np.array([len(b.tracked) for b in beacons])
+            if not lengths.sum():
+                continue
+            starts = np.cumsum(lengths) - lengths
+            tracked = np.concatenate([np.asarray(b.tracked, dtype=np.int64) for b in beacons])
+            row, peer = np.nonzero(hears)
+            reps = lengths[peer]
+            within = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
+            targets = tracked[np.repeat(starts[peer], reps) + within]
+            counts += np.bincount(np.repeat(row, reps) * n_targets + targets, minlength=counts.size)
+        return counts.reshape(len(rows), n_targets)
