@@ -370,23 +370,6 @@ class AgentHost:
             h.stats_window = (now, step)
 
 
-def parse_uavs(text: str, n: int) -> list[int]:
-    """UAV ids from `K`, `A-B` and comma lists of them (`1,4,7-9`), sorted, each 1..n (ScenarioError if not)."""
-    from common.errors import ScenarioError
-
-    ids: set[int] = set()
-    for part in (p.strip() for p in text.split(",")):
-        try:
-            low, _, high = part.partition("-")
-            first, last = int(low), int(high or low)
-        except ValueError:
-            raise ScenarioError(f"--uav {text}: expected UAV ids like 3, 1-100 or 1,4,7-9") from None
-        if first > last or first < 1 or last > n:
-            raise ScenarioError(f"--uav {text}: {part} is not within the scenario's UAVs 1..{n}")
-        ids.update(range(first, last + 1))
-    return sorted(ids)
-
-
 def load_resumes(scenario: Scenario, run: str, checkpoints: dict[int, Path | None],
                  log: logging.Logger) -> tuple[dict[int, Checkpoint], dict[int, str]]:
     """The checkpoints the hosted UAVs resume from, and why the UAVs whose checkpoint is broken or not theirs
@@ -418,7 +401,7 @@ def main(scenario: Scenario, run: str, uavs: list[int], connect: str, checkpoint
     hosted = [k for k in uavs if k not in refused]
     if not hosted:
         raise CheckpointError("no UAV of this process can run: " + "; ".join(refused.values()))
-    identity = f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}"
+    identity = keys.identity_of(uavs)
     config = load_config("client", connect=[connect], certs=certs, identity=identity)
     session = open_session(config, identity, stop)
     run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s)

@@ -97,7 +97,36 @@ def _apply_credentials(config: zenoh.Config, role: str, certs: Path, identity: s
     login = {"user": identity, "password": files["password"].read_text().strip()}
     if role == "router":
         login["dictionary_file"] = str(files["users"])
+        grant_agents(config, [line.split(":", 1)[0] for line in files["users"].read_text().splitlines() if line])
     config.insert_json5("transport/auth/usrpwd", json.dumps(login))
+
+
+UAV_PUBLISHED = ("prl/*/uav/{k}/cmd", "prl/*/uav/{k}/beacon", "prl/*/uav/{k}/learning", "prl/*/stats/agent/{k}",
+                 "prl/*/alive/agent/{k}")
+"""What the process carrying UAV k may put or declare a token on (the router's access control)."""
+
+
+def grant_agents(config: zenoh.Config, identities: list[str]) -> None:
+    """Add to the router's access control one rule, subject and policy per agent identity: `agent-K` may publish
+    for UAV K only, an agent host `host-SPEC` for exactly the UAVs of SPEC (keys.identity_of)."""
+    acl = "access_control"
+    rules, subjects, policies = (json.loads(config.get_json(f"{acl}/{part}")) for part in
+                                 ("rules", "subjects", "policies"))
+    everyone = next(p for p in policies if p["id"] == "everyone")
+    for name in identities:
+        uavs = keys.uavs_of_identity(name, MAX_GRANTED_UAV)
+        if uavs is None:
+            continue
+        rules.append({"id": name, "permission": "allow", "flows": ["ingress"], "messages": ["put", "liveliness_token"],
+                      "key_exprs": [expr.format(k=k) for k in uavs for expr in UAV_PUBLISHED]})
+        subjects.append({"id": name, "cert_common_names": [name], "usernames": [name]})
+        policies.append({"id": name, "rules": [name], "subjects": [name]})
+        everyone["subjects"].append(name)
+    for part, value in (("rules", rules), ("subjects", subjects), ("policies", policies)):
+        config.insert_json5(f"{acl}/{part}", json.dumps(value))
+
+
+MAX_GRANTED_UAV = 1_000_000
 
 
 def open_session(config: zenoh.Config, what: str, stop: threading.Event, attempts: int = CONNECT_ATTEMPTS) -> Any:

@@ -211,3 +211,48 @@ def with_run(key_str: str, run: str) -> str:
         raise KeyExpressionError(f"{key_str!r}: not a key of ours")
     parts = key_str.split("/")
     return "/".join([parts[0], check_run(run), *parts[2:]])
+
+
+def parse_uav_ids(text: str, n: int, flag: str = "--uav") -> list[int]:
+    """UAV ids from `K`, `A-B` and comma lists of them (`1,4,7-9`), sorted, each 1..n (KeyExpressionError if not)."""
+    ids: set[int] = set()
+    for part in (p.strip() for p in text.split(",")):
+        try:
+            low, _, high = part.partition("-")
+            first, last = int(low), int(high or low)
+        except ValueError:
+            raise KeyExpressionError(f"{flag} {text}: expected UAV ids like 3, 1-100 or 1,4,7-9") from None
+        if first > last or first < 1 or last > n:
+            raise KeyExpressionError(f"{flag} {text}: {part} is not within the scenario's UAVs 1..{n}")
+        ids.update(range(first, last + 1))
+    return sorted(ids)
+
+
+def identity_of(uavs: list[int]) -> str:
+    """The secure profile's identity (certificate name and login) of an agent process hosting `uavs`: `agent-K`
+    for one UAV, `host-SPEC` for more (SPEC: their ids as ranges joined by '_', e.g. host-1-100, host-1_4_7-9)."""
+    if len(uavs) == 1:
+        return f"agent-{uavs[0]}"
+    return "host-" + uav_spec(uavs).replace(",", "_")
+
+
+def uavs_of_identity(name: str, n: int) -> list[int] | None:
+    """The UAVs an identity may publish for (`identity_of` read back), or None if it is not an agent's."""
+    for prefix in ("agent-", "host-"):
+        if name.startswith(prefix):
+            try:
+                return parse_uav_ids(name[len(prefix):].replace("_", ","), n, "identity")
+            except KeyExpressionError:
+                return None
+    return None
+
+
+def uav_spec(uavs: list[int]) -> str:
+    """`--uav` for these ids: ranges where they run consecutively (1-100, 1,4,7-9)."""
+    parts, start = [], 0
+    for i in range(1, len(uavs) + 1):
+        if i == len(uavs) or uavs[i] != uavs[i - 1] + 1:
+            first, last = uavs[start], uavs[i - 1]
+            parts.append(str(first) if first == last else f"{first}-{last}")
+            start = i
+    return ",".join(parts)

@@ -195,10 +195,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agent import node
     from agent.checkpoint import checkpoint_name
     from common.bus import check_endpoint
-    from common.keys import check_run
+    from common.keys import check_run, identity_of, parse_uav_ids
 
     scenario = _load_mission(args)
-    uavs = node.parse_uavs(args.uav, scenario.world.n_uavs)
+    uavs = parse_uav_ids(args.uav, scenario.world.n_uavs)
     run, connect = check_run(args.run), check_endpoint(args.connect)
     if args.checkpoint and len(uavs) > 1:
         raise ScenarioError(f"--checkpoint names one file, for one UAV: with --uav {args.uav} give --checkpoint-dir")
@@ -208,26 +208,15 @@ def cmd_agent(args: argparse.Namespace) -> int:
         folder = Path(args.checkpoint_dir) if args.checkpoint_dir else None
         ckpts = {k: folder / checkpoint_name(k) if folder else None for k in uavs}
     certs = _certs(args)
-    name = f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}"
-    return _node_main(name, lambda stop, log: node.main(
+    return _node_main(identity_of(uavs), lambda stop, log: node.main(
         scenario, run, uavs, connect, ckpts, stop, log, args.decision_delay, certs))
-
-
-def _agent_list(text: str, n: int) -> list[int]:
-    try:
-        ids = sorted({int(x) for x in text.split(",") if x.strip()})
-    except ValueError:
-        raise ScenarioError(f"--agents {text}: expected UAV ids like 1,2") from None
-    bad = [k for k in ids if not 1 <= k <= n]
-    if bad:
-        raise ScenarioError(f"--agents {text}: the scenario has UAVs 1..{n}")
-    return ids
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
-    from common.keys import check_run
+    from common.keys import check_run, parse_uav_ids
     from prl.mission import claim
+    from prl.plan import default_per_process
     from prl.supervisor import Supervisor, UpOptions, default_run_id
 
     scenario = _load_mission(args)
@@ -238,8 +227,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise ScenarioError("--resume: give the mission's folder with --out")
     run = args.run or default_run_id(scenario)
     out = Path(args.out or f"logs/runs/{check_run(run)}")
-    agents = [] if args.no_agents else _agent_list(args.agents, scenario.world.n_uavs) if args.agents \
-        else list(range(1, scenario.world.n_uavs + 1))
+    agents = [] if args.no_agents else parse_uav_ids(args.agents, scenario.world.n_uavs, "--agents") \
+        if args.agents else list(range(1, scenario.world.n_uavs + 1))
+    per_process = args.agents_per_process or default_per_process(len(agents))
     listen = check_endpoint(args.listen, args.secure) if args.listen else None
     connect = check_endpoint(args.connect, args.secure) if args.connect else None
     links = [check_endpoint(e, args.secure) for e in args.link]
@@ -248,7 +238,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     certs = (Path(args.certs) if args.certs else out / "certs").resolve() if args.secure else None
     record = args.record if args.record is not None else not args.no_world
     options = UpOptions(scenario_spec=args.scenario, cli_overrides=overrides, out=out, run=mission.run, listen=listen,
-                        connect=connect, agents=agents, start_world=not args.no_world, link=links,
+                        connect=connect, agents=agents, agents_per_process=per_process,
+                        start_world=not args.no_world, link=links,
                         max_restarts=args.max_restarts, record=record, foxglove_port=args.foxglove, certs=certs,
                         drain_limit_s=args.drain_limit, resumed=mission.resumed,
                         record_to=record_to,
@@ -620,7 +611,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--batch", type=_at_least_one, help="runs per unit of work (default 15)")
     sw.set_defaults(fn=cmd_sweep)
 
-    up = sub.add_parser("up", help="run the whole mission: router, world, one agent process per UAV")
+    up = sub.add_parser("up", help="run the whole mission: router, world, agent processes, recorder")
     _scenario_args(up)
     _mission_args(up)
     up.add_argument("--out", help="output folder (default logs/runs/RUN)")
@@ -629,7 +620,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--connect", help="use this running router instead of starting one")
     up.add_argument("--link", action="append", default=[], help="link the router it starts to another machine's "
                     "router (repeatable)")
-    up.add_argument("--agents", help="start only these agents, e.g. 1,2 (the rest run elsewhere)")
+    up.add_argument("--agents", help="start only these agents, e.g. 1,2 or 1-150 (the rest run elsewhere)")
+    up.add_argument("--agents-per-process", type=_at_least_one, metavar="K",
+                    help="UAVs per agent process (an agent host for K > 1); default 1 for teams of up to 10 agents, "
+                         "else one host per core")
     up.add_argument("--no-agents", action="store_true", help="start no agents (they run on other machines)")
     up.add_argument("--no-world", action="store_true", help="start no world (it runs on another machine)")
     up.add_argument("--record", dest="record", action="store_true", default=None,

@@ -20,6 +20,11 @@ BACKOFF_START_S = 0.5
 STOP_TIMEOUT_S = 5.0
 
 
+def is_agent_process(name: str) -> bool:
+    """An agent process: `agent-K` (one UAV) or `host-A-B` (an agent host)."""
+    return name.startswith(("agent-", "host-"))
+
+
 @dataclass
 class Proc:
     """A process of the mission: `name`, its command line and the folder its logs go to."""
@@ -110,7 +115,7 @@ class ProcessManager:
                 proc.start()
 
     def agents(self) -> list[Proc]:
-        return [p for n, p in self.procs.items() if n.startswith("agent")]
+        return [p for n, p in self.procs.items() if is_agent_process(n)]
 
     def check(self, mission_done: bool) -> tuple[str, int] | None:
         """Restart the crashed processes whose backoff is over and schedule the newly crashed; returns (name,
@@ -125,7 +130,7 @@ class ProcessManager:
             code = proc.poll()
             if proc.state != "running" or code is None:
                 continue
-            if code == 0 and (name.startswith("agent") or mission_done):
+            if code == 0 and (is_agent_process(name) or mission_done):
                 proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
                 continue
             if code == 0:                   # a world stopped from outside before the end: it resumes when restarted

@@ -1,9 +1,13 @@
 """The supervisor's status view: one row per process (its state, the node's own state from its stats, pid,
-restarts, liveliness, cycle, rate, reward, messages, drops), as a rich table or as plain lines."""
+restarts, liveliness, cycle, rate, reward, messages, drops; an agent host's row sums its UAVs), then a team line
+(the world's cycle and rate, the mean reward, all messages and drops, UAVs lost or late), as a rich table or as
+plain lines."""
 
 from __future__ import annotations
 
 import sys
+from collections import Counter
+from dataclasses import dataclass
 from datetime import datetime
 
 from rich.table import Table
@@ -13,32 +17,80 @@ from prl.procs import Proc
 
 HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out",
           "dropped"]
+LATE_CYCLES = 2          # a UAV this many cycles behind the world counts as late
 
 
-def rows(procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str]) -> list[list[str]]:
-    out = []
-    for name, proc in procs.items():
-        st = stats.get(name)
-        seen = "yes" if name in alive else ("-" if name == "router" else "no")
-        out.append([name, proc.state, st.state if st else "-", str(proc.pid or "-"), str(proc.restarts), seen,
-                    str(st.step) if st else "-", f"{st.steps_per_s:.0f}" if st else "-",
-                    f"{st.reward:.3f}" if st else "-", f"{st.msgs_in}/{st.msgs_out}" if st else "-",
-                    (f"{st.dropped}" + (f" +{st.link_lost} link" if st.link_lost else "")) if st else "-"])
-    return out
+@dataclass
+class Members:
+    """Which nodes' stats a process's row covers: its own name, or an agent host's UAVs (agent-K each)."""
+
+    of: dict[str, list[str]]
+
+    def __call__(self, name: str) -> list[str]:
+        return self.of.get(name, [name])
 
 
-def table(title: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str]) -> Table:
-    t = Table(title=title)
+def _dropped(dropped: int, lost: int) -> str:
+    return f"{dropped}" + (f" +{lost} link" if lost else "")
+
+
+def _row(name: str, proc: Proc, nodes: list[str], stats: dict[str, NodeStats], alive: set[str]) -> list[str]:
+    got = [stats[n] for n in nodes if n in stats]
+    up = sum(n in alive for n in nodes)
+    seen = "-" if name == "router" else ("yes" if up == len(nodes) else "no" if not up else f"{up}/{len(nodes)}")
+    if not got:
+        return [name, proc.state, "-", str(proc.pid or "-"), str(proc.restarts), seen, "-", "-", "-", "-", "-"]
+    state = Counter(s.state for s in got).most_common(1)[0][0]
+    return [name, proc.state, state, str(proc.pid or "-"), str(proc.restarts), seen,
+            str(min(s.step for s in got)), f"{min(s.steps_per_s for s in got):.0f}",
+            f"{sum(s.reward for s in got) / len(got):.3f}",
+            f"{sum(s.msgs_in for s in got)}/{sum(s.msgs_out for s in got)}",
+            _dropped(sum(s.dropped for s in got), sum(s.link_lost for s in got))]
+
+
+def rows(procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
+         members: Members | None = None) -> list[list[str]]:
+    members = members or Members({})
+    return [_row(name, proc, members(name), stats, alive) for name, proc in procs.items()]
+
+
+def team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
+    """The whole team at a glance: the world's cycle and rate, the UAVs' mean reward, all messages and drops, and
+    which UAVs are lost (no liveliness) or late (behind the world)."""
+    world = stats.get("world")
+    agents = [stats[f"agent-{k}"] for k in uavs if f"agent-{k}" in stats]
+    lost = [k for k in uavs if f"agent-{k}" not in alive]
+    late = [k for k in uavs if world is not None and f"agent-{k}" in stats
+            and stats[f"agent-{k}"].step < world.step - LATE_CYCLES]
+    reward = f"{sum(s.reward for s in agents) / len(agents):.3f}" if agents else "-"
+    every = list(stats.values())
+    return (f"team: cycle {world.step if world else '-'}, {world.steps_per_s if world else 0:.1f} cycles/s, "
+            f"mean reward {reward}, msgs {sum(s.msgs_in for s in every)}/{sum(s.msgs_out for s in every)}, "
+            f"dropped {sum(s.dropped for s in every)}, UAVs lost {_listed(lost)}, late {_listed(late)}")
+
+
+def _listed(ids: list[int], most: int = 8) -> str:
+    if not ids:
+        return "0"
+    shown = ",".join(map(str, ids[:most])) + (",..." if len(ids) > most else "")
+    return f"{len(ids)} ({shown})"
+
+
+def table(title: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
+          members: Members | None = None, uavs: list[int] | None = None) -> Table:
+    t = Table(title=title, caption=team_line(stats, alive, uavs) if uavs else None)
     for h in HEADER:
         t.add_column(h, justify="right" if h not in ("process", "state", "node state") else "left")
-    for row in rows(procs, stats, alive):
+    for row in rows(procs, stats, alive, members):
         t.add_row(*row)
     return t
 
 
-def plain_line(mission_state: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str]) -> None:
+def plain_line(mission_state: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
+               members: Members | None = None, uavs: list[int] | None = None) -> None:
     """One status line on stderr (when the output is not a terminal)."""
-    parts = [f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} step={r[6]} rate={r[7]}/s reward={r[8]} "
-             f"msgs={r[9]} dropped={r[10]}" for r in rows(procs, stats, alive)]
-    print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {mission_state}: " + "; ".join(parts),
+    parts = [f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} alive={r[5]} step={r[6]} rate={r[7]}/s "
+             f"reward={r[8]} msgs={r[9]} dropped={r[10]}" for r in rows(procs, stats, alive, members)]
+    team = f"; {team_line(stats, alive, uavs)}" if uavs else ""
+    print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {mission_state}: " + "; ".join(parts) + team,
           file=sys.stderr, flush=True)

@@ -44,7 +44,7 @@ from common.messages import Learning, Limits, NodeStats, Status
 from prl import mission_summary, recording_check, status_view
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
 from prl.mission import recording_pattern
-from prl.plan import plan
+from prl.plan import agent_groups, plan
 from prl.procs import Proc, ProcessManager
 
 READY_TIMEOUT_S = 15.0
@@ -75,6 +75,7 @@ class UpOptions:
     connect: str | None
     agents: list[int]
     start_world: bool
+    agents_per_process: int = 1
     link: list[str] = field(default_factory=list)
     max_restarts: int = MAX_RESTARTS
     record: bool = True
@@ -97,6 +98,7 @@ class Supervisor:
         self.stop_event = stop_on_signals()       # Ctrl-C / SIGTERM stop the mission in order
         self.procs: dict[str, Proc] = {}
         self.manager = ProcessManager(self.procs, options.max_restarts, self.console.print)
+        self.members = status_view.Members({})
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
         self.earlier_sent: dict[str, list[dict[str, int]]] = {}   # per process: `sent` of its earlier starts
@@ -111,14 +113,19 @@ class Supervisor:
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
-        if self.opt.certs is not None and not (self.opt.certs / "ca.pem").is_file():
+        if self.opt.certs is not None and self._missing_identities():
             self._make_certs()
         self.procs = plan(self.opt, self.endpoint)
+        groups = agent_groups(self.opt.agents, self.opt.agents_per_process)
+        self.members = status_view.Members({name: [f"agent-{k}" for k in uavs] for name, uavs in groups.items()})
         self.manager = ProcessManager(self.procs, self.opt.max_restarts, self.console.print)
         how = "resuming" if self.opt.resumed else "fresh"
+        per = self.opt.agents_per_process
+        shape = f"{len(groups)} agent processes of up to {per} UAVs" if per > 1 else "one process per UAV"
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
                            f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
-                           f"router {self.endpoint}, output {self.opt.out}")
+                           f"{len(self.opt.agents)} agents here in {shape}, router {self.endpoint}, "
+                           f"output {self.opt.out}")
         node = None
         try:
             node = self._connect()
@@ -174,10 +181,20 @@ class Supervisor:
                 raise RuntimeFailure(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
             time.sleep(0.05)
 
+    def _missing_identities(self) -> list[str]:
+        """This machine's nodes that have no certificate in the certificates folder yet."""
+        names = ["supervisor", *(["router"] if not self.opt.connect else []), *(["recorder"] if self.opt.record else []),
+                 *(["world"] if self.opt.start_world else []),
+                 *agent_groups(self.opt.agents, self.opt.agents_per_process)]
+        return [n for n in names if not (self.opt.certs / f"{n}.pem").is_file()]
+
     def _make_certs(self) -> None:
-        """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh)."""
+        """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh); into a folder
+        that has its CA, only the missing nodes'."""
         script = resources.files("prl.zenoh_configs").joinpath("make_certs.sh")
-        env = {**os.environ, "AGENTS": str(self.scenario.world.n_uavs)}
+        hosts = [name for name in agent_groups(self.opt.agents, self.opt.agents_per_process) if name.startswith("host-")]
+        lone = self.scenario.world.n_uavs if self.opt.agents_per_process == 1 else 0
+        env = {**os.environ, "AGENTS": str(lone), "IDENTITIES": " ".join(hosts)}
         result = subprocess.run(["bash", str(script), str(self.opt.certs)], capture_output=True, text=True, env=env,
                                 timeout=120)
         if result.returncode != 0:
@@ -215,7 +232,8 @@ class Supervisor:
                     live.update(self._table())
                 elif time.monotonic() - last_plain >= PLAIN_STATUS_INTERVAL_S:
                     last_plain = time.monotonic()
-                    status_view.plain_line(self.world_state, self.procs, self.stats, self.alive)
+                    status_view.plain_line(self.world_state, self.procs, self.stats, self.alive, self.members,
+                                           self._summary_uavs())
                 self.stop_event.wait(0.2)
         finally:
             if live:
@@ -223,7 +241,8 @@ class Supervisor:
                 live.stop()
 
     def _table(self) -> Table:
-        return status_view.table(f"run {self.opt.run}: mission {self.world_state}", self.procs, self.stats, self.alive)
+        return status_view.table(f"run {self.opt.run}: mission {self.world_state}", self.procs, self.stats, self.alive,
+                                 self.members, self._summary_uavs())
 
     def _drain(self, node: Node) -> None:
         while (item := node.next(0.0)) is not None:
