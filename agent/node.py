@@ -286,22 +286,22 @@ class AgentHost:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             destinations = sub.decide_move(stack([observation(m, MOVE, self.uavs[i].k) for i, m in chosen]))
-            for (i, m), destination in zip(chosen, destinations):
+            for (i, m), destination in zip(chosen, destinations.tolist()):
                 h = self.uavs[i]
-                h.node.publish(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time, phase=MOVE,
-                               destination=destination, aim=-1)
+                h.node.publish_plain(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
+                                     {"phase": MOVE, "destination": destination, "aim": -1})
                 h.moved_at = h.last_step = m.step
 
     def decide_align(self, batch: Batch) -> None:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             aims = sub.decide_align(stack([observation(m, ALIGN, self.uavs[i].k) for i, m in chosen]))
-            for j, ((i, m), aim) in enumerate(zip(chosen, aims)):
-                h = self.uavs[i]
-                h.node.publish(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time, phase=ALIGN,
-                               destination=m.own_pos, aim=int(aim))
-                h.node.publish(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time, pos=m.own_pos,
-                               aim=int(aim), tracked=sub.target_ids[j, sub.tracked[j]])
+            for j, ((i, m), aim) in enumerate(zip(chosen, aims.tolist())):
+                h, pos = self.uavs[i], m.own_pos.tolist()
+                h.node.publish_plain(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
+                                     {"phase": ALIGN, "destination": pos, "aim": aim})
+                h.node.publish_plain(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time,
+                                     {"pos": pos, "aim": aim, "tracked": sub.target_ids[j, sub.tracked[j]].tolist()})
                 h.last_step = m.step
 
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None:
@@ -313,17 +313,18 @@ class AgentHost:
                                         self.scenario.world.n_targets)
         every = self.scenario.run.checkpoint_every
         for _, sub, where in self._by_mode(batch):
-            rewards = sub.end_cycle(slot_counts(sub.target_ids, announced[where]))
-            for j, b in enumerate(where):
+            rewards = sub.end_cycle(slot_counts(sub.target_ids, announced[where])).tolist()
+            learned = zip(rewards, sub.epsilon.tolist(), sub.sensor.q.tolist(), sub.motion.q.tolist(),
+                          sub.sensor.last_delta.tolist(), sub.motion.last_delta.tolist())
+            for b, (reward, epsilon, q_sensor, q_motion, td_sensor, td_motion) in zip(where, learned):
                 i, m = batch[b]
                 h = self.uavs[i]
-                h.node.publish(keys.learning(self.run_id, h.k), Learning, m.step, m.sim_time, mode=h.mode,
-                               reward=float(rewards[j]), epsilon=float(sub.epsilon[j]), q_sensor=sub.sensor.q[j],
-                               q_motion=sub.motion.q[j], td_sensor=float(sub.sensor.last_delta[j]),
-                               td_motion=float(sub.motion.last_delta[j]))
+                h.node.publish_plain(keys.learning(self.run_id, h.k), Learning, m.step, m.sim_time,
+                                     {"mode": h.mode, "reward": reward, "epsilon": epsilon, "q_sensor": q_sensor,
+                                      "q_motion": q_motion, "td_sensor": td_sensor, "td_motion": td_motion})
                 h.cycles += h.mode == "train"
                 h.next_step = m.step + 1
-                h.reward = float(rewards[j])
+                h.reward = reward
         for i, m in batch:
             if (m.step + 1) % every == 0:     # at the world's checkpoints' cycles
                 self.save(i)

@@ -266,11 +266,7 @@ class Node:
     # -- publishing ------------------------------------------------------------------------------
     def publish(self, key: str, cls: type[Message], step: int, sim_time: float, **fields: Any) -> Message:
         """Build a message with this node's header and the key's next sequence number, and put it."""
-        pub = self._publishers.get(key)
-        if pub is None:
-            pub = self.transport.publisher(key)
-            self._publishers[key] = pub
-            self._declared.append(pub)
+        pub = self._publisher(key)
         seq = self.sent.get(key, 0)
         msg = cls(run=self.run, sender=self.sender, step=step, seq=seq, sim_time=sim_time,
                   wall_time=time.time(), **fields)
@@ -278,6 +274,23 @@ class Node:
         self.sent[key] = seq + 1
         self.msgs_out += 1
         return msg
+
+    def publish_plain(self, key: str, cls: type[Message], step: int, sim_time: float, fields: dict[str, Any]) -> None:
+        """`publish` with the fields already plain Python values (lists, not arrays; `Message.encode_plain`): the
+        same bytes, for nodes that make many messages at once from arrays."""
+        pub = self._publisher(key)
+        seq = self.sent.get(key, 0)
+        pub.put(cls.encode_plain((self.run, self.sender, step, seq, sim_time, time.time()), fields))
+        self.sent[key] = seq + 1
+        self.msgs_out += 1
+
+    def _publisher(self, key: str) -> Publisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.transport.publisher(key)
+            self._publishers[key] = pub
+            self._declared.append(pub)
+        return pub
 
     # -- subscribing -----------------------------------------------------------------------------
     def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True, remote_only: bool = False) -> None:

@@ -135,6 +135,16 @@ class Message:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @classmethod
+    def encode_plain(cls, header: tuple[str, str, int, int, float, float], fields: dict[str, Any]) -> bytes:
+        """The bytes `encode` gives for a message with this header (run, sender, step, seq, sim_time, wall_time)
+        and these fields, given as plain Python values (lists, not arrays): the batch path, with no message
+        object. Every field of the message must be there (KeyError naming the one that is not)."""
+        data = {"v": VERSION, **dict(zip(HEADER, header))}
+        for name in cls.own_specs():
+            data[name] = fields[name]
+        return msgpack.packb(data, use_bin_type=True)
+
+    @classmethod
     def from_dict(cls, data: Any, limits: Limits) -> Any:
         if not isinstance(data, dict):
             raise MessageError(f"{cls.TYPE}: expected a map, got {type(data).__name__}")
@@ -180,6 +190,9 @@ class Message:
                 props[name]["description"] = spec.doc + (f" ({spec.unit})" if spec.unit else "")
         return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"prl.{cls.TYPE}",
                 "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
+
+
+HEADER = ("run", "sender", "step", "seq", "sim_time", "wall_time")
 
 
 def _plain(value: Any) -> Any:

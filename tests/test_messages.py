@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from common import keys
 from common.messages import (
+    HEADER,
     MESSAGE_TYPES,
     Beacon,
     Command,
@@ -89,6 +90,15 @@ def test_round_trip_is_exact_and_validates_against_its_schema(msg):
     back = type(msg).decode(msg.encode(), LIMITS)
     assert back.to_dict() == msg.to_dict()
     jsonschema.validate(msg.to_dict(), type(msg).json_schema())
+
+
+@settings(max_examples=200, deadline=None)
+@given(any_message)
+def test_the_batch_path_encodes_the_same_bytes(msg):
+    """`encode_plain` (the world's and agent hosts' batch path, no message object) gives `encode`'s bytes."""
+    plain = msg.to_dict()
+    header = tuple(plain[name] for name in HEADER)
+    assert type(msg).encode_plain(header, {k: v for k, v in plain.items() if k not in HEADER}) == msg.encode()
 
 
 @settings(max_examples=200, deadline=None)

@@ -36,7 +36,7 @@ from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.rng import make_rng
 from world.clocks import CLOCKS
 from world.dynamics import World
-from world.sensors import ground_truth, listing, observe
+from world.sensors import ground_truth, listings, observe
 
 STATS_INTERVAL_S = 1.0
 STATUS_INTERVAL_S = 1.0
@@ -185,11 +185,13 @@ class WorldNode:
         return t * self.scenario.world.step_s
 
     def publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
-        obs = observe(self.world, phase)
-        in_team = np.array([k in team for k in range(1, self.n + 1)])
-        for k in range(1, self.n + 1):
-            self.node.publish(keys.sensors(self.node.run, k), Sensors, t, self._sim_time(t), phase=phase,
-                              mode=self.mode, team=in_team, **listing(obs, k - 1))
+        """Every UAV's sensor message of this phase: the listings of all of them made in one pass (batched), then
+        one message per UAV key."""
+        in_team = [k in team for k in range(1, self.n + 1)]
+        sim_time, run = self._sim_time(t), self.node.run
+        for k, fields in enumerate(listings(observe(self.world, phase)), 1):
+            self.node.publish_plain(keys.sensors(run, k), Sensors, t, sim_time,
+                                    {"phase": phase, "mode": self.mode, **fields, "team": in_team})
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])

@@ -43,6 +43,25 @@ def listing(obs: Observation, row: int) -> dict[str, Any]:
             "target_pos": obs.target_pos[row, targets], "target_values": obs.target_values[row, targets]}
 
 
+def listings(obs: Observation) -> list[dict[str, Any]]:
+    """`listing` of every row at once, as plain Python values (what a message carries): one pass over the batch,
+    so the world's per-UAV cost per phase is a few list slices, not array work."""
+    peers, targets = obs.uav_seen, obs.target_seen
+    peer_ends = np.cumsum(peers.sum(axis=1)).tolist()
+    target_ends = np.cumsum(targets.sum(axis=1)).tolist()
+    uav_ids, uav_pos = obs.uav_ids[peers].tolist(), obs.uav_pos[peers].tolist()
+    target_ids, target_pos = obs.target_ids[targets].tolist(), obs.target_pos[targets].tolist()
+    target_values = obs.target_values[targets].tolist()
+    out = []
+    p0 = t0 = 0
+    for episode, own_pos, p1, t1 in zip(obs.episode.tolist(), obs.own_pos.tolist(), peer_ends, target_ends):
+        out.append({"episode": episode, "own_pos": own_pos, "uav_ids": uav_ids[p0:p1], "uav_pos": uav_pos[p0:p1],
+                    "target_ids": target_ids[t0:t1], "target_pos": target_pos[t0:t1],
+                    "target_values": target_values[t0:t1]})
+        p0, t0 = p1, t1
+    return out
+
+
 def ground_truth(world: World, scenario: Scenario, aims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tracked sets (B, N, T) and rewards (B, N) when UAV k of run b aims at target index aims[b, k].
 
