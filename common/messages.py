@@ -20,7 +20,7 @@ import numpy as np
 
 from common.errors import PrlError
 
-VERSION = 3
+VERSION = 4
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256
 
@@ -49,8 +49,8 @@ class Limits:
 class Spec:
     """How one field is typed, shaped and bounded.
 
-    `shape` entries: an int, "N" (UAVs) or "T" (targets), or a variable length "n" (at most N) or "t"
-    (at most T) that every field of the message using the same letter must share.
+    `shape` entries: an int, "N" (UAVs) or "T" (targets), or a variable length "n" (at most N), "t" (at most T)
+    or "p" (at most N * T: UAV-target pairs) that every field of the message using the same letter must share.
     """
 
     kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int)
@@ -74,7 +74,7 @@ class Spec:
         return tuple(fixed[d] if d in fixed else lengths[d] if isinstance(d, str) else int(d) for d in self.shape)
 
 
-VARIABLE = {"n": "N", "t": "T"}
+VARIABLE = {"n": "N", "t": "T", "p": "N*T"}
 """Variable length letters and the fixed size that bounds them."""
 
 
@@ -225,7 +225,8 @@ def _checker(spec: Spec, limits: Limits, label: str) -> Checker:
     if spec.kind not in _ELEMENT_TYPES:
         raise ValueError(f"{label}: unsupported array kind {spec.kind}")
     letter = spec.shape[0] if spec.shape[0] in VARIABLE else None
-    bound = limits.n_uavs if VARIABLE.get(letter) == "N" else limits.n_targets
+    bound = {"N": limits.n_uavs, "T": limits.n_targets, "N*T": limits.n_uavs * limits.n_targets}.get(
+        VARIABLE.get(letter, ""), 0)
     fixed = spec.dims(limits, {letter: 0} if letter else {})
     allowed, dtype = _ELEMENT_TYPES[spec.kind], _DTYPES[spec.kind]
 
@@ -406,11 +407,20 @@ class WorldState(Message):
     target_pos: np.ndarray = wire(Spec("float", ("T", 2), 0.0, "arena"), "every target's position", "arena units")
     target_values: np.ndarray = wire(Spec("float", ("T",), lo=0.0), "every target's value V_n")
     aims: np.ndarray = wire(Spec("int", ("N",), lo=-1, hi="T-1"), "each camera's target index; -1: no aim yet")
-    tracked: np.ndarray = wire(Spec("bool", ("N", "T")), "which targets each camera holds")
+    tracked_uavs: np.ndarray = wire(Spec("int", ("p",), 0, "N-1"), "camera-target pairs: the UAV of each (index), "
+                                    "pairs in (UAV, target) order")
+    tracked_targets: np.ndarray = wire(Spec("int", ("p",), 0, "T-1"), "camera-target pairs: the target each camera "
+                                       "holds (index)")
     rewards: np.ndarray = wire(Spec("float", ("N",), lo=0.0), "each UAV's ground-truth reward (true M_n)")
     live: np.ndarray = wire(Spec("bool", ("N",)), "the UAV's agent took part in the cycle")
 
     TYPE = "WorldState"
+
+    def tracked(self) -> np.ndarray:
+        """Which targets each camera holds, (N, T) booleans, from the pairs."""
+        out = np.zeros((len(self.uav_pos), len(self.target_pos)), dtype=bool)
+        out[self.tracked_uavs, self.tracked_targets] = True
+        return out
 
 
 @dataclass(frozen=True)

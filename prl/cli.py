@@ -522,8 +522,14 @@ def cmd_bench_core(args: argparse.Namespace) -> int:
 
 def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_distributed
+    from prl.bench.teams import bench_teams
 
-    bench_distributed(args.cycles, args.scenarios or None)
+    for name in args.scenarios:
+        load_scenario(name)               # a wrong name is refused before anything starts
+    if args.agents_per_process or args.record:
+        bench_teams(args.scenarios or ["team300"], args.cycles, args.agents_per_process, args.record)
+    else:
+        bench_distributed(args.cycles, args.scenarios or None)
     return 0
 
 
@@ -726,6 +732,10 @@ def build_parser() -> argparse.ArgumentParser:
     lock.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenarios to run (default paper; "
                       "e.g. paper team10 team30 for 3, 10 and 30 agent processes)")
     lock.add_argument("--cycles", type=int, default=500, help="lockstep cycles to run")
+    lock.add_argument("--agents-per-process", type=_at_least_one, metavar="K",
+                      help="agent hosts of K UAVs (default with --record: prl up's choice), measured against the "
+                           "large-team goals: messages, CPU and memory per process, the bare per-message CPU")
+    lock.add_argument("--record", action="store_true", help="record the mission (messages per cycle, nothing lost)")
     lock.set_defaults(fn=cmd_bench_lockstep)
     ab = bench_sub.add_parser("async", help="async decision rate per agent and sensor-to-command latency p50/p99")
     ab.add_argument("--cycles", type=int, default=600)

@@ -9,7 +9,7 @@ from rich.table import Table
 from common import keys
 from common.messages import MESSAGE_TYPES, Message, Spec
 
-SHAPE_LETTERS = {"N": "N (UAVs)", "T": "T (targets)", "n": "n <= N", "t": "t <= T"}
+SHAPE_LETTERS = {"N": "N (UAVs)", "T": "T (targets)", "n": "n <= N", "t": "t <= T", "p": "p <= N * T"}
 
 
 def describe(spec: Spec) -> tuple[str, str, str]:

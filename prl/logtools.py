@@ -134,8 +134,10 @@ def plot_file(contents: McapContents, out: Path) -> list[Path]:
     states = [s for msgs in _decoded(contents, "/world/state").values() for s in msgs]
     if states:
         s = states[-1]
+        tracked = np.zeros((len(s["uav_pos"]), len(s["target_pos"])), dtype=bool)
+        tracked[s["tracked_uavs"], s["tracked_targets"]] = True
         plots.plot_arena(scenario, np.array(s["uav_pos"]), np.array(s["target_pos"]), np.array(s["target_values"]),
-                         np.array(s["aims"]), np.array(s["tracked"]), out / "fig2_arena.png",
+                         np.array(s["aims"]), tracked, out / "fig2_arena.png",
                          f"{scenario.name}: arena at cycle {s['step']}")
         written.append(out / "fig2_arena.png")
     return written

@@ -4,6 +4,10 @@ Entities (all in frame "arena", z up, arena units): the arena boundary, each UAV
 its id as text and its camera cone as a translucent triangle fan, each target as a cube coloured by
 value (blue: the highest value, red: the others), and a line from each UAV to every target it tracks.
 Every field the official schema requires is written, empty arrays included.
+
+Teams of more than `DETAILED_UP_TO` UAVs get the compact scene (`compact_scene`), which stays light enough for
+Foxglove at 1000 UAVs: a handful of entities holding every primitive of a kind (one for the targets' cubes, one
+for the UAVs' spheres, one line list for the cones' outlines, one for the rays), and no id labels or filled cones.
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ from common.messages import WorldState
 
 FRAME = "arena"
 CONE_SEGMENTS = 6
+DETAILED_UP_TO = 30        # UAVs; larger teams get the compact scene
+LINE_LIST = 2              # foxglove.LinePrimitive type: pairs of points
 UAV_COLOURS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29),
                (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
 BLUE, RED, GREY = (0.12, 0.35, 0.95), (0.9, 0.15, 0.15), (0.2, 0.2, 0.2)
@@ -58,7 +64,9 @@ def _line(points: list[dict[str, float]], rgb: tuple[float, float, float], kind:
 
 
 def scene_update(state: WorldState, scenario: Scenario, log_time_ns: int) -> dict[str, Any]:
-    """The SceneUpdate for one world state."""
+    """The SceneUpdate for one world state (compact for large teams)."""
+    if scenario.world.n_uavs > DETAILED_UP_TO:
+        return compact_scene(state, scenario, log_time_ns)
     w = scenario.world
     side = float(w.arena_side)
     ts = stamp(log_time_ns)
@@ -76,7 +84,7 @@ def scene_update(state: WorldState, scenario: Scenario, log_time_ns: int) -> dic
     half_fov = w.half_fov_rad
     d = 2 * w.uav_radius
     sphere_size = _point(d, d, d)
-    aims, tracked = state.aims.tolist(), state.tracked.tolist()
+    aims, tracked = state.aims.tolist(), state.tracked().tolist()
     for k, (x, y) in enumerate(state.uav_pos.tolist()):
         rgb = UAV_COLOURS[k % len(UAV_COLOURS)]
         sphere = {"pose": _pose(x, y, w.uav_radius), "size": sphere_size, "color": _colour(rgb)}
@@ -99,6 +107,40 @@ def scene_update(state: WorldState, scenario: Scenario, log_time_ns: int) -> dic
         entities.append(_entity(f"uav/{k + 1}", ts, spheres=[sphere], texts=[text], lines=lines,
                                 triangles=triangles))
     return {"deletions": [], "entities": entities}
+
+
+def compact_scene(state: WorldState, scenario: Scenario, log_time_ns: int) -> dict[str, Any]:
+    """The SceneUpdate of a large team: one entity per kind of thing, cones as outlines, no labels."""
+    w = scenario.world
+    side, ts = float(w.arena_side), stamp(log_time_ns)
+    corners = [_point(0.0, 0.0), _point(side, 0.0), _point(side, side), _point(0.0, side)]
+    target_pos, values = state.target_pos.tolist(), state.target_values.tolist()
+    top, bottom = max(values, default=0.0), min(values, default=0.0)
+    size = 2 * w.target_radius
+    cube_size, d = _point(size, size, size), 2 * w.uav_radius
+    sphere_size = _point(d, d, d)
+    cubes = [{"pose": _pose(x, y, size / 2), "size": cube_size, "color": _colour(BLUE if v >= top and top > bottom
+                                                                                  else RED)}
+             for (x, y), v in zip(target_pos, values)]
+    uav_pos, aims = state.uav_pos.tolist(), state.aims.tolist()
+    spheres = [{"pose": _pose(x, y, w.uav_radius), "size": sphere_size, "color": _colour(UAV_COLOURS[0])}
+               for x, y in uav_pos]
+    cone_len, half_fov = min(w.camera_range, side * 1.5), w.half_fov_rad
+    edges = []
+    for (x, y), aim in zip(uav_pos, aims):
+        if aim >= 0:
+            ax, ay = target_pos[aim]
+            heading = math.atan2(ay - y, ax - x)
+            for a in (heading - half_fov, heading + half_fov):
+                edges += [_point(x, y, 0.005), _point(x + cone_len * math.cos(a), y + cone_len * math.sin(a), 0.005)]
+    rays = [p for k, n in zip(state.tracked_uavs.tolist(), state.tracked_targets.tolist())
+            for p in (_point(*uav_pos[k], 0.02), _point(*target_pos[n], 0.02))]
+    return {"deletions": [], "entities": [
+        _entity("arena", ts, lines=[_line(corners, GREY, 1, 0.01)]),
+        _entity("targets", ts, cubes=cubes),
+        _entity("uavs", ts, spheres=spheres),
+        _entity("cones", ts, lines=[_line(edges, UAV_COLOURS[0], LINE_LIST, 0.004, 0.5)] if edges else []),
+        _entity("rays", ts, lines=[_line(rays, UAV_COLOURS[1], LINE_LIST, 0.006)] if rays else [])]}
 
 
 def frame_transform(log_time_ns: int) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from importlib import resources
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 from cluster import client_session, cluster, free_endpoint
 from mcap.reader import make_reader
@@ -356,3 +357,26 @@ def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
     assert len(by_topic[keys.beacon("r1", 2)]) == 1
     schema = contents.schemas[contents.channels[by_topic["/tracked/uav/2"][0].channel_id].schema_id]
     assert schema.name == "prl.TrackedCount" and json.loads(schema.data)["properties"]["n"] == {"type": "integer"}
+
+
+def test_the_scene_of_a_large_team_is_compact_and_valid():
+    """Above DETAILED_UP_TO UAVs the scene holds one entity per kind of thing (what Foxglove draws quickly at 1000
+    UAVs), every one valid against the official schema, with every UAV, target, cone and tracked pair in it."""
+    from common.config import load_scenario
+    from common.messages import WorldState
+    from prl.scene import scene_update
+
+    s = load_scenario("team300")
+    rng = np.random.default_rng(0)
+    n, t = s.world.n_uavs, s.world.n_targets
+    state = WorldState(run="r", sender="world", step=0, seq=0, sim_time=0.0, wall_time=0.0, mode="train", episode=0,
+                       uav_pos=rng.uniform(0, s.world.arena_side, (n, 2)), target_pos=rng.uniform(0, 1, (t, 2)),
+                       target_values=np.ones(t), aims=np.arange(n) % t, tracked_uavs=np.array([0, 0, 5]),
+                       tracked_targets=np.array([1, 2, 3]), rewards=np.zeros(n), live=np.ones(n, dtype=bool))
+    scene = scene_update(state, s, 0)
+    official = json.loads(resources.files("prl.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
+    jsonschema.validate(scene, official)
+    by_id = {e["id"]: e for e in scene["entities"]}
+    assert set(by_id) == {"arena", "targets", "uavs", "cones", "rays"}
+    assert len(by_id["uavs"]["spheres"]) == n and len(by_id["targets"]["cubes"]) == t
+    assert len(by_id["cones"]["lines"][0]["points"]) == 4 * n and len(by_id["rays"]["lines"][0]["points"]) == 6

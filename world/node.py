@@ -195,13 +195,15 @@ class WorldNode:
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
+        pairs = np.nonzero(tracked[0])          # (UAV, target) order
         s = self.world.state
         self.reward_sums[self.mode].add(rewards[0].tolist())
         self.reward_counts[self.mode] += self.n
         live = np.array([k in self.live for k in range(1, self.n + 1)])
         self.node.publish(keys.world_state(self.node.run), WorldState, t, self._sim_time(t), mode=self.mode,
                           episode=int(s.episode[0]), uav_pos=s.uav_pos[0], target_pos=s.target_pos[0],
-                          target_values=self.world.target_values, aims=self.aims.copy(), tracked=tracked[0],
+                          target_values=self.world.target_values, aims=self.aims.copy(),
+                          tracked_uavs=pairs[0], tracked_targets=pairs[1],
                           rewards=rewards[0], live=live)
 
     def _publish_status(self, state: str) -> None:

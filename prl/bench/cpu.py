@@ -1,4 +1,5 @@
-"""CPU time of a mission's processes, sampled from /proc while it runs (Linux): where a cycle's CPU goes."""
+"""CPU time and resident memory of a mission's processes, sampled from /proc while it runs (Linux): where a
+cycle's CPU goes, and how much memory each process needs."""
 
 from __future__ import annotations
 
@@ -14,6 +15,18 @@ MARGIN_S = 0.25     # samples this close to the mission's start or end are left 
 def stat_file(pid: int, thread: int | None = None) -> str:
     """The /proc stat file of a process (all its threads), or of one of its threads (the main one: `thread=pid`)."""
     return f"/proc/{pid}/stat" if thread is None else f"/proc/{pid}/task/{thread}/stat"
+
+
+PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
+
+
+def rss_mb(stat: str) -> float | None:
+    """Resident memory (MB) of the process a /proc stat file belongs to, or None if it is gone."""
+    try:
+        with open(stat.rsplit("/", 1)[0] + "/statm", "rb") as f:
+            return int(f.read().split()[1]) * PAGE_BYTES / 1e6
+    except OSError:
+        return None
 
 
 def cpu_s(stat: str) -> float | None:
@@ -34,6 +47,7 @@ class CpuSampler:
     stats: dict[str, str]
     interval_s: float = 0.1
     samples: list[tuple[float, dict[str, float | None]]] = field(default_factory=list)
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)     # per process (not thread): the largest seen
     _stop: threading.Event = field(default_factory=threading.Event)
 
     def __enter__(self) -> CpuSampler:
@@ -48,6 +62,9 @@ class CpuSampler:
     def _run(self) -> None:
         while not self._stop.is_set():
             self.samples.append((time.monotonic(), {name: cpu_s(stat) for name, stat in self.stats.items()}))
+            for name, stat in self.stats.items():
+                if "/task/" not in stat and (rss := rss_mb(stat)) is not None:
+                    self.peak_rss_mb[name] = max(rss, self.peak_rss_mb.get(name, 0.0))
             self._stop.wait(self.interval_s)
 
     def per_cycle_us(self, start: float, end: float, cycles_per_s: float) -> dict[str, float]:

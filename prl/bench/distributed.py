@@ -20,8 +20,11 @@ import zenoh
 
 from common.bus import direct, load_config, try_open
 from common.config import load_scenario
+from common.keys import uav_spec
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
+from prl.plan import agent_groups
+from prl.procs import is_agent_process
 from prl.supervisor import free_port
 
 PRL = [sys.executable, "-m", "prl.cli"]
@@ -185,26 +188,28 @@ def lockstep_scenario_args(scenario: str | None, cycles: int) -> list[str]:
 
 
 def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | None,
-                     watch: dict[str, str] | None = None) -> dict:
-    """Run a lockstep mission of `cycles` training cycles with every agent as its own process: the world's result
-    (steps, wall time, the mean time of each part of a cycle) and `cpu_per_cycle_us`: each process's CPU per cycle
-    (theirs and those of `watch`, name -> `stat_file`, e.g. the router's) and `cores_busy`, from /proc samples in the
-    middle of the mission."""
+                     watch: dict[str, str] | None = None, per_process: int = 1) -> dict:
+    """Run a lockstep mission of `cycles` training cycles with its agents in processes of `per_process` UAVs (one
+    per UAV by default): the world's result (steps, wall time, the mean time of each part of a cycle),
+    `cpu_per_cycle_us`: each process's CPU per cycle (theirs and those of `watch`, name -> `stat_file`, e.g. the
+    router's) and `cores_busy`, from /proc samples in the middle of the mission, and `peak_rss_mb` per process."""
     args = [*lockstep_scenario_args(scenario, cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
     world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
     n = load_scenario(scenario).world.n_uavs
-    agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in range(1, n + 1)]
-    stats = {"world": stat_file(world.pid), **{f"agent-{k}": stat_file(a.pid) for k, a in enumerate(agents, 1)}}
+    agents = {name: _start([*PRL, "agent", *args, "--uav", uav_spec(uavs)], folder / f"{name}.log")
+              for name, uavs in agent_groups(list(range(1, n + 1)), per_process).items()}
+    stats = {"world": stat_file(world.pid), **{name: stat_file(a.pid) for name, a in agents.items()}}
     try:
         with CpuSampler({**stats, **(watch or {})}) as sampler:
-            world.wait(600)
+            world.wait(1800)
             end = time.monotonic()
     finally:
-        _stop(agents + [world])
+        _stop([*agents.values(), world])
     result = json.loads((out / "world-result.json").read_text())
     wall = result["mission_wall_s"]
     result["cpu_per_cycle_us"] = sampler.per_cycle_us(end - wall, end, result["steps"] / wall)
+    result["peak_rss_mb"] = sampler.peak_rss_mb
     return result
 
 
@@ -269,7 +274,7 @@ def cpu_figures(prefix: str, per_cycle: dict[str, float]) -> dict[str, float]:
     """Figures from a mission's CPU per cycle: the world's, the agents' mean and largest, the router's, cores busy."""
     if not per_cycle:
         return {}
-    agents = [us for name, us in per_cycle.items() if name.startswith("agent-")]
+    agents = [us for name, us in per_cycle.items() if is_agent_process(name)]
     figures = {f"{prefix}_cpu_world_us": per_cycle["world"], f"{prefix}_cpu_agent_mean_us": float(np.mean(agents)),
                f"{prefix}_cpu_agent_max_us": max(agents), f"{prefix}_cores_busy": per_cycle["cores_busy"]}
     if "router" in per_cycle:

@@ -4,46 +4,28 @@ to a lockstep run (the same lockstep mission with and without a recorder, in the
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from common import keys
 from prl.bench.cpu import stat_file
-from prl.bench.distributed import PRL, _start, bench_router, lockstep_mission, lockstep_scenario_args, wait_alive
+from prl.bench.distributed import _start, bench_router, lockstep_mission, lockstep_scenario_args
+from prl.bench.recorded import lost_messages, start_recorder, stop_recorder
 from prl.bench.report import report
 from prl.mcap_io import read_mcap
 
 
-def _recorder(endpoint: str, run: str, folder: Path, name: str, priority: str,
-              scenario_args: list[str] | None = None) -> subprocess.Popen:
-    log = folder / f"{name}.log"
-    proc = _start([*PRL, "record", *(scenario_args or []), "--run", run, "--connect", endpoint, "--out",
-                   str(folder / name), "--priority", priority], log)
-    wait_alive(endpoint, keys.alive(run, "recorder", 0), proc, log)
-    return proc
-
-
-def _stop_recorder(rec: subprocess.Popen, log: Path) -> None:
-    """Stop a recorder and make sure it finished its file (a refusal or a failure would make the figures lie)."""
-    rec.send_signal(signal.SIGINT)
-    if rec.wait(120) != 0:
-        raise RuntimeError(f"the recorder exited with {rec.returncode}:\n{log.read_text()[-2000:]}")
-
-
 def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) -> dict[str, float]:
     """A flood of `count` valid messages: publisher rate, recorder rate, and whether all were recorded."""
-    rec = _recorder(endpoint, "flood", folder, "flood-rec", priority)
+    rec = start_recorder(endpoint, "flood", folder, "flood-rec", priority)
     start = time.monotonic()
     flood = _start([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
     flood.wait(600)
     sent_s = time.monotonic() - start
     time.sleep(1.0)
-    _stop_recorder(rec, folder / "flood-rec.log")
+    stop_recorder(rec, folder / "flood-rec.log")
     contents = read_mcap(next((folder / "flood-rec").glob("*.mcap")))
     counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
     row = counts.get("prl/flood/uav/1/learning", {})
@@ -56,13 +38,6 @@ def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) 
             "record_publisher_wall_s": sent_s}
 
 
-def _lost(folder: Path) -> int:
-    """Messages the publishers reported sending that a stopped recorder's MCAP file does not hold."""
-    contents = read_mcap(next(folder.glob("*.mcap")))
-    counts = [json.loads(v) for v in contents.metadata_named("prl.counts").values()]
-    return sum(max((row["reported"] or 0) - row["recorded"], 0) + len(row["gaps"]) for row in counts)
-
-
 def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, priority: str) -> dict[str, float]:
     """Lockstep runs without and with a recorder, interleaved `repeats` times (the machine's noise drifts):
     the median rates, the median of the pairs' slowdowns, what the recorders lost, and the medians of the
@@ -71,13 +46,13 @@ def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, p
     plain, recorded, lost = [], [], 0
     for i in range(repeats):
         plain.append(lockstep_mission(endpoint, folder, cycles, None))
-        rec = _recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority, lockstep_scenario_args(None, cycles))
+        rec = start_recorder(endpoint, "bench", folder, f"lockstep-rec-{i}", priority, lockstep_scenario_args(None, cycles))
         try:
             recorded.append(lockstep_mission(endpoint, folder, cycles, None, {
                 "recorder": stat_file(rec.pid), "recorder_main_thread": stat_file(rec.pid, rec.pid)}))
         finally:
-            _stop_recorder(rec, folder / f"lockstep-rec-{i}.log")
-        lost += _lost(folder / f"lockstep-rec-{i}")
+            stop_recorder(rec, folder / f"lockstep-rec-{i}.log")
+        lost += lost_messages(folder / f"lockstep-rec-{i}")
     plain_rates, recorded_rates = ([r["steps"] / r["mission_wall_s"] for r in runs] for runs in (plain, recorded))
     slowdowns = [100 * (p / r - 1) for p, r in zip(plain_rates, recorded_rates)]
     figures = {"lockstep3_cycles_per_s_without_recorder": float(np.median(plain_rates)),
