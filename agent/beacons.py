@@ -38,9 +38,13 @@ class BeaconBook:
     def announced(self, rows: np.ndarray, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
                   n_targets: int) -> np.ndarray:
         """(G, n_targets) how many of the beacons each hosted UAV of `rows` heard announce each target: those of the
-        peers `counted` (G, n + 1) marks, within `comm_range` of its location `own_pos` (G, 2)."""
+        peers `counted` (G, n + 1) marks, within `comm_range` of its location `own_pos` (G, 2).
+
+        Counted per cycle of the beacons: the counts of every beacon some UAV of `rows` counts, less, for each UAV,
+        those of the beacons it does not count (usually only its own), so a host of A UAVs in a team of N does
+        O(A + N) work per cycle, not O(A N)."""
         steps = self.heard[rows]
-        counts = np.zeros(len(rows) * n_targets, dtype=np.int64)
+        counts = np.zeros((len(rows), n_targets), dtype=np.int64)
         for step in np.unique(steps[counted]):
             chosen = counted & (steps == step)
             peers = [int(k) for k in np.flatnonzero(chosen.any(axis=0)) if step in self._kept.get(int(k), {})]
@@ -52,14 +56,20 @@ class BeaconBook:
                 pos = np.array([b.pos for b in beacons])
                 hears &= np.hypot(pos[None, :, 0] - own_pos[:, None, 0], pos[None, :, 1] - own_pos[:, None, 1]) \
                     <= comm_range
-            lengths = np.array([len(b.tracked) for b in beacons])
+            tracked = [np.asarray(b.tracked, dtype=np.int64) for b in beacons]
+            lengths = np.array([len(t) for t in tracked])
             if not lengths.sum():
                 continue
-            starts = np.cumsum(lengths) - lengths
-            tracked = np.concatenate([np.asarray(b.tracked, dtype=np.int64) for b in beacons])
-            row, peer = np.nonzero(hears)
-            reps = lengths[peer]
-            within = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
-            targets = tracked[np.repeat(starts[peer], reps) + within]
-            counts += np.bincount(np.repeat(row, reps) * n_targets + targets, minlength=counts.size)
-        return counts.reshape(len(rows), n_targets)
+            flat = np.concatenate(tracked)
+            heard_by_any = hears.any(axis=0)
+            every = np.bincount(flat[np.repeat(heard_by_any, lengths)], minlength=n_targets)
+            counts += every
+            row, peer = np.nonzero(~hears & heard_by_any)          # counted by some, not by this UAV
+            if len(row):
+                reps = lengths[peer]
+                starts = np.cumsum(lengths) - lengths
+                within = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
+                targets = flat[np.repeat(starts[peer], reps) + within]
+                counts -= np.bincount(np.repeat(row, reps) * n_targets + targets,
+                                      minlength=counts.size).reshape(counts.shape)
+        return counts

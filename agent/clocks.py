@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from common.keys import uav_spec
 from common.messages import Sensors
 from common.observation import MOVE
 
@@ -81,11 +82,20 @@ class LockstepClock:
         missing = h.alive[None] & self.teams[rows] & ~h.own[rows] & (h.book.heard[rows] < steps[:, None])
         waiting = missing.any(axis=1)
         late = waiting & (np.array([self.open[i][1] for i in rows]) <= time.monotonic())
-        for j in np.flatnonzero(late):
-            peers = np.flatnonzero(missing[j]).tolist()
-            h.log.warning("UAV %d, cycle %d: no beacon from peers %s; computing the reward without them",
-                          h.uavs[rows[j]].k, steps[j], peers[:MAX_LISTED] + (["..."] if len(peers) > MAX_LISTED else []))
+        if late.any():
+            self._warn_late(rows[late], steps[late], missing[late])
         self._finish(rows[~waiting | late])
+
+    def _warn_late(self, rows: np.ndarray, steps: np.ndarray, missing: np.ndarray) -> None:
+        """One warning per cycle and set of missing peers, naming the hosted UAVs it holds for."""
+        h = self.h
+        by_gap: dict[tuple[int, tuple[int, ...]], list[int]] = {}
+        for row, step, gap in zip(rows, steps.tolist(), missing):
+            by_gap.setdefault((step, tuple(np.flatnonzero(gap).tolist())), []).append(h.uavs[row].k)
+        for (step, peers), uavs in by_gap.items():
+            listed = list(peers[:MAX_LISTED]) + (["..."] if len(peers) > MAX_LISTED else [])
+            h.log.warning("cycle %d: UAV%s %s heard no beacon from peers %s; computing the reward without them", step,
+                          "s" if len(uavs) > 1 else "", uav_spec(uavs), listed)
 
     def _finish(self, rows: np.ndarray) -> None:
         if not len(rows):

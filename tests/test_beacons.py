@@ -1,0 +1,44 @@
+"""An agent host's beacon book: the peer counts M_n it gives each hosted UAV are those a lone agent computes from
+the beacons it heard itself, whatever each UAV heard (losses, several cycles, radio range)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent.beacons import BeaconBook
+from common.messages import Beacon
+
+
+def beacon(k: int, step: int, rng: np.random.Generator, n_targets: int) -> Beacon:
+    tracked = np.sort(rng.choice(n_targets, size=rng.integers(0, 4), replace=False))
+    return Beacon(run="r", sender=f"agent-{k}", step=step, seq=step, sim_time=0.0, wall_time=0.0,
+                  pos=rng.uniform(0, 3, 2), aim=-1, tracked=tracked)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("comm_range", [np.inf, 1.5])
+def test_counts_equal_each_uav_counting_its_own_beacons(seed, comm_range):
+    rng = np.random.default_rng(seed)
+    n, hosted, n_targets = 12, [2, 3, 7, 11], 9
+    book = BeaconBook(len(hosted), n)
+    lone: list[dict[int, Beacon]] = [{} for _ in hosted]          # what each would hold as a lone agent
+    for step in range(3):
+        for k in range(1, n + 1):
+            msg = beacon(k, step, rng, n_targets)
+            book.keep(k, msg)
+            for i, me in enumerate(hosted):
+                if k != me and rng.random() < 0.7:                   # each UAV loses beacons on its own
+                    book.hear(i, k, step)
+                    lone[i][k] = msg
+    rows = np.arange(len(hosted))
+    counted = (book.heard >= 1) & (rng.random(book.heard.shape) < 0.8)   # some peers left out, as a clock may
+    counted[rows, hosted] = False
+    own = rng.uniform(0, 3, (len(hosted), 2))
+    got = book.announced(rows, counted, own, comm_range, n_targets)
+    for i in rows:
+        expected = np.zeros(n_targets, dtype=np.int64)
+        for k, msg in lone[i].items():
+            if counted[i, k] and np.hypot(*(msg.pos - own[i])) <= comm_range:
+                expected[msg.tracked] += 1
+        assert np.array_equal(got[i], expected), f"UAV {hosted[i]}"
