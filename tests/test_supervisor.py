@@ -66,6 +66,34 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     print(f"\nFAULT SIGKILL agent: restarted in {recovery:.2f} s, resumed at cycle {resumed.group(1)}")
 
 
+def test_a_killed_host_is_restarted_and_every_uav_it_carries_resumes(tmp_path):
+    """team10 in two hosts of 5: host-1-5 SIGKILLed mid-mission is restarted and all five of its UAVs resume their
+    q-values from their checkpoints; the status names one row per process and the team line."""
+    proc, err = start_up(tmp_path, "team10", "--agents-per-process", "5", "--clock", "async", "--steps", "600",
+                         "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set", "run.checkpoint_every=10")
+    ckpts = tmp_path / "out" / "checkpoints"
+    try:
+        wait_until(lambda: all(checkpoint_step(ckpts / f"uav-{k}.ckpt.json") >= 30 for k in range(1, 6))
+                   and pids(err, "host-1-5"), 60, "host 1-5 past cycle 30", proc, err)
+        q_before = {k: json.loads((ckpts / f"uav-{k}.ckpt.json").read_text())["q_motion"] for k in range(1, 6)}
+        os.kill(pids(err, "host-1-5")[-1], signal.SIGKILL)
+        wait_until(lambda: "restarting host-1-5" in err.read_text(), 20, "host 1-5 restarted", proc, err)
+        assert proc.wait(90) == 0, err.read_text()[-3000:]
+    finally:
+        reap(proc)
+    text = err.read_text()
+    assert "10 agents here in 2 agent processes of up to 5 UAVs" in text
+    assert re.search(r"host-6-10 \w+ \([^)]*\) pid=\d+ restarts=0 alive=yes", text)
+    assert "team: cycle" in text
+    log = (tmp_path / "out" / "logs" / "host-1-5.restart1.log").read_text()
+    for k in range(1, 6):
+        resumed = re.search(rf"UAV {k} resumed from .* at cycle (\d+)", log)
+        assert resumed and int(resumed.group(1)) >= 30, log[-2000:]
+        assert any(q != 0 for q in q_before[k])
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["train_steps"] == 600 and set(summary["q"]) == {str(k) for k in range(1, 11)}
+
+
 def test_a_process_that_keeps_crashing_makes_up_exit_1_naming_it(tmp_path):
     """A world that crashes at every start (its checkpoint folder is a file, so saving fails) is restarted
     `--max-restarts` times, then the mission stops with exit 1."""

@@ -1,0 +1,102 @@
+"""Agent hosts over zenoh: processes of many UAVs each, through a real router on loopback.
+
+A lockstep team10 mission with hosts of 3 and 7 UAVs equals the in-process runner bit for bit while hostile messages
+flood the hosted UAVs' keys (dropped and counted by the UAV they were aimed at); a hosted UAV whose checkpoint is
+broken is left out and reported while the others of its process run the mission."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import msgpack
+import numpy as np
+from cluster import client_session, cluster
+from test_distributed import collect, mission_args
+
+from agent.labels import load_labels
+from common import keys
+from common.config import load_scenario
+from common.messages import Command, Limits, NodeStats, WorldState
+from prl.runner import RunBatch, evaluate
+
+RUN = "t1"
+
+
+def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
+    steps, test_steps = 60, 10
+    scenario = load_scenario("team10", {"run.clock": "lockstep", "run.train_steps": steps,
+                                        "run.test_steps": test_steps})
+    args = ["team10", "--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps)]
+    good = Command(run=RUN, sender="agent-4", step=0, seq=0, sim_time=0.0, wall_time=0.0, phase="move",
+                   destination=np.array([1.0, 1.0]), aim=-1).to_dict()
+    hostile = [os.urandom(40), b"", msgpack.packb([1, 2]), msgpack.packb({**good, "v": 99}),
+               msgpack.packb({**good, "sender": "agent-9"}), msgpack.packb({**good, "step": "x"})]
+    targets = [keys.uav(RUN, k, topic) for k in (2, 5, 9) for topic in ("sensors", "beacon")]
+    states, stats, lock = [], [], threading.Lock()
+    with cluster(tmp_path) as c:
+        c.router()
+        with client_session(c.endpoint) as session:
+            subs = [collect(session, keys.world_state(RUN), WorldState, Limits.of(scenario), states, lock),
+                    collect(session, keys.all_stats(RUN), NodeStats, Limits.of(scenario), stats, lock)]
+            world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
+            hosts = [c.start(name, "agent", *mission_args(c, *args, "--uav", uavs, "--checkpoint-dir",
+                                                          str(tmp_path / "ckpt")))
+                     for name, uavs in (("host-1-3", "1-3"), ("host-4-10", "4-10"))]
+            c.wait_for_log("world", "agent 10 is alive", 30)
+            sent, deadline = 0, time.monotonic() + 15
+            while world.poll() is None and time.monotonic() < deadline and sent < 5_000:
+                for key in targets:
+                    session.put(key, hostile[sent % len(hostile)])
+                    sent += 1
+            assert c.wait(world, 120) == 0
+            for proc in hosts:
+                assert c.wait(proc, 30) == 0
+            time.sleep(1.2)
+            for sub in subs:
+                sub.undeclare()
+    dropped = {}
+    for _, m in stats:
+        dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
+    assert sent > 100 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (2, 5, 9)), dropped
+    labels = load_labels(scenario)
+    team = RunBatch(scenario, labels, [scenario.run.seed], [scenario.learning.td_lambda])
+    by_step = {m.step: m for _, m in states}
+    for t in range(steps):
+        team.cycle()
+        assert np.array_equal(by_step[t].uav_pos, team.world.state.uav_pos[0]), f"positions differ at cycle {t}"
+        assert np.array_equal(by_step[t].rewards, team.truth_reward[0]), f"rewards differ at cycle {t}"
+    test = evaluate(scenario, labels, [scenario.run.seed], team.agents.motion.q, team.agents.sensor.q, test_steps)
+    for i in range(test_steps):
+        assert np.array_equal(by_step[steps + i].rewards, test[i, 0]), f"test rewards differ at test cycle {i}"
+    for k in range(1, 11):
+        ckpt = json.loads((tmp_path / "ckpt" / f"uav-{k}.ckpt.json").read_text())
+        assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k}"
+        assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist(), f"UAV {k}"
+    from prl.train import run_train
+    reference = run_train(scenario, tmp_path / "in-process")
+    result = json.loads((tmp_path / "out" / "world-result.json").read_text())
+    assert result["avg_reward_train"] == reference["avg_reward_train"]
+    assert result["avg_reward_test"] == reference["avg_reward_test"]
+
+
+def test_a_hosted_uav_with_a_broken_checkpoint_is_left_out_and_the_others_run(tmp_path):
+    args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=5", "--set", "run.start_timeout_s=1",
+            "--set", "run.lockstep_timeout_s=0.2", "--steps", "20"]
+    folder = tmp_path / "ckpt"
+    folder.mkdir()
+    (folder / "uav-2.ckpt.json").write_text("{ not a checkpoint")
+    with cluster(tmp_path) as c:
+        c.router()
+        world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
+        host = c.start("host", "agent", *mission_args(c, *args, "--uav", "1-3", "--checkpoint-dir", str(folder)))
+        assert c.wait(world, 120) == 0
+        assert c.wait(host, 30) == 2             # it ran, and says a UAV of it could not
+        log = c.log("host")
+    assert "UAV 2 is left out of this process" in log and "uav-2.ckpt.json" in log
+    assert "starting without agents [2]" in c.log("world")
+    for k in (1, 3):
+        assert json.loads((folder / f"uav-{k}.ckpt.json").read_text())["step"] == 20
+    assert (folder / "uav-2.ckpt.json").read_text() == "{ not a checkpoint"      # left as it was
