@@ -8,6 +8,7 @@ the in-process run bit for bit, while the same forgery without the profile does 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import threading
@@ -29,9 +30,10 @@ RUN = "sec1"
 STEPS = 80
 
 
-def make_certs(folder: Path, ca_name: str = "prl-ca") -> Path:
+def make_certs(folder: Path, ca_name: str = "prl-ca", identities: str = "") -> Path:
     script = resources.files("prl.zenoh_configs").joinpath("make_certs.sh")
-    subprocess.run(["bash", str(script), str(folder), ca_name], check=True, capture_output=True, timeout=120)
+    subprocess.run(["bash", str(script), str(folder), ca_name], check=True, capture_output=True, timeout=120,
+                   env={**os.environ, "IDENTITIES": identities})
     return folder
 
 
@@ -40,6 +42,13 @@ def certs(tmp_path_factory):
     if shutil.which("openssl") is None:
         pytest.skip("openssl is needed to make the test certificates")
     return make_certs(tmp_path_factory.mktemp("certs") / "good")
+
+
+@pytest.fixture(scope="module")
+def host_certs(tmp_path_factory):
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test certificates")
+    return make_certs(tmp_path_factory.mktemp("certs") / "hosts", identities="host-1-2")
 
 
 def tls_endpoint() -> str:
@@ -75,27 +84,29 @@ def test_only_the_right_ca_and_password_get_in(certs, tmp_path):
         assert not opens(plain)
 
 
-def forge_commands(session, stop: threading.Event) -> list[int]:
-    """With agent 1's credentials, answer every sensor message of UAV 2 at once with a forged command for UAV 2
-    (claiming to be agent 2) for the same cycle and phase, so it races ahead of the real agent's."""
-    pub = session.declare_publisher(keys.cmd(RUN, 2))
+def forge_commands(session, stop: threading.Event, victim: int = 2) -> list[int]:
+    """With another node's credentials, answer every sensor message of UAV `victim` at once with a forged command
+    for it (claiming to be its agent) for the same cycle and phase, so it races ahead of the real agent's."""
+    pub = session.declare_publisher(keys.cmd(RUN, victim))
     sent = [0]
 
     def on_sensors(sample) -> None:
         msg = Sensors.decode(sample.payload.to_bytes(), Limits(3, 6, 2.0))
-        pub.put(Command(run=RUN, sender="agent-2", step=msg.step, seq=sent[0], sim_time=msg.sim_time,
+        pub.put(Command(run=RUN, sender=f"agent-{victim}", step=msg.step, seq=sent[0], sim_time=msg.sim_time,
                         wall_time=time.time(), phase=msg.phase, destination=np.array([0.0, 0.0]),
                         aim=-1 if msg.phase == "move" else 0).encode())
         sent[0] += 1
 
-    sub = session.declare_subscriber(keys.sensors(RUN, 2), on_sensors)
+    sub = session.declare_subscriber(keys.sensors(RUN, victim), on_sensors)
     stop.wait(120)
     sub.undeclare()
     pub.undeclare()
     return sent
 
 
-def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config) -> tuple[dict, int]:
+def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config, victim: int = 2,
+                        processes: tuple[str, ...] = ("1", "2", "3")) -> tuple[dict, int]:
+    """A paper mission of agent processes hosting `processes` (--uav each) while a forger commands UAV `victim`."""
     args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", str(STEPS), "--seed", "3",
             "--run", RUN]
     with cluster(tmp_path) as c:
@@ -106,18 +117,18 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config) -> tu
         secure = ["--secure", str(certs)] if certs is not None else []
         stop, sent = threading.Event(), []
         with zenoh.open(forger_config(c.endpoint)) as session:
-            forger = threading.Thread(target=lambda: sent.append(forge_commands(session, stop)))
+            forger = threading.Thread(target=lambda: sent.append(forge_commands(session, stop, victim)))
             forger.start()
             time.sleep(0.3)
             world = c.start("world", "world", *args, "--connect", c.endpoint, *secure)
-            agents = [c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k), *secure,
-                              "--checkpoint", str(tmp_path / f"uav-{k}.json")) for k in (1, 2, 3)]
+            agents = [c.start(f"agents-{uavs}", "agent", *args, "--connect", c.endpoint, "--uav", uavs, *secure,
+                              "--checkpoint-dir", str(tmp_path)) for uavs in processes]
             assert c.wait(world, 120) == 0, c.log("world")[-2000:]
             for a in agents:
                 assert c.wait(a, 30) == 0
             stop.set()
             forger.join(30)
-    return {k: json.loads((tmp_path / f"uav-{k}.json").read_text()) for k in (1, 2, 3)}, sent[0][0]
+    return {k: json.loads((tmp_path / f"uav-{k}.ckpt.json").read_text()) for k in (1, 2, 3)}, sent[0][0]
 
 
 def reference(paper, labels) -> RunBatch:
@@ -132,6 +143,18 @@ def test_agent_1_cannot_command_uav_2(certs, tmp_path, paper, labels):
         tmp_path, certs, lambda ep: load_config("client", connect=[ep], certs=certs, identity="agent-1"))
     team = reference(paper, labels)
     assert sent >= STEPS   # the forger saw UAV 2's sensors (subscribing is allowed) and answered each one
+    for k in (1, 2, 3):
+        assert ckpts[k]["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k} was steered by the forger"
+
+
+def test_a_host_cannot_command_a_uav_it_does_not_carry(host_certs, tmp_path, paper, labels):
+    """The credentials of the host of UAVs 1 and 2 grant their keys only: its forged commands for UAV 3 never
+    reach the world, and the mission (a host of 1-2 and a lone agent 3) equals the in-process run."""
+    ckpts, sent = mission_with_forger(
+        tmp_path, host_certs, lambda ep: load_config("client", connect=[ep], certs=host_certs, identity="host-1-2"),
+        victim=3, processes=("1-2", "3"))
+    team = reference(paper, labels)
+    assert sent >= STEPS
     for k in (1, 2, 3):
         assert ckpts[k]["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k} was steered by the forger"
 
