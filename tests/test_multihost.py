@@ -215,3 +215,43 @@ def test_lockstep_across_three_namespaces_equals_in_process(hosts, tmp_path):
         assert ckpt["step"] == STEPS, f"agent {k} stopped at cycle {ckpt['step']}:\n{hosts.tail(f'agent-{k}')}"
         assert ckpt["q_motion"] == q_motion, f"agent {k}: q_motion {ckpt['q_motion']} != in-process {q_motion}"
         assert ckpt["q_sensor"] == q_sensor, f"agent {k}: q_sensor {ckpt['q_sensor']} != in-process {q_sensor}"
+
+
+def test_team30_in_two_hosts_across_namespaces_equals_in_process(hosts, tmp_path):
+    """The large-team case: the world in A, an agent host of UAVs 1-15 in B and one of 16-30 in C, each through
+    its own namespace's router; every UAV's final q-values and the mission's averages equal the in-process run."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from prl.runner import RunBatch
+    from prl.train import run_train
+
+    steps, test_steps = 40, 10
+    a_b, a_c = addr(LINKS[0][2]), addr(LINKS[1][2])
+    b_a, c_a = addr(LINKS[0][5]), addr(LINKS[1][5])
+    hosts.router("a", [f"tcp/{a_b}:{PORT}", f"tcp/{a_c}:{PORT}", LOCAL])
+    hosts.router("b", [f"tcp/{b_a}:{PORT}", LOCAL], [f"tcp/{a_b}:{PORT}"])
+    hosts.router("c", [f"tcp/{c_a}:{PORT}", LOCAL], [f"tcp/{a_c}:{PORT}"])
+    common = ["team30", "--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps",
+              str(steps), "--run", RUN, "--connect", LOCAL]
+    out = tmp_path / "out"
+    world = hosts.start("a", "world", "world", *common, "--out", str(out))
+    agents = {spec: hosts.start(ns, f"host-{spec}", "agent", *common, "--uav", spec, "--checkpoint-dir",
+                                str(out / "ckpt")) for spec, ns in (("1-15", "b"), ("16-30", "c"))}
+    scenario = load_scenario("team30", {"run.clock": "lockstep", "run.train_steps": steps,
+                                        "run.test_steps": test_steps})
+    team = RunBatch(scenario, load_labels(scenario), [scenario.run.seed], [scenario.learning.td_lambda])
+    for _ in range(steps):
+        team.cycle()
+    reference = run_train(scenario, tmp_path / "in-process")
+    assert hosts.wait(world, 180) == 0, f"world failed:\n{hosts.tail('world')}"
+    for spec, proc in agents.items():
+        assert hosts.wait(proc, 30) == 0, f"host {spec} failed:\n{hosts.tail(f'host-{spec}')}"
+    for warning in ("starting without agents", "no command from agents"):
+        assert warning not in hosts.log("world"), f"world: {warning!r}:\n{hosts.tail('world')}"
+    for k in range(1, 31):
+        ckpt = json.loads((out / "ckpt" / f"uav-{k}.ckpt.json").read_text())
+        assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k}: q_motion differs"
+        assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist(), f"UAV {k}: q_sensor differs"
+    result = json.loads((out / "world-result.json").read_text())
+    assert result["avg_reward_train"] == reference["avg_reward_train"]
+    assert result["avg_reward_test"] == reference["avg_reward_test"]
