@@ -543,7 +543,9 @@ def cmd_bench_zenoh(args: argparse.Namespace) -> int:
 def cmd_bench_async(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_async
 
-    bench_async(args.cycles, args.time_scale)
+    if args.scenario:
+        load_scenario(args.scenario)
+    bench_async(args.cycles, args.time_scale, args.scenario, args.agents_per_process, args.fastest)
     return 0
 
 
@@ -739,7 +741,12 @@ def build_parser() -> argparse.ArgumentParser:
     lock.set_defaults(fn=cmd_bench_lockstep)
     ab = bench_sub.add_parser("async", help="async decision rate per agent and sensor-to-command latency p50/p99")
     ab.add_argument("--cycles", type=int, default=600)
+    ab.add_argument("scenario", nargs="?", metavar="SCENARIO", help="the team (default paper)")
     ab.add_argument("--time-scale", type=float, default=40.0, help="simulated seconds per wall second")
+    ab.add_argument("--agents-per-process", type=_at_least_one, metavar="K", help="agent hosts of K UAVs "
+                    "(default prl up's choice)")
+    ab.add_argument("--fastest", action="store_true", help="double the time scale until some UAV no longer "
+                    "decides every tick; report the fastest tick at which every one still does")
     ab.set_defaults(fn=cmd_bench_async)
     zb = bench_sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")
     zb.add_argument("--round-trips", type=int, default=2000)

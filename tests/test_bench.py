@@ -14,6 +14,9 @@ from cluster import PRL
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
     ("lockstep", ["--cycles", "300"], "lockstep3_cycle_over_rtt"),   # long enough for CPU samples mid-mission
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
+    ("async", ["team10", "--cycles", "20", "--time-scale", "40", "--agents-per-process", "5", "--fastest"],
+     "async_team10_fastest_tick_every_uav_decides_ms"),
+    ("lockstep", ["team10", "--cycles", "150", "--agents-per-process", "4", "--record"], "team10_k4_cpu_over_budget"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
     ("sweep", ["--runs", "2", "--steps", "40"], "sweep_dask_over_local"),
 ])
@@ -27,6 +30,9 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     assert expected in figures
     if name == "record":     # a niced recorder still records everything, of the flood and of the missions
         assert figures["record_lost_messages"] == 0 and figures["lockstep3_recorded_lost_messages"] == 0
+    elif name == "lockstep" and "--record" in args:     # hosts of 4, 4 and 2 UAVs, recorded whole
+        assert figures["team10_k4_agent_processes"] == 3 and figures["team10_k4_recorded_lost"] == 0
+        assert figures["team10_k4_msgs_per_cycle"] >= 6 * 10 and figures["team10_k4_rss_host_max_mb"] > 0
     elif name == "lockstep":  # the parts of a cycle are disjoint intervals within it
         parts = [figures[f"lockstep3_{p}_us"] for p in ("sense_move", "wait_move", "fly_sense_align", "wait_align",
                                                          "ground_truth")]

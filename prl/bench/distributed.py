@@ -23,7 +23,7 @@ from common.config import load_scenario
 from common.keys import uav_spec
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
-from prl.plan import agent_groups
+from prl.plan import agent_groups, default_per_process
 from prl.procs import is_agent_process
 from prl.supervisor import free_port
 
@@ -234,27 +234,76 @@ def bench_router() -> Iterator[BenchRouter]:
             _stop([router])
 
 
-def bench_async(cycles: int = 600, time_scale: float = 40.0) -> dict[str, float]:
-    """An async paper mission: each agent's sustained decision rate and the sensor-to-command latency."""
+def async_mission(endpoint: str, folder: Path, cycles: int, time_scale: float, scenario: str | None = None,
+                  per_process: int = 1) -> dict:
+    """An async mission of `cycles` ticks with its agents in processes of `per_process` UAVs: the world's result,
+    with `decisions_per_tick`: each UAV's move decisions the world received per tick."""
+    name = scenario or "paper"
+    args = ([scenario] if scenario else []) + [
+        "--set", "run.clock=async", "--set", f"run.time_scale={time_scale}", "--set", "run.test_steps=0",
+        "--steps", str(cycles), "--run", "bench-async", "--connect", endpoint]
+    out = folder / f"async-{name}-{time_scale:g}"
+    world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
+    n = load_scenario(scenario).world.n_uavs
+    agents = [_start([*PRL, "agent", *args, "--uav", uav_spec(uavs)], folder / f"{proc}.log")
+              for proc, uavs in agent_groups(list(range(1, n + 1)), per_process).items()]
+    try:
+        world.wait(120 + 2 * cycles * 1.2 / time_scale)
+    finally:
+        _stop([*agents, world])
+    result = json.loads((out / "world-result.json").read_text())
+    wall, steps = result["mission_wall_s"], result["steps"]
+    rates = result.get("async_decisions_per_s", {})
+    result["decisions_per_tick"] = {int(k): rates.get(str(k), 0.0) * wall / steps for k in range(1, n + 1)}
+    return result
+
+
+def bench_async(cycles: int = 600, time_scale: float = 40.0, scenario: str | None = None,
+                per_process: int | None = None, fastest: bool = False) -> dict[str, float]:
+    """An async mission: the world's tick rate, each agent's sustained decision rate and the sensor-to-command
+    latency. With `fastest`: missions at ever shorter ticks (time_scale doubling from `time_scale`) until some UAV
+    no longer decides every tick; reports the fastest tick at which every UAV still did (at least 99 % of ticks)."""
+    name = scenario or "paper"
+    n = load_scenario(scenario).world.n_uavs
+    per = per_process or default_per_process(n)
+    step_s = load_scenario(scenario).world.step_s
+    figures: dict[str, float] = {}
     with bench_router() as router:
-        endpoint, folder = router.endpoint, router.folder
-        args = ["--set", "run.clock=async", "--set", f"run.time_scale={time_scale}", "--set", "run.test_steps=0",
-                "--steps", str(cycles), "--run", "bench-async", "--connect", endpoint]
-        out = folder / "async"
-        world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
-        agents = [_start([*PRL, "agent", *args, "--uav", str(k)], folder / f"agent-{k}.log") for k in (1, 2, 3)]
-        try:
-            world.wait(60 + 2 * cycles * 1.2 / time_scale)
-        finally:
-            _stop(agents + [world])
-        result = json.loads((out / "world-result.json").read_text())
-    figures = {"async_world_cycles_per_s": result["steps"] / result["mission_wall_s"],
-               "async_latency_p50_ms": result["async_latency_p50_ms"],
-               "async_latency_p99_ms": result["async_latency_p99_ms"],
-               **{f"async_agent{k}_decisions_per_s": rate for k, rate in result["async_decisions_per_s"].items()}}
-    report("async", f"prl bench async: paper, time_scale {time_scale:g} (world tick {1200 / time_scale:.0f} ms)",
-           figures, {"cycles": cycles, "time_scale": time_scale})
+        if not fastest:
+            result = async_mission(router.endpoint, router.folder, cycles, time_scale, scenario, per)
+            figures.update({"async_world_cycles_per_s": result["steps"] / result["mission_wall_s"],
+                            "async_min_decisions_per_tick": min(result["decisions_per_tick"].values()),
+                            "async_latency_p50_ms": result["async_latency_p50_ms"],
+                            "async_latency_p99_ms": result["async_latency_p99_ms"]})
+            if n <= 3:
+                figures.update({f"async_agent{k}_decisions_per_s": rate
+                                for k, rate in result["async_decisions_per_s"].items()})
+        scale, kept = time_scale, float("nan")
+        while fastest:
+            result = async_mission(router.endpoint, router.folder, cycles, scale, scenario, per)
+            worst = min(result["decisions_per_tick"].values())
+            tick_ms = 1e3 * step_s / scale
+            tag = f"async_{name}_tick{tick_ms:.0f}ms"
+            figures.update({f"{tag}_world_cycles_per_s": result["steps"] / result["mission_wall_s"],
+                            f"{tag}_min_decisions_per_tick": worst,
+                            f"{tag}_latency_p50_ms": result["async_latency_p50_ms"],
+                            f"{tag}_latency_p99_ms": result["async_latency_p99_ms"]})
+            if worst < EVERY_TICK:
+                break
+            kept = tick_ms
+            if scale >= MAX_TIME_SCALE:
+                break
+            scale *= 2
+        if fastest:
+            figures[f"async_{name}_fastest_tick_every_uav_decides_ms"] = kept
+    report("async", f"prl bench async: {name} ({n} UAVs in processes of {per}), time_scale from {time_scale:g}",
+           figures, {"cycles": cycles, "time_scale": time_scale, "scenario": name, "agents_per_process": per,
+                     "fastest": fastest})
     return figures
+
+
+EVERY_TICK = 0.99          # decisions per tick that count as "every tick"
+MAX_TIME_SCALE = 1280.0
 
 
 def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:

@@ -93,6 +93,6 @@ def bench_teams(scenarios: list[str], cycles: int, per_process: int | None, reco
         for name in scenarios:
             figures.update(team_figures(name, cycles, per_process, record, router.endpoint, router.folder,
                                         router.pid, bare_us))
-    report("teams", "prl bench lockstep with agent hosts: large teams through one router (loopback)", figures,
+    report("lockstep", "prl bench lockstep with agent hosts: large teams through one router (loopback)", figures,
            {"cycles": cycles, "scenarios": scenarios, "agents_per_process": per_process, "record": record})
     return figures
