@@ -218,8 +218,8 @@ def parse_uav_ids(text: str, n: int, flag: str = "--uav") -> list[int]:
     ids: set[int] = set()
     for part in (p.strip() for p in text.split(",")):
         try:
-            low, _, high = part.partition("-")
-            first, last = int(low), int(high or low)
+            low, dash, high = part.partition("-")
+            first, last = int(low), int(high if dash else low)
         except ValueError:
             raise KeyExpressionError(f"{flag} {text}: expected UAV ids like 3, 1-100 or 1,4,7-9") from None
         if first > last or first < 1 or last > n:

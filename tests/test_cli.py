@@ -136,3 +136,37 @@ def test_broken_calibration_and_checkpoint_files_exit_2_naming_the_file(tmp_path
     from cluster import free_endpoint
     result = prl("agent", "--uav", "1", "--checkpoint", str(ckpt), "--connect", free_endpoint(), check=False)
     assert result.returncode == 2 and str(ckpt) in result.stderr and "Traceback" not in result.stderr
+
+
+def test_uav_lists_ranges_and_identities():
+    from common.keys import KeyExpressionError, identity_of, parse_uav_ids, uav_spec, uavs_of_identity
+
+    assert parse_uav_ids("3", 10) == [3] and parse_uav_ids("1,4,7-9", 10) == [1, 4, 7, 8, 9]
+    assert parse_uav_ids("2-4,3", 10) == [2, 3, 4]
+    for bad in ("0", "11", "5-2", "a", "1-", ""):
+        with pytest.raises(KeyExpressionError):
+            parse_uav_ids(bad, 10)
+    assert uav_spec([1, 4, 7, 8, 9]) == "1,4,7-9" and identity_of([1, 4, 7, 8, 9]) == "host-1_4_7-9"
+    assert identity_of([5]) == "agent-5" and uavs_of_identity("host-1_4_7-9", 10) == [1, 4, 7, 8, 9]
+    assert uavs_of_identity("world", 10) is None and uavs_of_identity("host-x", 10) is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--uav", "0-3"], "is not within the scenario's UAVs 1..3"),
+    (["--uav", "1,x"], "expected UAV ids like 3, 1-100 or 1,4,7-9"),
+    (["--uav", "1-2", "--checkpoint", "a.json"], "give --checkpoint-dir"),
+])
+def test_a_bad_agent_host_spec_exits_2(args, message):
+    result = subprocess.run([*PRL, "agent", *args, "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
+def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_for_large_ones():
+    from prl.plan import agent_groups, default_per_process
+
+    assert default_per_process(3, cores=2) == 1 and default_per_process(10, cores=2) == 1
+    assert default_per_process(30, cores=2) == 15 and default_per_process(300, cores=8) == 38
+    assert agent_groups(list(range(1, 11)), 4) == {"host-1-4": [1, 2, 3, 4], "host-5-8": [5, 6, 7, 8],
+                                                   "host-9-10": [9, 10]}
+    assert agent_groups([1, 2], 1) == {"agent-1": [1], "agent-2": [2]}
