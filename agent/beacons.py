@@ -20,6 +20,7 @@ class BeaconBook:
 
     def __init__(self, hosted: int, n: int):
         self.heard = np.full((hosted, n + 1), -1, dtype=np.int64)
+        self.version = 0                      # counts changes of `heard` (a clock re-checks only after one)
         self._kept: dict[int, dict[int, Beacon]] = {}
 
     def keep(self, k: int, msg: Beacon) -> None:
@@ -31,9 +32,11 @@ class BeaconBook:
     def hear(self, rows: slice | int, k: int, step: int) -> None:
         """The hosted UAVs `rows` heard peer k's beacon of cycle `step` (kept before)."""
         self.heard[rows, k] = step
+        self.version += 1
 
     def forget(self, row: int) -> None:
         self.heard[row] = -1
+        self.version += 1
 
     def announced(self, rows: np.ndarray, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
                   n_targets: int) -> np.ndarray:

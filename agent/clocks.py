@@ -36,7 +36,9 @@ class LockstepClock:
         self.h = host
         self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
         self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
-        self.teams = np.zeros((len(host.uavs), host.n + 1), dtype=bool)
+        self.needs = np.zeros((len(host.uavs), host.n + 1), dtype=bool)    # the peers of each open cycle's team
+        self._checked: tuple[int, int] | None = None     # the beacons and liveliness the last check saw
+        self._deadline = np.inf                                # the first wait to run out
 
     def on_sensors(self, row: int, msg: Sensors) -> None:
         self.queues[row].append(msg)
@@ -70,21 +72,35 @@ class LockstepClock:
                 deadline = time.monotonic() + h.scenario.run.lockstep_timeout_s
                 for i, m in aligns:
                     self.open[i] = (m, deadline)
-                    self.teams[i, 1:] = m.team
+                    self.needs[i, 1:] = m.team
+                self.needs[[i for i, _ in aligns]] &= ~h.own[[i for i, _ in aligns]]
+                self._deadline = min(self._deadline, deadline)
+                self._checked = None                # a new open cycle is always checked
 
     def _close_complete(self) -> None:
-        """Close the open cycles whose peers' beacons are all in, or whose wait is over."""
+        """Close the open cycles whose peers' beacons are all in, or whose wait is over (checked again only when
+        a beacon or a liveliness change came since, a cycle opened, or a wait ran out)."""
         if not self.open:
             return
         h = self.h
-        rows = np.array(sorted(self.open))
+        now = time.monotonic()
+        state = (h.book.version, h.alive_version)
+        if state == self._checked and now < self._deadline:
+            return
+        self._checked = state
+        rows = np.fromiter(self.open, dtype=np.int64, count=len(self.open))
         steps = np.array([self.open[i][0].step for i in rows])
-        missing = h.alive[None] & self.teams[rows] & ~h.own[rows] & (h.book.heard[rows] < steps[:, None])
+        missing = self.needs[rows] & h.alive & (h.book.heard[rows] < steps[:, None])
         waiting = missing.any(axis=1)
-        late = waiting & (np.array([self.open[i][1] for i in rows]) <= time.monotonic())
-        if late.any():
-            self._warn_late(rows[late], steps[late], missing[late])
-        self._finish(rows[~waiting | late])
+        if waiting.any():
+            late = waiting & (np.array([self.open[i][1] for i in rows]) <= now)
+            if late.any():
+                self._warn_late(rows[late], steps[late], missing[late])
+            done = rows[~waiting | late]
+        else:
+            done = rows
+        self._finish(done)
+        self._deadline = min((d for _, d in self.open.values()), default=np.inf)
 
     def _warn_late(self, rows: np.ndarray, steps: np.ndarray, missing: np.ndarray) -> None:
         """One warning per cycle and set of missing peers, naming the hosted UAVs it holds for."""

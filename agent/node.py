@@ -100,11 +100,13 @@ class AgentHost:
                                     inbox=inbox, owns_transport=False),
                             checkpoints.get(k), scenario.learning.epsilon_start) for k in uavs]
         self.row_of = {k: i for i, k in enumerate(uavs)}
+        self.all_rows = np.arange(len(uavs))
         self.impaired = self.uavs[0].node.link is not None
         self.pair = PolicyPair(scenario, labels, np.full(len(uavs), scenario.learning.td_lambda),
                                [make_rng(seed, "agent", k) for k in uavs])
         self.book = BeaconBook(len(uavs), n)
         self.alive = np.zeros(n + 1, dtype=bool)        # the agents' liveliness, by UAV id
+        self.alive_version = 0
         self.own = np.zeros((len(uavs), n + 1), dtype=bool)
         self.own[np.arange(len(uavs)), uavs] = True
         self.done = False
@@ -116,7 +118,8 @@ class AgentHost:
             log.info("UAV %d resumed from %s at cycle %d in %s (epsilon %.4f)", k, checkpoints[k], ckpt.step,
                      ckpt.mode, ckpt.epsilon)
         self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
-        self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon)
+        # a lone agent's own beacons need not come back to it; a host's UAVs hear each other's like anyone's
+        self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon, remote_only=len(uavs) == 1)
         self.shared.subscribe(keys.world_status(self.run_id), Status)
         for h in self.uavs:
             h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors)
@@ -179,6 +182,7 @@ class AgentHost:
         parsed = keys.parse_alive(key)
         if parsed and parsed[2].isdigit() and 1 <= int(parsed[2]) <= self.n:
             self.alive[int(parsed[2])] = alive
+            self.alive_version += 1
 
     # -- the loop -----------------------------------------------------------------------------------
     def run(self) -> None:
@@ -271,7 +275,13 @@ class AgentHost:
     # -- the three steps of a cycle, for the hosted UAVs ready together -------------------------------
     def _by_mode(self, batch: Batch) -> Iterator[tuple[np.ndarray, PolicyPair, list[int]]]:
         """Per phase (train, test) of the batch: its rows, their policies as one pair (to use, then written back
-        when the loop body is done) and their positions in the batch."""
+        when the loop body is done) and their positions in the batch. A batch of every row in order, all in one
+        phase (a lone agent's, a lockstep host's), is the pair itself: no copies."""
+        modes = {self.uavs[i].mode for i, _ in batch}
+        if len(modes) == 1 and len(batch) == len(self.uavs) and all(i == j for j, (i, _) in enumerate(batch)):
+            self.pair.learning = modes.pop() == "train"
+            yield self.all_rows, self.pair, list(range(len(batch)))
+            return
         for mode in ("train", "test"):
             where = [j for j, (i, _) in enumerate(batch) if self.uavs[i].mode == mode]
             if not where:

@@ -57,6 +57,8 @@ def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np
 
 def stack(rows: list[Observation]) -> Observation:
     """Single-UAV observations of one phase as one batch, each row padded to the widest with empty slots."""
+    if len(rows) == 1:
+        return rows[0]
     m = max(o.uav_ids.shape[1] for o in rows)
     k = max(o.target_ids.shape[1] for o in rows)
 
