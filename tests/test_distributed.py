@@ -42,6 +42,17 @@ def collect(session, key_expr, cls, limits, into, lock):
     return session.declare_subscriber(key_expr, on_sample)
 
 
+def flood(session, world, keys_, payloads, seconds: float, most: int) -> int:
+    """Put `payloads` in turn on every key of `keys_` while the world runs: bounded to `seconds` and `most`
+    messages. Returns how many were put."""
+    sent, deadline = 0, time.monotonic() + seconds
+    while world.poll() is None and time.monotonic() < deadline and sent < most:
+        for key in keys_:
+            session.put(key, payloads[sent % len(payloads)])
+            sent += 1
+    return sent
+
+
 def mission_args(c, *extra):
     return ["--run", RUN, "--connect", c.endpoint, *extra]
 
@@ -202,11 +213,7 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
             c.wait_for_log("world", "agent 3 is alive", 30)
             targets = [keys.world_status(RUN), keys.stats(RUN, "world", 0)] + [
                 keys.uav(RUN, k, topic) for k in (1, 2, 3) for topic in ("sensors", "cmd", "beacon")]
-            sent, deadline = 0, time.monotonic() + 20
-            while world.poll() is None and time.monotonic() < deadline and sent < 20_000:
-                for key in targets:
-                    session.put(key, hostile[sent % len(hostile)])
-                    sent += 1
+            sent = flood(session, world, targets, hostile, 20, 20_000)
             assert c.wait(world, 120) == 0
             for proc in agents.values():
                 assert c.wait(proc, 30) == 0

@@ -14,13 +14,12 @@ import time
 import msgpack
 import numpy as np
 from cluster import client_session, cluster
-from test_distributed import collect, mission_args
+from equality import assert_equals_runner
+from test_distributed import collect, flood, mission_args
 
-from agent.labels import load_labels
 from common import keys
 from common.config import load_scenario
 from common.messages import Command, Limits, NodeStats, WorldState
-from prl.runner import RunBatch, evaluate
 
 RUN = "t1"
 
@@ -46,11 +45,7 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
                                                           str(tmp_path / "ckpt")))
                      for name, uavs in (("host-1-3", "1-3"), ("host-4-10", "4-10"))]
             c.wait_for_log("world", "agent 10 is alive", 30)
-            sent, deadline = 0, time.monotonic() + 15
-            while world.poll() is None and time.monotonic() < deadline and sent < 5_000:
-                for key in targets:
-                    session.put(key, hostile[sent % len(hostile)])
-                    sent += 1
+            sent = flood(session, world, targets, hostile, 15, 5_000)
             assert c.wait(world, 120) == 0
             for proc in hosts:
                 assert c.wait(proc, 30) == 0
@@ -61,25 +56,8 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
     for _, m in stats:
         dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
     assert sent > 100 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (2, 5, 9)), dropped
-    labels = load_labels(scenario)
-    team = RunBatch(scenario, labels, [scenario.run.seed], [scenario.learning.td_lambda])
-    by_step = {m.step: m for _, m in states}
-    for t in range(steps):
-        team.cycle()
-        assert np.array_equal(by_step[t].uav_pos, team.world.state.uav_pos[0]), f"positions differ at cycle {t}"
-        assert np.array_equal(by_step[t].rewards, team.truth_reward[0]), f"rewards differ at cycle {t}"
-    test = evaluate(scenario, labels, [scenario.run.seed], team.agents.motion.q, team.agents.sensor.q, test_steps)
-    for i in range(test_steps):
-        assert np.array_equal(by_step[steps + i].rewards, test[i, 0]), f"test rewards differ at test cycle {i}"
-    for k in range(1, 11):
-        ckpt = json.loads((tmp_path / "ckpt" / f"uav-{k}.ckpt.json").read_text())
-        assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k}"
-        assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist(), f"UAV {k}"
-    from prl.train import run_train
-    reference = run_train(scenario, tmp_path / "in-process")
-    result = json.loads((tmp_path / "out" / "world-result.json").read_text())
-    assert result["avg_reward_train"] == reference["avg_reward_train"]
-    assert result["avg_reward_test"] == reference["avg_reward_test"]
+    assert_equals_runner(scenario, {m.step: m for _, m in states}, tmp_path / "ckpt",
+                         tmp_path / "out" / "world-result.json")
 
 
 def test_a_hosted_uav_with_a_broken_checkpoint_is_left_out_and_the_others_run(tmp_path):

@@ -10,7 +10,6 @@ import logging
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from agent.checkpoint import load_checkpoint
@@ -210,10 +209,11 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     """Hosts of many UAVs (even and uneven splits): positions and world rewards every cycle, every UAV's own reward
     and final q-values, and the mission's averages are those of the in-process runner (which lone agents equal,
     above): being in one process gives a UAV nothing its own messages do not."""
+    from equality import assert_equals_runner
+
     from agent.labels import load_labels
     from common.config import load_scenario
     from common.messages import Learning
-    from prl.runner import RunBatch, evaluate
 
     steps, test_steps = 40, 8
     scenario = load_scenario(team, {"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
@@ -239,21 +239,7 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     states = {i.message.step: i.message for i in received if isinstance(i.message, WorldState)}
     own = {(keys.parse_uav(i.key)[1], i.message.step): i.message.reward for i in received
            if isinstance(i.message, Learning)}
-    ref = RunBatch(scenario, labels, [scenario.run.seed], [scenario.learning.td_lambda])
-    for t in range(steps):
-        ref.cycle()
-        assert np.array_equal(states[t].uav_pos, ref.world.state.uav_pos[0]), f"positions differ at cycle {t}"
-        assert np.array_equal(states[t].rewards, ref.truth_reward[0]), f"world rewards differ at cycle {t}"
-    test = evaluate(scenario, labels, [scenario.run.seed], ref.agents.motion.q, ref.agents.sensor.q, test_steps)
-    for i in range(test_steps):
-        assert np.array_equal(states[steps + i].rewards, test[i, 0]), f"test rewards differ at test cycle {i}"
+    assert_equals_runner(scenario, states, tmp_path, tmp_path / "world-result.json")
     n = scenario.world.n_uavs
     assert len(own) == n * (steps + test_steps)
     assert all(r == states[t].rewards[k - 1] for (k, t), r in own.items()), "a UAV's own reward is not the world's"
-    for k in range(1, n + 1):
-        ckpt = load_checkpoint(tmp_path / f"uav-{k}.ckpt.json")
-        assert list(ckpt.q_motion) == ref.agents.motion.q[k - 1].tolist()
-        assert list(ckpt.q_sensor) == ref.agents.sensor.q[k - 1].tolist()
-    summary = reference(scenario, labels, steps)
-    assert m.result()["avg_reward_train"] == summary["avg_reward_train"]
-    assert m.result()["avg_reward_test"] == summary["avg_reward_test"]
