@@ -243,3 +243,41 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     n = scenario.world.n_uavs
     assert len(own) == n * (steps + test_steps)
     assert all(r == states[t].rewards[k - 1] for (k, t), r in own.items()), "a UAV's own reward is not the world's"
+
+
+def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path):
+    """Hosts of 5 in async under 20 % loss, 20 % more on beacons and 5 +- 2 ms delay: every hosted UAV gets its own
+    losses (its own link model, counted in its own stats) and keeps deciding, beacons arriving late through its own
+    delay line."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from common.messages import Learning, NodeStats
+
+    scenario = load_scenario("team10", {"run.clock": "async", "run.train_steps": 60, "run.test_steps": 0,
+                                        "run.time_scale": 60.0, "link.loss": 0.2, "link.beacon_loss": 0.2,
+                                        "link.delay_s": 0.005, "link.jitter_s": 0.002})
+    m = Mission(scenario, load_labels(scenario), tmp_path)
+    try:
+        watcher = agent_node(MemoryTransport(m.hub), load_scenario("team10"), RUN, 1)     # an unimpaired listener
+        watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
+        watcher.subscribe(keys.all_stats(RUN), NodeStats)
+        m.world()
+        m.agent(1, 2, 3, 4, 5)
+        m.agent(6, 7, 8, 9, 10)
+        m.join("world", 60)
+        m.join("host-1-5")
+        m.join("host-6-10")
+        received = []
+        while (item := watcher.next(0.0)) is not None:
+            received.append(item.message)
+        watcher.close()
+    finally:
+        m.close()
+    learned = {int(msg.sender.split("-")[1]) for msg in received if isinstance(msg, Learning)}
+    lost = {}
+    for msg in received:
+        if isinstance(msg, NodeStats) and msg.sender.startswith("agent-"):
+            lost[msg.sender] = max(lost.get(msg.sender, 0), msg.link_lost)
+    assert learned == set(range(1, 11))
+    assert all(lost.get(f"agent-{k}", 0) > 0 for k in range(1, 11)), lost
+    assert len(set(lost.values())) > 1, f"every UAV lost the same count, as if they shared one link: {lost}"
