@@ -158,7 +158,9 @@ class Message:
         lengths: dict[str, int] = {}
         values = {name: check(data[name], lengths) for name, check in cls.checkers(limits).items()}
         values.pop("v")
-        return cls(**values)
+        msg = object.__new__(cls)          # every field checked: filled in directly (a frozen init costs a
+        msg.__dict__.update(values)        # setattr per field; decoding is the hot path of every node)
+        return msg
 
     @classmethod
     @functools.cache
@@ -221,7 +223,7 @@ def _checker(spec: Spec, limits: Limits, label: str) -> Checker:
         return lambda value, lengths: _counts(value, label)
     lo, hi = spec.bounds(limits)
     if not spec.shape:
-        return lambda value, lengths: _scalar(value, spec, lo, hi, label)
+        return _scalar_checker(spec, lo, hi, label)
     if spec.kind not in _ELEMENT_TYPES:
         raise ValueError(f"{label}: unsupported array kind {spec.kind}")
     letter = spec.shape[0] if spec.shape[0] in VARIABLE else None
@@ -295,6 +297,24 @@ def _array(value: Any, dims: tuple[int, ...], label: str) -> list[Any]:
 def _wrong_length(value: Any, length: int, label: str) -> None:
     got = f"length {len(value)}" if isinstance(value, list) else type(value).__name__
     raise MessageError(f"{label}: expected a list of length {length}, got {got}")
+
+
+def _scalar_checker(spec: Spec, lo: float | None, hi: float | None, label: str) -> Checker:
+    """A scalar field's checker: the common valid case (the exact type, in range) in one expression, anything else
+    through `_scalar`, which converts an int given for a float or raises naming what is wrong."""
+    low = -math.inf if lo is None else lo
+    high = math.inf if hi is None else hi
+    if spec.kind == "str":
+        choices = frozenset(spec.choices)
+        return lambda value, lengths: value if type(value) is str and len(value) <= MAX_KEY_LEN and (
+            not choices or value in choices) else _scalar(value, spec, lo, hi, label)
+    if spec.kind == "int":
+        return lambda value, lengths: value if type(value) is int and low <= value <= high \
+            else _scalar(value, spec, lo, hi, label)
+    if spec.kind == "float":           # NaN fails both comparisons; inf fails the finiteness test
+        return lambda value, lengths: value if type(value) is float and low <= value <= high \
+            and value - value == 0.0 else _scalar(value, spec, lo, hi, label)
+    return lambda value, lengths: _scalar(value, spec, lo, hi, label)
 
 
 def _scalar(value: Any, spec: Spec, lo: float | None, hi: float | None, label: str) -> Any:
