@@ -45,7 +45,10 @@ class BeaconBook:
 
         Counted per cycle of the beacons: the counts of every beacon some UAV of `rows` counts, less, for each UAV,
         those of the beacons it does not count (usually only its own), so a host of A UAVs in a team of N does
-        O(A + N) work per cycle, not O(A N)."""
+        O(A + N) work per cycle, not O(A N). A lone UAV's few beacons are counted one by one (`_announced_alone`:
+        the same counts without the array calls, which cost a lone agent more than its beacons do)."""
+        if len(rows) == 1:
+            return self._announced_alone(int(rows[0]), counted[0], own_pos[0], comm_range, n_targets)
         steps = self.heard[rows]
         counts = np.zeros((len(rows), n_targets), dtype=np.int64)
         for step in np.unique(steps[counted]):
@@ -75,4 +78,14 @@ class BeaconBook:
                 targets = flat[np.repeat(starts[peer], reps) + within]
                 counts -= np.bincount(np.repeat(row, reps) * n_targets + targets,
                                       minlength=counts.size).reshape(counts.shape)
+        return counts
+
+    def _announced_alone(self, row: int, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
+                         n_targets: int) -> np.ndarray:
+        counts = np.zeros((1, n_targets), dtype=np.int64)
+        heard = self.heard[row]
+        for k in np.flatnonzero(counted).tolist():
+            beacon = self._kept.get(k, {}).get(int(heard[k]))
+            if beacon is not None and np.hypot(*(beacon.pos - own_pos)) <= comm_range:
+                counts[0, beacon.tracked] += 1
         return counts

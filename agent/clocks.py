@@ -37,6 +37,7 @@ class LockstepClock:
         self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
         self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
         self.needs = np.zeros((len(host.uavs), host.n + 1), dtype=bool)    # the peers of each open cycle's team
+        self.peers: dict[int, list[int]] = {}                              # the same as ids (a lone agent's)
         self._checked: tuple[int, int] | None = None     # the beacons and liveliness the last check saw
         self._deadline = np.inf                                # the first wait to run out
 
@@ -73,7 +74,9 @@ class LockstepClock:
                 for i, m in aligns:
                     self.open[i] = (m, deadline)
                     self.needs[i, 1:] = m.team
-                self.needs[[i for i, _ in aligns]] &= ~h.own[[i for i, _ in aligns]]
+                    self.needs[i, h.uavs[i].k] = False
+                    if len(h.uavs) == 1:
+                        self.peers[i] = np.flatnonzero(self.needs[i]).tolist()
                 self._deadline = min(self._deadline, deadline)
                 self._checked = None                # a new open cycle is always checked
 
@@ -88,26 +91,33 @@ class LockstepClock:
         if state == self._checked and now < self._deadline:
             return
         self._checked = state
-        rows = np.fromiter(self.open, dtype=np.int64, count=len(self.open))
-        steps = np.array([self.open[i][0].step for i in rows])
-        missing = self.needs[rows] & h.alive & (h.book.heard[rows] < steps[:, None])
-        waiting = missing.any(axis=1)
-        if waiting.any():
+        if len(h.uavs) == 1:           # a lone agent's open cycle: its few peers one by one, no array calls
+            (i, (msg, deadline)), = self.open.items()
+            gap = [k for k in self.peers[i] if h.alive[k] and h.book.heard[i, k] < msg.step]
+            if gap and now < deadline:
+                return
+            if gap:
+                self._warn_late([i], [msg.step], [gap])
+            done = np.array([i])
+        else:
+            rows = np.fromiter(self.open, dtype=np.int64, count=len(self.open))
+            steps = np.array([self.open[i][0].step for i in rows])
+            missing = self.needs[rows] & h.alive & (h.book.heard[rows] < steps[:, None])
+            waiting = missing.any(axis=1)
             late = waiting & (np.array([self.open[i][1] for i in rows]) <= now)
             if late.any():
-                self._warn_late(rows[late], steps[late], missing[late])
+                self._warn_late(rows[late].tolist(), steps[late].tolist(),
+                                [np.flatnonzero(gap).tolist() for gap in missing[late]])
             done = rows[~waiting | late]
-        else:
-            done = rows
         self._finish(done)
         self._deadline = min((d for _, d in self.open.values()), default=np.inf)
 
-    def _warn_late(self, rows: np.ndarray, steps: np.ndarray, missing: np.ndarray) -> None:
+    def _warn_late(self, rows: list[int], steps: list[int], gaps: list[list[int]]) -> None:
         """One warning per cycle and set of missing peers, naming the hosted UAVs it holds for."""
         h = self.h
         by_gap: dict[tuple[int, tuple[int, ...]], list[int]] = {}
-        for row, step, gap in zip(rows, steps.tolist(), missing):
-            by_gap.setdefault((step, tuple(np.flatnonzero(gap).tolist())), []).append(h.uavs[row].k)
+        for row, step, gap in zip(rows, steps, gaps):
+            by_gap.setdefault((step, tuple(gap)), []).append(h.uavs[row].k)
         for (step, peers), uavs in by_gap.items():
             listed = list(peers[:MAX_LISTED]) + (["..."] if len(peers) > MAX_LISTED else [])
             h.log.warning("cycle %d: UAV%s %s heard no beacon from peers %s; computing the reward without them", step,

@@ -18,9 +18,10 @@ def beacon(k: int, step: int, rng: np.random.Generator, n_targets: int) -> Beaco
 
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("comm_range", [np.inf, 1.5])
-def test_counts_equal_each_uav_counting_its_own_beacons(seed, comm_range):
+@pytest.mark.parametrize("hosted", [[2, 3, 7, 11], [7]])          # a host, and a lone agent (counted one by one)
+def test_counts_equal_each_uav_counting_its_own_beacons(seed, comm_range, hosted):
     rng = np.random.default_rng(seed)
-    n, hosted, n_targets = 12, [2, 3, 7, 11], 9
+    n, n_targets = 12, 9
     book = BeaconBook(len(hosted), n)
     lone: list[dict[int, Beacon]] = [{} for _ in hosted]          # what each would hold as a lone agent
     for step in range(3):
