@@ -100,6 +100,7 @@ class AgentHost:
                                     inbox=inbox, owns_transport=False),
                             checkpoints.get(k), scenario.learning.epsilon_start) for k in uavs]
         self.row_of = {k: i for i, k in enumerate(uavs)}
+        self.row_of_sensors = {keys.sensors(self.run_id, k): i for i, k in enumerate(uavs)}
         self.all_rows = np.arange(len(uavs))
         self.impaired = self.uavs[0].node.link is not None
         self.pair = PolicyPair(scenario, labels, np.full(len(uavs), scenario.learning.td_lambda),
@@ -201,7 +202,7 @@ class AgentHost:
         if isinstance(msg, Beacon):
             self._on_beacon(item)
         elif isinstance(msg, Sensors):
-            row = self.row_of.get(keys.parse_uav(item.key)[1])
+            row = self.row_of_sensors.get(item.key)
             if row is not None:
                 self.clock.on_sensors(row, msg)
         elif isinstance(msg, Status):
