@@ -24,10 +24,13 @@ class BeaconBook:
         self._kept: dict[int, dict[int, Beacon]] = {}
 
     def keep(self, k: int, msg: Beacon) -> None:
+        """Keep peer k's beacon (replacing one of the same cycle) and forget its beacons more than KEEP_CYCLES
+        older. Beacons of later cycles stay: after the world went back (a restart), they are sent again and replaced
+        before anything counts them (counting needs a UAV to have heard that cycle's beacon since)."""
         by_step = self._kept.setdefault(k, {})
         by_step[msg.step] = msg
-        if len(by_step) > KEEP_CYCLES:
-            del by_step[min(by_step)]
+        for step in [s for s in by_step if s < msg.step - KEEP_CYCLES]:
+            del by_step[step]
 
     def hear(self, rows: slice | int, k: int, step: int) -> None:
         """The hosted UAVs `rows` heard peer k's beacon of cycle `step` (kept before)."""

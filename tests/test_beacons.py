@@ -43,3 +43,21 @@ def test_counts_equal_each_uav_counting_its_own_beacons(seed, comm_range, hosted
             if counted[i, k] and np.hypot(*(msg.pos - own[i])) <= comm_range:
                 expected[msg.tracked] += 1
         assert np.array_equal(got[i], expected), f"UAV {hosted[i]}"
+
+
+def test_a_beacon_sent_again_after_the_world_went_back_is_kept_and_counted():
+    """The world restarted from cycle 100 after the team had reached 110: the peers send their beacons of 100 again,
+    and those are the ones counted (the first version dropped the oldest cycle kept, i.e. the beacon just received,
+    and a killed lockstep world's mission then diverged)."""
+    rng = np.random.default_rng(1)
+    book = BeaconBook(1, 3)
+    for step in range(100, 111):
+        book.keep(2, beacon(2, step, rng, 6))
+    again = Beacon(run="r", sender="agent-2", step=100, seq=0, sim_time=0.0, wall_time=0.0, pos=np.ones(2), aim=0,
+                   tracked=np.array([1, 4]))
+    book.forget(0)
+    book.keep(2, again)
+    book.hear(0, 2, 100)
+    counted = book.heard == 100
+    counts = book.announced(np.array([0]), counted, np.ones((1, 2)), np.inf, 6)
+    assert counts.tolist() == [[0, 1, 0, 0, 1, 0]]
