@@ -1,7 +1,7 @@
 """`prl bench lockstep TEAM --agents-per-process K --record`: large teams distributed, against the issue's goals.
 
 One run measures, for each scenario: the bare per-message CPU of this machine (`prl bench zenoh`'s isolated put and
-delivery), the in-process model's CPU per cycle (the same team in `prl.runner`, no messages), then a recorded lockstep
+delivery, the median of 3), the in-process model's CPU per cycle (the same team in `prl.runner`, no messages), then a recorded lockstep
 mission with agent hosts: cycles/s, messages per cycle (what the recording holds), CPU per cycle of every process,
 resident memory per process and per hosted UAV, and what the recording lost. The goals are checked on those figures,
 so every ratio is of numbers taken in the same run.
@@ -10,6 +10,8 @@ so every ratio is of numbers taken in the same run.
 from __future__ import annotations
 
 import time
+
+import numpy as np
 
 from agent.labels import load_labels
 from common.config import load_scenario
@@ -23,6 +25,7 @@ from prl.runner import RunBatch
 
 HOST_BASE_MB, HOST_PER_UAV_MB, MISSION_MB = 100.0, 0.5, 2000.0      # the issue's memory goals
 OVERHEAD_FACTOR = 1.5
+BARE_REPEATS = 3          # the bare per-message CPU moves 2x between runs on a noisy machine: its median is used
 
 
 def model_cpu_us(scenario_name: str, cycles: int = 10) -> float:
@@ -87,9 +90,12 @@ def team_figures(name: str, cycles: int, per_process: int | None, record: bool, 
 
 def bench_teams(scenarios: list[str], cycles: int, per_process: int | None, record: bool) -> dict[str, float]:
     with bench_router() as router:
-        iso = isolated_message_cpu_us(router.endpoint, router.folder)
-        bare_us = iso["isolated_put_cpu_us"] + iso["isolated_delivery_cpu_us"]
-        figures = {**iso, "bare_message_cpu_us": bare_us}
+        runs = [isolated_message_cpu_us(router.endpoint, router.folder) for _ in range(BARE_REPEATS)]
+        iso = {name: float(np.median([r[name] for r in runs])) for name in runs[0]}
+        bare = [r["isolated_put_cpu_us"] + r["isolated_delivery_cpu_us"] for r in runs]
+        bare_us = float(np.median(bare))
+        figures = {**iso, "bare_message_cpu_us": bare_us, "bare_message_cpu_min_us": min(bare),
+                   "bare_message_cpu_max_us": max(bare)}
         for name in scenarios:
             figures.update(team_figures(name, cycles, per_process, record, router.endpoint, router.folder,
                                         router.pid, bare_us))
