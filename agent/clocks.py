@@ -37,7 +37,6 @@ class LockstepClock:
         self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
         self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
         self.needs = np.zeros((len(host.uavs), host.n + 1), dtype=bool)    # the peers of each open cycle's team
-        self.peers: dict[int, list[int]] = {}                              # the same as ids (a lone agent's)
         self._checked: tuple[int, int] | None = None     # the beacons and liveliness the last check saw
         self._deadline = np.inf                                # the first wait to run out
 
@@ -51,8 +50,7 @@ class LockstepClock:
     def wait_s(self) -> float:
         if not self.open:
             return MAX_WAIT_S
-        deadline = min(d for _, d in self.open.values())
-        return min(max(deadline - time.monotonic(), 0.0), MAX_WAIT_S)
+        return min(max(self._deadline - time.monotonic(), 0.0), MAX_WAIT_S)
 
     def advance(self) -> None:
         h = self.h
@@ -75,8 +73,6 @@ class LockstepClock:
                     self.open[i] = (m, deadline)
                     self.needs[i, 1:] = m.team
                     self.needs[i, h.uavs[i].k] = False
-                    if len(h.uavs) == 1:
-                        self.peers[i] = np.flatnonzero(self.needs[i]).tolist()
                 self._deadline = min(self._deadline, deadline)
                 self._checked = None                # a new open cycle is always checked
 
@@ -93,7 +89,8 @@ class LockstepClock:
         self._checked = state
         if len(h.uavs) == 1:           # a lone agent's open cycle: its few peers one by one, no array calls
             (i, (msg, deadline)), = self.open.items()
-            gap = [k for k in self.peers[i] if h.alive[k] and h.book.heard[i, k] < msg.step]
+            heard = h.book.heard[i]
+            gap = [k for k in np.flatnonzero(self.needs[i] & h.alive).tolist() if heard[k] < msg.step]
             if gap and now < deadline:
                 return
             if gap:

@@ -80,15 +80,6 @@ def tied(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return (valid & (values == best)).sum(axis=-1) > 1
 
 
-def announced_counts(target_ids: np.ndarray, beacons: list[np.ndarray], n_targets: int) -> np.ndarray:
-    """How many of the heard beacons' tracked lists (target indices, each without repeats) hold the target in
-    each slot (A, K) of target_ids; the peer part of M_n."""
-    announced = np.zeros(n_targets, dtype=np.int64)
-    for tracked in beacons:
-        announced[tracked] += 1
-    return slot_counts(target_ids, np.broadcast_to(announced, (target_ids.shape[0], n_targets)))
-
-
 def slot_counts(target_ids: np.ndarray, announced: np.ndarray) -> np.ndarray:
     """Per target slot (A, K), how many heard peers announce its target, from the counts by target index (A, T)."""
     counts = np.take_along_axis(announced, np.maximum(target_ids, 0), axis=1)

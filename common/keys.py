@@ -237,13 +237,15 @@ def identity_of(uavs: list[int]) -> str:
 
 
 def uavs_of_identity(name: str, n: int) -> list[int] | None:
-    """The UAVs an identity may publish for (`identity_of` read back), or None if it is not an agent's."""
+    """The UAVs an identity may publish for (`identity_of` read back exactly: `agent-1-3` or `host-5` are nobody's),
+    or None if it is not an agent process's."""
     for prefix in ("agent-", "host-"):
         if name.startswith(prefix):
             try:
-                return parse_uav_ids(name[len(prefix):].replace("_", ","), n, "identity")
+                uavs = parse_uav_ids(name[len(prefix):].replace("_", ","), n, "identity")
             except KeyExpressionError:
                 return None
+            return uavs if identity_of(uavs) == name else None
     return None
 
 

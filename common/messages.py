@@ -438,9 +438,14 @@ class WorldState(Message):
 
     def tracked(self) -> np.ndarray:
         """Which targets each camera holds, (N, T) booleans, from the pairs."""
-        out = np.zeros((len(self.uav_pos), len(self.target_pos)), dtype=bool)
-        out[self.tracked_uavs, self.tracked_targets] = True
-        return out
+        return tracked_sets(self.tracked_uavs, self.tracked_targets, len(self.uav_pos), len(self.target_pos))
+
+
+def tracked_sets(uavs: Any, targets: Any, n_uavs: int, n_targets: int) -> np.ndarray:
+    """A WorldState's camera-target pairs (index lists, or arrays) as (N, T) booleans."""
+    out = np.zeros((n_uavs, n_targets), dtype=bool)
+    out[np.asarray(uavs, dtype=np.int64), np.asarray(targets, dtype=np.int64)] = True
+    return out
 
 
 @dataclass(frozen=True)

@@ -527,7 +527,7 @@ def cmd_bench_lockstep(args: argparse.Namespace) -> int:
     for name in args.scenarios:
         load_scenario(name)               # a wrong name is refused before anything starts
     if args.agents_per_process or args.record:
-        bench_teams(args.scenarios or ["team300"], args.cycles, args.agents_per_process, args.record)
+        bench_teams(args.scenarios or ["paper"], args.cycles, args.agents_per_process, args.record)
     else:
         bench_distributed(args.cycles, args.scenarios or None)
     return 0

@@ -15,6 +15,7 @@ from rich.table import Table
 from common import keys
 from common.config import Scenario, load_scenario, load_scenario_text
 from common.errors import ScenarioError
+from common.messages import tracked_sets
 from prl import plots
 from prl.mcap_io import McapContents
 from prl.recorder import message_type
@@ -134,8 +135,7 @@ def plot_file(contents: McapContents, out: Path) -> list[Path]:
     states = [s for msgs in _decoded(contents, "/world/state").values() for s in msgs]
     if states:
         s = states[-1]
-        tracked = np.zeros((len(s["uav_pos"]), len(s["target_pos"])), dtype=bool)
-        tracked[s["tracked_uavs"], s["tracked_targets"]] = True
+        tracked = tracked_sets(s["tracked_uavs"], s["tracked_targets"], len(s["uav_pos"]), len(s["target_pos"]))
         plots.plot_arena(scenario, np.array(s["uav_pos"]), np.array(s["target_pos"]), np.array(s["target_values"]),
                          np.array(s["aims"]), tracked, out / "fig2_arena.png",
                          f"{scenario.name}: arena at cycle {s['step']}")

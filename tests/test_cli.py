@@ -149,6 +149,7 @@ def test_uav_lists_ranges_and_identities():
     assert uav_spec([1, 4, 7, 8, 9]) == "1,4,7-9" and identity_of([1, 4, 7, 8, 9]) == "host-1_4_7-9"
     assert identity_of([5]) == "agent-5" and uavs_of_identity("host-1_4_7-9", 10) == [1, 4, 7, 8, 9]
     assert uavs_of_identity("world", 10) is None and uavs_of_identity("host-x", 10) is None
+    assert uavs_of_identity("agent-1-3", 10) is None and uavs_of_identity("host-5", 10) is None
 
 
 @pytest.mark.parametrize("args, message", [

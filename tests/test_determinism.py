@@ -4,15 +4,33 @@ and runs batched side by side equal the same runs computed alone (one model, any
 import numpy as np
 
 from agent.labels import load_labels
-from agent.policy import PolicyPair, announced_counts
+from agent.policy import PolicyPair, slot_counts
 from common.config import load_scenario
 from common.observation import ALIGN, MOVE, single
 from common.rng import make_rng
 from prl.runner import History, RunBatch, peer_counts, train_and_test
-from world.sensors import listing, observe
+from world.sensors import listings, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
 
+
+
+def received(fields: dict) -> dict:
+    """A world listing (plain values, as the Sensors message carries it) as the arrays its decoder gives."""
+    return {"episode": fields["episode"], "own_pos": np.array(fields["own_pos"]),
+            "uav_ids": np.array(fields["uav_ids"], dtype=np.int64),
+            "uav_pos": np.array(fields["uav_pos"], dtype=float).reshape(-1, 2),
+            "target_ids": np.array(fields["target_ids"], dtype=np.int64),
+            "target_pos": np.array(fields["target_pos"], dtype=float).reshape(-1, 2),
+            "target_values": np.array(fields["target_values"], dtype=float)}
+
+
+def announced_counts(target_ids: np.ndarray, beacons: list[np.ndarray], n_targets: int) -> np.ndarray:
+    """A lone agent's peer counts per slot: how many heard beacons' tracked lists hold each slot's target."""
+    announced = np.zeros(n_targets, dtype=np.int64)
+    for tracked in beacons:
+        announced[tracked] += 1
+    return slot_counts(target_ids, announced[None])
 
 def run(paper, labels, seeds, lams, steps=160):
     """Every cycle's metrics and every cycle's positions of a team."""
@@ -62,7 +80,7 @@ def test_test_phase_is_deterministic_and_greedy(paper, labels):
 
 
 def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
-    """The agent node's path (one UAV, its own listing, its peers' beacons) equals the batched team, bit for bit,
+    """The agent node's path (one UAV, the world's listing of it, its peers' beacons) equals the batched team, bit for bit,
     when rows are padded to the widest UAV and some UAVs sense nothing at all."""
     s = load_scenario("team10").replace(**{"world.sensing_range": 0.9, "world.camera_range": 0.7})
     labels, n, lam = load_labels(s), s.world.n_uavs, 0.5
@@ -74,14 +92,14 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         obs = observe(world, MOVE)
         destinations = team.agents.decide_move(obs)
         for k, pair in enumerate(alone):
-            assert np.array_equal(pair.decide_move(single(MOVE, obs.step, **listing(obs, k)))[0], destinations[k])
+            assert np.array_equal(pair.decide_move(single(MOVE, obs.step, **received(listings(obs)[k])))[0], destinations[k])
         world.move(destinations.reshape(1, n, 2))
         obs = observe(world, ALIGN)
         aims = team.agents.decide_align(obs)
         empty_rows += int((~obs.target_seen).all(axis=1).sum())
         padded_rows += int((~obs.target_seen).any(axis=1).sum())
         for k, pair in enumerate(alone):
-            assert pair.decide_align(single(ALIGN, obs.step, **listing(obs, k)))[0] == aims[k]
+            assert pair.decide_align(single(ALIGN, obs.step, **received(listings(obs)[k])))[0] == aims[k]
         rewards = team.agents.end_cycle(peer_counts(team.agents, s, 1, n, world.state.uav_pos))
         beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
         for k, pair in enumerate(alone):

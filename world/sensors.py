@@ -35,17 +35,10 @@ def observe(world: World, phase: str) -> Observation:
     )
 
 
-def listing(obs: Observation, row: int) -> dict[str, Any]:
-    """What one UAV's sensor message carries from its row of a batched observation: the filled slots only."""
-    peers, targets = obs.uav_seen[row], obs.target_seen[row]
-    return {"episode": int(obs.episode[row]), "own_pos": obs.own_pos[row], "uav_ids": obs.uav_ids[row, peers],
-            "uav_pos": obs.uav_pos[row, peers], "target_ids": obs.target_ids[row, targets],
-            "target_pos": obs.target_pos[row, targets], "target_values": obs.target_values[row, targets]}
-
-
 def listings(obs: Observation) -> list[dict[str, Any]]:
-    """`listing` of every row at once, as plain Python values (what a message carries): one pass over the batch,
-    so the world's per-UAV cost per phase is a few list slices, not array work."""
+    """What each UAV's sensor message carries from its row of a batched observation (the filled slots only), for
+    every row at once, as plain Python values: one pass over the batch, so the world's per-UAV cost per phase is a
+    few list slices, not array work."""
     peers, targets = obs.uav_seen, obs.target_seen
     peer_ends = np.cumsum(peers.sum(axis=1)).tolist()
     target_ends = np.cumsum(targets.sum(axis=1)).tolist()
