@@ -44,7 +44,8 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
             hosts = [c.start(name, "agent", *mission_args(c, *args, "--uav", uavs, "--checkpoint-dir",
                                                           str(tmp_path / "ckpt")))
                      for name, uavs in (("host-1-3", "1-3"), ("host-4-10", "4-10"))]
-            c.wait_for_log("world", "agent 10 is alive", 30)
+            for k in range(1, 11):          # both hosts' UAVs subscribed (each declares its token after that)
+                c.wait_for_log("world", f"agent {k} is alive", 30)
             sent = flood(session, world, targets, hostile, 15, 5_000)
             assert c.wait(world, 120) == 0
             for proc in hosts:
