@@ -29,7 +29,9 @@ def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], 
                            runner="distributed", clock=r.clock, run=run, test_steps=r.test_steps,
                            fingerprint=scenario.fingerprint)
     summary["q"] = {str(k): v for k, v in zip(ids, summary["q"].values())}
-    if not with_world:     # the team's averages are the world's, on its machine
+    if with_world:
+        summary["world_machine"] = result.get("machine")
+    else:     # the team's averages are the world's, on its machine
         summary["avg_reward_train"] = summary["avg_reward_test"] = None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

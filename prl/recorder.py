@@ -51,6 +51,7 @@ from common.messages import (
     NodeStats,
     Status,
 )
+from common.provenance import cpu_model, numpy_simd
 from prl.derived import derived_from, derived_schema
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 from prl.mcap_sequence import McapSequence, Split, pkg_version
@@ -158,7 +159,8 @@ class Recorder:
                 "scenario_fingerprint": s.fingerprint,
                 "scenario_file_text": s.text, "seed": str(s.run.seed), "clock": s.run.clock,
                 "git_revision": git_revision(), "recorder_host": socket.gethostname(),
-                "python": platform.python_version(),
+                "python": platform.python_version(), "recorder_cpu": cpu_model(),
+                "recorder_numpy_simd": " ".join(numpy_simd()["dispatched"]) or "none",
                 **{f"version_{p}": pkg_version(p) for p in ("prl", "numpy", "eclipse-zenoh", "mcap", "msgpack")}}
         self.mcap.add_metadata("prl.run", meta)
         try:

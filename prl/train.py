@@ -15,6 +15,7 @@ import numpy as np
 
 from agent.checkpoint import Checkpoint, checkpoint_name, save_checkpoint
 from agent.labels import load_labels
+from common import provenance
 from common.config import Scenario
 from common.exact_sum import exact_mean
 from prl import plots
@@ -31,6 +32,7 @@ def summary_dict(seed: int, lam: float, train_steps: int, avg_train: float, avg_
         "avg_reward_train": float(avg_train), "avg_reward_test": float(avg_test),
         "q": {str(k + 1): {"sensor": [float(x) for x in q_sensor[k]], "motion": [float(x) for x in q_motion[k]]}
               for k in range(len(q_motion))},
+        "machine": provenance.machine(),      # why last bits may differ from another machine's summary
         **extra,
     }
 

@@ -16,6 +16,29 @@ from prl.calibrate import calibrate
 TINY = {"model.calibration_runs": 3, "model.calibration_steps": 40, "run.train_steps": 60}
 
 
+LABEL_RTOL = 1e-9     # numpy's reduction kernels differ by CPU (SIMD), so labels made elsewhere differ in last bits
+
+
+def assert_labels_close(fresh: dict, shipped: dict) -> None:
+    """Labels computed here equal the shipped ones (made on another machine) within LABEL_RTOL, variable by variable."""
+    assert {p: {v: set(ab) for v, ab in vs.items()} for p, vs in fresh.items()} == \
+        {p: {v: set(ab) for v, ab in vs.items()} for p, vs in shipped.items()}
+    for policy, variables in shipped.items():
+        for var, breakpoints in variables.items():
+            for name, value in breakpoints.items():
+                got = fresh[policy][var][name]
+                assert got == pytest.approx(value, rel=LABEL_RTOL), f"{policy}.{var}.{name}: {got} here, {value} shipped"
+
+
+def test_the_label_tolerance_still_tells_a_different_calibration():
+    s = load_scenario("paper")
+    shipped = json.loads(s.calibration_path().read_text())["labels"]
+    nudged = json.loads(json.dumps(shipped))
+    nudged["sensor"]["s2"]["b"] *= 1 + 1e-6
+    with pytest.raises(AssertionError, match="sensor.s2.b"):
+        assert_labels_close(nudged, shipped)
+
+
 def test_a_random_calibration_records_how_it_was_made():
     s = load_scenario("paper", {**TINY, "model.calibration_low_pct": 5.0, "model.calibration_high_pct": 99.0})
     made = calibrate(s).to_dict(s)
@@ -66,15 +89,17 @@ def test_every_built_in_calibration_file_records_how_it_was_made_and_fits_its_sc
 
 def test_a_tiny_calibration_study_writes_its_table_and_its_paper_arm_is_table1s_learned_team(tmp_path):
     from prl.experiments.baselines import run_learned
-    from prl.experiments.calibration import Arm, run_calibration_study
+    from prl.experiments.calibration import Arm, arm_scenario, run_calibration_study
 
     s = load_scenario("paper", {"run.train_steps": 60, "run.test_steps": 30})      # the paper's calibration
     arms = [Arm(10.0, 90.0, 0, "replacing"), Arm(5.0, 99.0, 1, "replacing")]
     data = run_calibration_study(s, 2, 2, tmp_path, arms)
     assert [a["arm"] for a in data["arms"]] == ["10/90, random, replacing", "5/99, 1 rounds, replacing"]
     assert set(data["baselines"]) == {"random", "greedy", "oracle"}
-    assert data["arms"][0]["calibration"]["labels"] == json.loads(s.calibration_path().read_text())["labels"]
-    assert data["arms"][0]["lambda"]["0.5"]["reward"] == run_learned(s, 0.5, [0, 1])["reward"].tolist()
+    shipped = json.loads(s.calibration_path().read_text())["labels"]
+    assert_labels_close(data["arms"][0]["calibration"]["labels"], shipped)       # made on another CPU
+    paper_arm = arm_scenario(s, arms[0], tmp_path / "arms")                       # this machine's own labels
+    assert data["arms"][0]["lambda"]["0.5"]["reward"] == run_learned(paper_arm, 0.5, [0, 1])["reward"].tolist()
     assert data["arms"][1]["calibration"]["policy"] == "learned"
     assert len((tmp_path / "calibration.csv").read_text().splitlines()) == 1 + 2 * 3
     assert "| 5/99, 1 rounds, replacing | 0.9 |" in (tmp_path / "calibration.md").read_text()

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from common import provenance
+
 BIN = Path(sys.executable).parent
 PRL = [shutil.which("prl", path=str(BIN))] if shutil.which("prl", path=str(BIN)) else [sys.executable, "-m", "prl.cli"]
 
@@ -25,6 +27,9 @@ def test_train_writes_summary_metrics_checkpoints_and_plots(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seed"] == 4 and summary["lambda"] == 0.5 and summary["train_steps"] == 120
     assert summary["avg_reward_train"] > 0 and summary["avg_reward_test"] > 0
+    machine = summary["machine"]      # the provenance of the last bits: CPU and numpy's SIMD kernels
+    assert machine["cpu"] == provenance.cpu_model() and machine["numpy_simd_dispatched"] == \
+        provenance.numpy_simd()["dispatched"] and machine["numpy"]
     assert set(summary["q"]) == {"1", "2", "3"} and all(len(v["sensor"]) == len(v["motion"]) == 4
                                                         for v in summary["q"].values())
     lines = (out / "metrics.csv").read_text().splitlines()

@@ -126,6 +126,8 @@ def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         attachments = [a.name for a in reader.iter_attachments()]
     assert meta["prl.run"]["clock"] == "lockstep" and "[learning]" in meta["prl.run"]["scenario_toml"]
+    assert meta["prl.run"]["recorder_cpu"] and meta["prl.run"]["recorder_numpy_simd"]   # why last bits may differ
+    assert meta["prl.world"]["cpu"] and "numpy_simd_dispatched" in meta["prl.world"]
     assert meta["prl.world"]["host"] and attachments == ["paper.calibration.json"]
     contents = read_mcap(path)
     states = [m for m in contents.messages if contents.topic(m) == keys.world_state(run)]

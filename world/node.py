@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import socket
 import threading
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from common import keys
+from common import keys, provenance
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, CheckpointError
@@ -116,7 +115,7 @@ class WorldNode:
         return json.dumps({"scenario": s.name, "source": s.source, "text": s.text, "resolved": s.resolved_toml(),
                            "fingerprint": s.fingerprint, "canonical": s.canonical_toml(), "seed": s.run.seed,
                            "clock": s.run.clock, "start_time": self.start_time,
-                           "host": socket.gethostname(), "pid": os.getpid()}).encode()
+                           "pid": os.getpid(), **provenance.machine()}).encode()
 
     def _on_alive(self, key: str, alive: bool) -> None:
         parsed = keys.parse_alive(key)
@@ -239,7 +238,8 @@ class WorldNode:
         avg = {m: exact_mean(self.reward_sums[m].partials, self.reward_counts[m]) for m in self.reward_sums}
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
                   "reward_cycles": {m: c // self.n for m, c in self.reward_counts.items()},
-                  "mission_wall_s": time.monotonic() - self.mission_start, **self.clock.result()}
+                  "mission_wall_s": time.monotonic() - self.mission_start, "machine": provenance.machine(),
+                  **self.clock.result()}
         (self.out / "world-result.json").write_text(json.dumps(result) + "\n")
 
 

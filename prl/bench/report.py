@@ -13,19 +13,14 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from common import provenance
 from prl.recorder import git_revision, pkg_version
 
 BENCH_DIR = Path("logs/bench")
 
 
 def machine() -> dict[str, Any]:
-    cpu = "unknown"
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cores": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "host": platform.node(),
+    return {"cores": os.cpu_count(), "python": platform.python_version(), **provenance.machine(),
             "versions": {p: pkg_version(p) for p in ("prl", "numpy", "eclipse-zenoh", "mcap", "msgpack")},
             "git_revision": git_revision()}
 

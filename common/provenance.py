@@ -1,0 +1,47 @@
+"""Where a computation ran, as far as its last bits depend on it: the CPU model and the SIMD kernels numpy
+dispatches to on it.
+
+numpy picks its reduction kernels (sums, dot products) by CPU feature at import, so the same code on the same
+inputs can differ in the last bits between two machines (seen: an Intel and an AMD EPYC VM). Results are exact
+between two computations on one machine; across machines they agree within a tolerance. Recording both in the
+provenance lets a reader comparing two machines see why.
+"""
+
+from __future__ import annotations
+
+import platform
+import socket
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo), else what `platform` says, else "unknown"."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def numpy_simd() -> dict[str, list[str]]:
+    """numpy's SIMD baseline (compiled in) and the dispatched features this CPU has (chosen at run time)."""
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:       # numpy < 2
+        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+    features = getattr(umath, "__cpu_features__", {})
+    return {"baseline": list(getattr(umath, "__cpu_baseline__", [])),
+            "dispatched": [f for f in getattr(umath, "__cpu_dispatch__", []) if features.get(f)]}
+
+
+def machine() -> dict[str, Any]:
+    """This machine, for a result's provenance: host, CPU model, numpy version and its SIMD features."""
+    simd = numpy_simd()
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "machine": platform.machine(),
+            "numpy": np.__version__, "numpy_simd_baseline": simd["baseline"],
+            "numpy_simd_dispatched": simd["dispatched"]}
