@@ -43,7 +43,8 @@ from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
 from common.bus import Node, Received, ZenohTransport, close_all, load_config, open_session
 from common.config import Scenario, check_world_info
-from common.errors import DISK_FULL, CheckpointError, MismatchError
+from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
+from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
 from common.observation import ALIGN, MOVE, Observation, single, stack
 from common.rng import make_rng
@@ -111,6 +112,8 @@ class AgentHost:
         self.own = np.zeros((len(uavs), n + 1), dtype=bool)
         self.own[np.arange(len(uavs)), uavs] = True
         self.done = False
+        self.world_heard = time.monotonic()     # the last sensors or status from the world
+        self.world_lost: str | None = None      # why the host gave up on its world
         self.clock = CLOCKS[scenario.run.clock](self)
         self._foreign_checked = -FOREIGN_STATUS_CHECK_S
         self._last_stats = 0.0
@@ -193,9 +196,24 @@ class AgentHost:
             self.shared.pump(self.clock.wait_s(), self._dispatch)
             self.clock.advance()
             self._housekeeping()
+            if self._world_silent():
+                break
         self.clock.close()
         for i in range(len(self.uavs)):
             self.save(i)
+
+    def _world_silent(self) -> bool:
+        """Whether the world has been silent for `run.world_silence_s` (gone, or cut off by a partition that
+        outlasted it): then the host stops, saying so, and the process exits 5."""
+        silence = self.scenario.run.world_silence_s
+        quiet = time.monotonic() - self.world_heard
+        if self.done or quiet < silence:
+            return False
+        last = max((h.last_step for h in self.uavs), default=-1)
+        self.world_lost = (f"heard nothing from the world of run {self.run_id} for {quiet:.0f} s (run.world_silence_s "
+                           f"{silence:g}); last cycle {last}: the mission did not finish here")
+        self.log.error("UAVs %s: %s", uav_spec([h.k for h in self.uavs]), self.world_lost)
+        return True
 
     def _dispatch(self, item: Received) -> None:
         msg = item.message
@@ -204,11 +222,13 @@ class AgentHost:
         elif isinstance(msg, Sensors):
             row = self.row_of_sensors.get(item.key)
             if row is not None:
+                self.world_heard = time.monotonic()
                 self.clock.on_sensors(row, msg)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
                 self._foreign_status(item.key)
                 return                      # never acted on, whatever world sent it
+            self.world_heard = time.monotonic()
             if msg.state == "done" and not self.done:
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
@@ -429,6 +449,9 @@ def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int]
     probe = Node(transport, run, "host", "probe", Limits.of(scenario), owns_transport=False)
     try:
         joined = await_world_scenario(probe, scenario, f"agent {uavs[0]}", stop, log)
+    except PrlError:
+        transport.close()
+        raise
     finally:
         probe.close(linger=False)
     if not joined:
@@ -440,17 +463,22 @@ def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int]
         host.publish_final_stats()
     finally:
         host.close()
+    if host.world_lost:
+        raise WorldLost(host.world_lost)
 
 
 def await_world_scenario(node: Node, scenario: Scenario, who: str, stop: threading.Event, log: logging.Logger) -> bool:
     """Wait for the world's info (it may start later) and refuse to join another scenario's mission
     (MismatchError naming every differing field); False if stopped first."""
-    waited = False
+    waited, deadline = False, time.monotonic() + scenario.run.world_silence_s
     while not stop.is_set():
         info = node.query_json(keys.world_info(node.run), WORLD_INFO_TIMEOUT_S)
         if info is not None:
             check_world_info(scenario, info, who)
             return True
+        if time.monotonic() > deadline:
+            raise WorldLost(f"{who}: no world of run {node.run} answered within {scenario.run.world_silence_s:g} s "
+                            f"(run.world_silence_s)")
         if not waited:
             log.info("waiting for the world of run %s to answer", node.run)
             waited = True

@@ -122,6 +122,12 @@ class RunConfig:
                                    "before treating it as silent", 0.0, lo_open=True)
     start_timeout_s: float = _f(30.0, "wall seconds the world waits for all agents before it starts without "
                                 "the missing ones", 0.0)
+    rejoin_wait_s: float = _f(10.0, "lockstep: wall seconds the world waits, before its next cycle, for an agent "
+                              "that was lost mid-mission to rejoin (a healed partition, a restarted agent); 0: "
+                              "no wait", 0.0)
+    world_silence_s: float = _f(60.0, "wall seconds an agent goes on with nothing from its world (no sensors, no "
+                                "status; before the start: no answer) before it reports the world lost and exits 5",
+                                0.0, lo_open=True)
     checkpoint_every: int = _f(100, "an agent saves its checkpoint every this many cycles (and on exit)", 1, 10**9)
 
 
@@ -426,6 +432,11 @@ def _check_consistency(s: Scenario, where: str) -> None:
     if s.world.camera_range > s.world.sensing_range:
         raise ScenarioError(f"{where}: world.camera_range: {s.world.camera_range} is beyond world.sensing_range "
                             f"{s.world.sensing_range}; a camera sees only what the UAV senses")
+    longest_quiet = 2 * s.run.lockstep_timeout_s + s.run.rejoin_wait_s
+    if s.run.world_silence_s <= longest_quiet:
+        raise ScenarioError(f"{where}: run.world_silence_s: {s.run.world_silence_s:g} must exceed two lockstep "
+                            f"timeouts and the rejoin wait ({longest_quiet:g} s): a lockstep world may keep an "
+                            f"agent waiting that long")
     if s.model.calibration_low_pct >= s.model.calibration_high_pct:
         raise ScenarioError(f"{where}: model.calibration_low_pct: must be below model.calibration_high_pct")
     if (s.model.calibration_policy == "learned") != (s.model.calibration_rounds > 0):

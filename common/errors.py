@@ -11,6 +11,15 @@ EXIT_BAD_INPUT = 2
 that is broken or belongs to another mission (the supervisor never restarts a process that exits with it)."""
 
 
+EXIT_INCOMPLETE = 3
+"""The exit status of a mission that ran to its end with part of its result missing: a UAV lost or silent for
+some cycles, or a recording that lacks messages. Its summary says what is missing."""
+
+EXIT_WORLD_LOST = 5
+"""The exit status of an agent that heard nothing from its world for `run.world_silence_s` (the supervisor does
+not restart it: its world is gone or unreachable, and the mission on its machine ends incomplete)."""
+
+
 class PrlError(Exception):
     """Base class of every error the project raises on purpose; `exit_code` is what the CLI exits with."""
 
@@ -38,3 +47,9 @@ class CheckpointError(PrlError):
 
 class MismatchError(PrlError):
     """A process, checkpoint or folder that belongs to another mission than the one it was given."""
+
+
+class WorldLost(PrlError):
+    """An agent heard nothing from its world for `run.world_silence_s`: exit 5, not restarted."""
+
+    exit_code = EXIT_WORLD_LOST

@@ -10,17 +10,23 @@ from typing import Any
 from common.config import Scenario
 from common.messages import Learning
 from prl.train import summary_dict
+from world.attendance import describe
 
 UAVS_SHOWN = 10
 
 
-def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], with_world: bool) -> dict[str, Any]:
-    """Write out/summary.json: the world's averages (where it ran; None elsewhere) and the q-values of `finals`
-    (UAV id -> its last Learning message)."""
+def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], with_world: bool,
+          incomplete: list[str]) -> dict[str, Any]:
+    """Write out/summary.json: the world's averages (where it ran; None elsewhere), the q-values of `finals`
+    (UAV id -> its last Learning message), and whether the result is complete: `uavs` (per UAV: cycles decided,
+    loss episodes; where the world ran) and `incomplete` (why not, beside the reasons given)."""
     r = scenario.run
+    reasons = list(incomplete)
     if with_world:
         result = json.loads((out / "world-result.json").read_text())
         averages = result["avg_reward_train"], result["avg_reward_test"]
+        if not result.get("complete", False):
+            reasons.append(describe(result.get("uavs", {})))
     else:
         averages = float("nan"), float("nan")
     ids = sorted(finals)
@@ -29,19 +35,37 @@ def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], 
                            runner="distributed", clock=r.clock, run=run, test_steps=r.test_steps,
                            fingerprint=scenario.fingerprint)
     summary["q"] = {str(k): v for k, v in zip(ids, summary["q"].values())}
+    summary["complete"], summary["incomplete"] = not reasons, reasons
     if with_world:
         summary["world_machine"] = result.get("machine")
+        summary["uavs"] = result.get("uavs", {})
     else:     # the team's averages are the world's, on its machine
         summary["avg_reward_train"] = summary["avg_reward_test"] = None
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    save(summary, out)
     return summary
+
+
+def save(summary: dict[str, Any], out: Path) -> None:
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def add_recording(summary: dict[str, Any], missing: dict[str, int] | None, out: Path) -> None:
+    """Add the recording's losses per channel (None: no finished recording to count from) and save again."""
+    summary["recording"] = {"counted": missing is not None, "missing": missing or {}}
+    if missing:
+        summary["complete"] = False
+        summary["incomplete"].append(f"the recording lacks {sum(missing.values())} messages on {len(missing)} "
+                                     f"channels")
+    save(summary, out)
 
 
 def show(summary: dict[str, Any], out: Path, with_world: bool, recordings: list[Path]) -> None:
     have = [int(k) for k in summary["q"]]
+    if not summary["complete"]:
+        print("mission INCOMPLETE: " + "; ".join(summary["incomplete"]))
     if with_world:
-        print(f"mission done: average reward training {summary['avg_reward_train']:.4f}, "
-              f"test {summary['avg_reward_test']:.4f}")
+        print(f"mission done{'' if summary['complete'] else ' (incomplete)'}: average reward training "
+              f"{summary['avg_reward_train']:.4f}, test {summary['avg_reward_test']:.4f}")
     else:
         print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
               f"world machine's summary.json)")

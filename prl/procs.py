@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from common.errors import EXIT_BAD_INPUT
+from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, EXIT_WORLD_LOST
 from prl.lifecycle import PARENT_ENV
 
 LOG_TAIL_LINES = 15
@@ -133,6 +133,13 @@ class ProcessManager:
             if code == 0 and (is_agent_process(name) or mission_done):
                 proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
                 continue
+            if code == EXIT_INCOMPLETE and name == "world" and mission_done:
+                proc.state = "finished"     # to its end, without part of its team: the summary says who
+                continue
+            if code == EXIT_WORLD_LOST and is_agent_process(name):
+                proc.state = "world lost"   # restarting it would not bring its world back
+                self.say(f"[red]prl up: {name} lost its world[/red]: {proc.last_line()}")
+                return name, EXIT_INCOMPLETE
             if code == 0:                   # a world stopped from outside before the end: it resumes when restarted
                 self.say("[yellow]prl up: the world exited before the mission was done[/yellow]")
             if code == EXIT_BAD_INPUT:

@@ -3,6 +3,7 @@ recording lost against what the publishers report having sent (every start of ea
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from rich.console import Console
@@ -51,3 +52,30 @@ def report_loss(files: list[Path], sent: dict[str, int], console: Console) -> di
     console.print(f"[red]prl up: the recording is incomplete: at least {sum(lost.values())} messages lost[/red]"
                   + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
     return lost
+
+
+def channel_gaps(paths: list[Path]) -> dict[str, int] | None:
+    """Per channel, the messages the recording (every file of this session) lacks against what the publishers
+    reported having sent, from each recorder's own `prl.counts` (metadata only: no message is read). None when
+    no file holds counts (the recorder did not finish one)."""
+    from mcap.reader import make_reader
+
+    recorded: dict[str, int] = {}
+    reported: dict[str, int] = {}
+    found = False
+    for path in paths:
+        try:
+            with path.open("rb") as fh:
+                records = [m for m in make_reader(fh).iter_metadata() if m.name == "prl.counts"]
+        except Exception:           # noqa: BLE001 - a damaged file has no counts; its loss is counted elsewhere
+            continue
+        for record in records:
+            found = True
+            for key, text in record.metadata.items():
+                row = json.loads(text)
+                recorded[key] = recorded.get(key, 0) + int(row["recorded"])
+                if row["reported"] is not None:
+                    reported[key] = max(reported.get(key, 0), int(row["reported"]))
+    if not found:
+        return None
+    return {key: n - recorded.get(key, 0) for key, n in sorted(reported.items()) if n > recorded.get(key, 0)}

@@ -39,7 +39,8 @@ from rich.table import Table
 from common import keys
 from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
-from common.errors import EXIT_BAD_INPUT, PrlError, RuntimeFailure
+from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, PrlError, RuntimeFailure
+from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
 from prl import mission_summary, recording_check, status_view
 from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
@@ -140,9 +141,16 @@ class Supervisor:
             self._watch(node)
             if self._mission_complete():
                 self._await_final_learning(node)
-                self._write_summary()          # before the recorder's drain, which may take long
+                self._write_summary([])          # before the recorder's drain, which may take long
+            elif self.exit_code == EXIT_INCOMPLETE and self.failed:     # an agent lost its world
+                self._write_summary([f"{self.failed}: {self.procs[self.failed].last_line()}"])
         finally:
             self._shutdown(node)
+        if self.summary is not None and "recorder" in self.procs:
+            mission_summary.add_recording(self.summary, recording_check.channel_gaps(
+                self.mcap_files(since=self.started_at)), self.opt.out)
+        if self.summary is not None and not self.summary["complete"]:
+            self.exit_code = self.exit_code or EXIT_INCOMPLETE
         return self._report()
 
     def _connect(self) -> Node | None:
@@ -266,7 +274,7 @@ class Supervisor:
         stop when the world says the mission is done; the summary then checks their q-values are final)."""
         world = self.procs.get("world")
         if world is not None:
-            return world.poll() == 0 and self.world_state == "done"
+            return world.poll() in (0, EXIT_INCOMPLETE) and self.world_state == "done"
         agents = self.manager.agents()
         return bool(agents) and all(p.state == "finished" for p in agents)
 
@@ -354,7 +362,12 @@ class Supervisor:
     def _report(self) -> int:
         if self.failed:
             proc = self.procs[self.failed]
-            if self.exit_code == EXIT_BAD_INPUT:
+            if self.exit_code == EXIT_INCOMPLETE:
+                self.console.print(f"[red]prl up: {self.failed} heard nothing from its world, so the mission ended "
+                                   f"here INCOMPLETE (exit {EXIT_INCOMPLETE})[/red]: {proc.last_line()}")
+                if self.summary is not None:
+                    self._print_summary()
+            elif self.exit_code == EXIT_BAD_INPUT:
                 self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_BAD_INPUT}), so the mission "
                                    f"stopped[/red]: {proc.last_line()}")
             else:
@@ -367,14 +380,15 @@ class Supervisor:
             self.console.print("prl up: stopped before the mission finished")
         return self.exit_code
 
-    def _write_summary(self) -> None:
+    def _write_summary(self, incomplete: list[str]) -> None:
         uavs = self._summary_uavs()
         missing = [k for k in uavs if not self._final(k)]
         if missing:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
-            self.exit_code = self.exit_code or 1
+            incomplete = [*incomplete, f"no final q-values from UAVs {uav_spec(missing)}"]
         finals = {k: self.learning[k] for k in uavs if k not in missing}
-        self.summary = mission_summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world)
+        self.summary = mission_summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
+                                             incomplete)
 
     def _print_summary(self) -> None:
         mission_summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())

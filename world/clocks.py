@@ -36,6 +36,7 @@ class LockstepClock:
         self.phase = MOVE
         self.expected: set[int] = set()
         self.got: dict[int, Command] = {}
+        self.moved: list[int] = []          # the UAVs whose move command of this cycle came in time
         self.deadline = 0.0
 
     def begin(self, t: int) -> None:
@@ -63,11 +64,13 @@ class LockstepClock:
         while self._phase_complete():
             if self.phase == ALIGN:
                 self.times.lap("wait_align")
+                self.w.attendance.cycle_done([k for k in self.moved if k in self.got])
                 self.w.aims[:] = [self.got[k].aim if k in self.got else -1 for k in range(1, self.w.n + 1)]
                 self.w.publish_state(self.t)
                 self.times.lap("ground_truth")
                 return True
             self.times.lap("wait_move")
+            self.moved = sorted(self.got)
             self._move()
             self.w.publish_sensors(self.t, ALIGN, self.expected)
             self.times.lap("fly_sense_align")
@@ -106,6 +109,7 @@ class AsyncClock:
         self.epoch = 0
         self.latest_dest: dict[int, np.ndarray] = {}
         self.decisions: dict[int, int] = {}        # move commands received per UAV
+        self.last_decided: dict[int, int] = {}     # per UAV: the newest cycle it sent a move command for
         self.latencies_s: list[float] = []         # sensor publish -> matching command arrival
         self.sent_at: dict[int, float] = {}
 
@@ -127,6 +131,9 @@ class AsyncClock:
         if cmd.phase == MOVE:
             self.latest_dest[k] = cmd.destination
             self.decisions[k] = self.decisions.get(k, 0) + 1
+            if cmd.step > self.last_decided.get(k, -1):
+                self.last_decided[k] = cmd.step
+                self.w.attendance.decided_one(k)
             sent = self.sent_at.get(cmd.step)
             if sent is not None and len(self.latencies_s) < MAX_LATENCY_SAMPLES:
                 self.latencies_s.append(time.monotonic() - sent)
@@ -142,6 +149,7 @@ class AsyncClock:
             return False
         pos = w.world.state.uav_pos[0]
         w.world.move(np.array([self.latest_dest.get(k, pos[k - 1]) for k in range(1, w.n + 1)])[None])
+        w.attendance.cycle_done([])
         w.publish_state(w.step)
         if self.next_tick < time.monotonic() - self.period:
             self.next_tick = time.monotonic()  # fell behind: do not try to catch up in a burst

@@ -27,12 +27,14 @@ from typing import Any
 import numpy as np
 
 from common import keys, provenance
+from common.keys import uav_spec
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario, scenario_problems
-from common.errors import DISK_FULL, CheckpointError
+from common.errors import DISK_FULL, EXIT_INCOMPLETE, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
 from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.rng import make_rng
+from world.attendance import Attendance
 from world.clocks import CLOCKS
 from world.dynamics import World
 from world.sensors import ground_truth, listings, observe
@@ -51,6 +53,8 @@ class WorldNode:
         self.first_step = 0
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
+        self.attendance = Attendance(self.n)
+        self.started = False          # the mission began: from now on a lost agent is a loss
         self.world = self._new_world("world")
         self.mode = "train"
         self.aims = np.full(self.n, -1, dtype=np.int64)
@@ -78,7 +82,7 @@ class WorldNode:
                 "rng": w.rngs[0].bit_generator.state, "run": self.node.run, "fingerprint": self.scenario.fingerprint,
                 "scenario_toml": self.scenario.canonical_toml(),
                 "reward_partials": {m: e.partials for m, e in self.reward_sums.items()},
-                "reward_counts": self.reward_counts}
+                "reward_counts": self.reward_counts, "attendance": self.attendance.state()}
         self.checkpoint_path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.checkpoint_path.with_suffix(".tmp")
         try:
@@ -103,6 +107,8 @@ class WorldNode:
         self.world.rngs[0].bit_generator.state = data["rng"]
         self.reward_sums = {m: ExactSum(p) for m, p in data["reward_partials"].items()}
         self.reward_counts = data["reward_counts"]
+        if "attendance" in data:
+            self.attendance.restore(data["attendance"])
         self.first_step, self.start_time = data["next_step"], data["start_time"]
         self.step = max(self.first_step - 1, 0)     # the last cycle run
         self.log.info("resumed from %s at cycle %d", self.checkpoint_path, self.first_step)
@@ -125,9 +131,13 @@ class WorldNode:
         if alive and k not in self.live:
             self.log.info("agent %d is alive", k)
             self.live.add(k)
+            if self.started:
+                self.attendance.back(k, self.step)
         elif not alive and k in self.live:
-            self.log.warning("agent %d lost (liveliness token gone)", k)
+            self.log.warning("agent %d lost (liveliness token gone) at cycle %d", k, self.step)
             self.live.discard(k)
+            if self.started:
+                self.attendance.lost(k, self.step)
 
     # -- the mission --------------------------------------------------------------------------------
     def run(self) -> bool:
@@ -146,6 +156,8 @@ class WorldNode:
                 self.world, self.mode = self._new_world("test-world"), "test"
                 self.aims[:] = -1
             self.step = t
+            if r.clock == "lockstep":
+                self._await_rejoin(t)
             self.run_cycle(t)
             self._housekeeping("running")
             if self.checkpoint_path is not None and (t + 1) % r.checkpoint_every == 0:
@@ -164,8 +176,27 @@ class WorldNode:
             missing = sorted(set(range(1, self.n + 1)) - self.live)
             self.log.warning("starting without agents %s (not alive after %.0f s)", missing,
                              self.scenario.run.start_timeout_s)
+        self.started = True
+        for k in sorted(set(range(1, self.n + 1)) - self.live):
+            self.attendance.lost(k, self.first_step, mid_mission=False)
         self._publish_status("running")
         return True
+
+    def _await_rejoin(self, t: int) -> None:
+        """Before lockstep cycle t: wait up to `run.rejoin_wait_s` for the agents lost mid-mission to come back
+        (a partition heals, a crashed agent is restarted), so a short loss costs the cycles in flight, not a
+        mission run on without them."""
+        wait = self.scenario.run.rejoin_wait_s
+        pending = self.attendance.lost_within(wait)
+        if not pending:
+            return
+        self.log.warning("cycle %d: waiting up to %g s for lost agents %s to rejoin", t, wait, uav_spec(pending))
+        while pending and not self.stop.is_set():
+            self.node.pump(0.05, self._on_command)       # commands of earlier cycles: the clock ignores them
+            self._housekeeping("running")
+            pending = self.attendance.lost_within(wait)
+        back = sorted(self.live & set(range(1, self.n + 1)))
+        self.log.info("cycle %d: going on with agents %s", t, uav_spec(back) if back else "none")
 
     def run_cycle(self, t: int) -> None:
         """Cycle t: the one event loop. The clock begins the cycle; the inbox is read here and only here, each
@@ -231,6 +262,10 @@ class WorldNode:
         self._last_stats = 0.0
         self._housekeeping("stopped")
 
+    def complete(self) -> bool:
+        """The mission ran to its end with its whole team (world/attendance.py says when that is)."""
+        return self.attendance.complete(self.scenario.run.clock == "lockstep")
+
     def _write_result(self) -> None:
         if self.out is None:
             return
@@ -239,13 +274,14 @@ class WorldNode:
         result = {"avg_reward_train": avg["train"], "avg_reward_test": avg["test"], "steps": self.step + 1,
                   "reward_cycles": {m: c // self.n for m, c in self.reward_counts.items()},
                   "mission_wall_s": time.monotonic() - self.mission_start, "machine": provenance.machine(),
-                  **self.clock.result()}
+                  "complete": self.complete(), "uavs": self.attendance.report(), **self.clock.result()}
         (self.out / "world-result.json").write_text(json.dumps(result) + "\n")
 
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",
                            "world_step", "rng", "run", "fingerprint", "scenario_toml", "reward_partials",
                            "reward_counts")
+WORLD_CHECKPOINT_OPTIONAL = ("attendance",)     # absent from checkpoints written before it was kept
 
 
 def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
@@ -257,7 +293,7 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
     missing = [f for f in WORLD_CHECKPOINT_FIELDS if not isinstance(data, dict) or f not in data]
     if missing:
         raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
-    unknown = sorted(set(data) - set(WORLD_CHECKPOINT_FIELDS))
+    unknown = sorted(set(data) - set(WORLD_CHECKPOINT_FIELDS) - set(WORLD_CHECKPOINT_OPTIONAL))
     if unknown:
         raise CheckpointError(f"{path}: unknown world checkpoint field {', '.join(map(repr, unknown))}")
     problems = [f"run {run!r} here, {data['run']!r} in the checkpoint"] if data["run"] != run else []
@@ -270,14 +306,16 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
 
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: logging.Logger,
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
-    """Open the session, run the mission, close everything; 0 when the mission completed or was stopped."""
+    """Open the session, run the mission, close everything: 0 when the mission completed with its whole team or
+    was stopped, 3 (EXIT_INCOMPLETE) when it ran to its end without part of its team (world-result.json says who
+    and for how long)."""
     # a bad checkpoint fails here, before the router is contacted
     resume = read_world_checkpoint(checkpoint, scenario, run) if checkpoint is not None and checkpoint.is_file() \
         else None
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     with world_node(session, scenario, run) as node:
-        run_world(scenario, node, stop, log, out, checkpoint, resume)
-    return 0
+        outcome = run_world(scenario, node, stop, log, out, checkpoint, resume)
+    return EXIT_INCOMPLETE if outcome == "incomplete" else 0
 
 
 def world_node(transport: Any, scenario: Scenario, run: str) -> Node:
@@ -286,10 +324,16 @@ def world_node(transport: Any, scenario: Scenario, run: str) -> Node:
 
 
 def run_world(scenario: Scenario, node: Node, stop: threading.Event, log: logging.Logger, out: Path | None,
-              checkpoint: Path | None = None, resume: dict | None = None) -> bool:
-    """The world on an open node: the whole mission (True) or until stopped (False), then its final stats."""
+              checkpoint: Path | None = None, resume: dict | None = None) -> str:
+    """The world on an open node, then its final stats: "complete" (the whole mission with its whole team),
+    "incomplete" (to its end, part of the team missing for some cycles) or "stopped" (before its end)."""
     world = WorldNode(scenario, node, stop, log, out, checkpoint, resume)
     try:
-        return world.run()
+        if not world.run():
+            return "stopped"
+        if world.complete():
+            return "complete"
+        log.warning("mission done but incomplete: %s", world.attendance.summary_line())
+        return "incomplete"
     finally:
         world.publish_final_stats()
