@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 
 from common import keys, provenance
-from common.keys import uav_spec
 from common.bus import Node, Received, load_config, open_session
 from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, EXIT_INCOMPLETE, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
+from common.keys import uav_spec
 from common.messages import Command, Limits, Sensors, Status, WorldState
 from common.rng import make_rng
 from world.attendance import Attendance
