@@ -563,6 +563,14 @@ def cmd_bench_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_certs_machine(args: argparse.Namespace) -> int:
+    from prl.certs import write_machine
+
+    written = write_machine(Path(args.source), args.nodes, Path(args.to))
+    print(f"wrote {len(written)} files into {args.to}: {', '.join(p.name for p in written)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -714,6 +722,16 @@ def build_parser() -> argparse.ArgumentParser:
                       "of a split recording as one)")
     plot.add_argument("--out", help="folder for the PNG files (default: beside the file)")
     plot.set_defaults(fn=cmd_plot)
+    certs = sub.add_parser("certs", help="certificates for the secure profile")
+    certs_sub = certs.add_subparsers(dest="certs_command", required=True)
+    mach = certs_sub.add_parser("machine", help="one machine's files (its nodes' keys and certificates, ca.pem, the "
+                                               "router's users if it runs one; never the CA key) into a new folder")
+    mach.add_argument("nodes", nargs="+", metavar="NODE", help="the machine's nodes: world, recorder, supervisor, "
+                                                                 "router, agent-K, host-1-150 ...")
+    mach.add_argument("--from", dest="source", required=True, help="the certificates folder make_certs.sh wrote")
+    mach.add_argument("--to", required=True, help="a new folder to copy to that machine")
+    mach.set_defaults(fn=cmd_certs_machine)
+
     rep = sub.add_parser("replay", help="republish a recording on zenoh under a new run id")
     rep.add_argument("file", metavar="FILE.mcap")
     rep.add_argument("--run", default="replay", help="run id to publish under (default replay)")

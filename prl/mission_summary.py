@@ -66,9 +66,9 @@ def show(summary: dict[str, Any], out: Path, with_world: bool, recordings: list[
     if with_world:
         print(f"mission done{'' if summary['complete'] else ' (incomplete)'}: average reward training "
               f"{summary['avg_reward_train']:.4f}, test {summary['avg_reward_test']:.4f}")
-    else:
-        print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages are in the "
-              f"world machine's summary.json)")
+    elif have:
+        print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages, and who was "
+              f"lost when, are in the world machine's summary.json)")
     for k in have[:UAVS_SHOWN]:
         q = summary["q"][str(k)]
         print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")

@@ -12,7 +12,9 @@ its cycle and checkpoints), then the agents (they checkpoint the same cycle), ea
 then the recorder, which may take as long as it keeps making progress (up to `--drain-limit`); a recorder
 that has to be killed has its file recovered and its loss counted, and `prl up` exits 1. When the mission is
 done it writes summary.json, the contract of `prl train`, with every UAV's final q-values gathered over zenoh
-(from their Learning messages).
+(from their Learning messages), whether the result is complete (every UAV there for every cycle, the
+recording lacking nothing) and why not; an incomplete mission exits 3. An agent that lost its world (exit 5) is
+not restarted: the mission ends here, incomplete (exit 3).
 
 Its parts: prl/mission.py (the output folder, fresh or resumed), prl/plan.py (which processes, with which
 arguments), prl/procs.py (one supervised process and its logs; the process manager: start, watch, restart with

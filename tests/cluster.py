@@ -149,3 +149,16 @@ def reap(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.kill()
         proc.wait(10)
+
+
+def assert_lost_and_back(summary: dict, lost: set[int], n: int) -> None:
+    """The mission's summary says it is incomplete because exactly the UAVs `lost` were lost once each and came
+    back (the others decided every cycle, in lockstep, or were never lost, in async)."""
+    assert summary["complete"] is False and summary["incomplete"], summary
+    for k in range(1, n + 1):
+        row = summary["uavs"][str(k)]
+        if k in lost:
+            assert len(row["lost"]) == 1 and row["lost"][0]["to_cycle"] is not None, (k, row)
+            assert row["decided"] < row["of"], (k, row)
+        else:
+            assert row["lost"] == [], (k, row)

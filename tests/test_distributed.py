@@ -253,10 +253,15 @@ def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
         c.wait_for_log("world", "starting without agents [3]", 30)
         late = c.start("agent-3", "agent", *mission_args(c, *args, "--uav", "3", "--checkpoint",
                                                           str(tmp_path / "uav-3.json")))
-        assert c.wait(world, 120) == 0
+        assert c.wait(world, 120) == 3           # incomplete: UAV 3 missed the first cycles
         for proc in [*early, late]:
             assert c.wait(proc, 30) == 0
         assert "no beacon from peers" not in c.log("agent-1") + c.log("agent-2")
+    uavs = json.loads((tmp_path / "out" / "world-result.json").read_text())["uavs"]
+    assert uavs["1"]["lost"] == uavs["2"]["lost"] == [] and uavs["1"]["decided"] == steps + 10
+    late_row = uavs["3"]["lost"]
+    assert len(late_row) == 1 and late_row[0]["from_cycle"] == 0 and late_row[0]["seconds"] is None  # never came
+    assert 0 < late_row[0]["to_cycle"] == steps + 10 - uavs["3"]["decided"]
     joined_for = json.loads((tmp_path / "uav-3.json").read_text())["step"]
     assert 0 < joined_for < json.loads((tmp_path / "uav-1.json").read_text())["step"] == steps
 

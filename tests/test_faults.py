@@ -10,7 +10,7 @@ import signal
 import subprocess
 import time
 
-from cluster import PRL, checkpoint_step, pids, reap, start_up, wait_until
+from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, wait_until
 
 ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set",
          "run.checkpoint_every=10"]
@@ -67,11 +67,13 @@ def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
         recovery = restarted_at(err, "router", killed, proc)
         step_at_kill = checkpoint_step(ckpt)
         wait_until(lambda: checkpoint_step(ckpt) > step_at_kill + 20, 60, "agents learning again", proc, err)
-        assert proc.wait(120) == 0, err.read_text()[-3000:]
+        assert proc.wait(120) == 3, err.read_text()[-3000:]   # incomplete: the summary says what was lost
     finally:
         reap(proc)
     assert recovery < 2.0, recovery
     assert not re.search(r"restarting (world|agent)", err.read_text())   # the nodes reconnected by themselves
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert_lost_and_back(summary, {1, 2, 3}, 3)         # every agent lost its router for a while
     report(tmp_path, "SIGKILL router", recovery)
 
 
@@ -84,12 +86,15 @@ def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable
         killed = time.monotonic()
         os.kill(pids(err, "recorder")[-1], signal.SIGKILL)
         recovery = restarted_at(err, "recorder", killed, proc)
-        assert proc.wait(120) == 0, err.read_text()[-3000:]
+        assert proc.wait(120) == 3, err.read_text()[-3000:]   # incomplete: the summary says what was lost
     finally:
         reap(proc)
     assert recovery < 2.0, recovery
     files = sorted((tmp_path / "out").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
     assert len(files) == 2, files
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["complete"] is False and summary["recording"]["missing"], summary      # the loss is told
+    assert all(row["lost"] == [] for row in summary["uavs"].values())                      # the team was whole
     out = subprocess.run([*PRL, "inspect", str(tmp_path / "out"), "--json"], capture_output=True, text=True,
                          timeout=120)
     infos = json.loads(out.stdout)
@@ -117,13 +122,14 @@ def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
         resumed = time.monotonic()
         wait_until(lambda: world_log.read_text().count("agent 2 is alive") >= 2, 30, "agent 2 back", proc, err)
         rejoin = time.monotonic() - resumed
-        assert proc.wait(120) == 0, err.read_text()[-3000:]
+        assert proc.wait(120) == 3, err.read_text()[-3000:]   # incomplete: the summary says what was lost
     finally:
         reap(proc)
     assert lost_after < 5.0, lost_after            # the liveliness lease is 2 s
     assert rejoin < 10.0, rejoin
     assert "restarting agent-2" not in err.read_text()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert_lost_and_back(summary, {2}, 3)
     assert any(q != 0 for q in summary["q"]["2"]["motion"])
     report(tmp_path, f"SIGSTOP agent (lost after {lost_after:.2f} s)", rejoin)
 

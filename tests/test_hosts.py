@@ -71,11 +71,13 @@ def test_a_hosted_uav_with_a_broken_checkpoint_is_left_out_and_the_others_run(tm
         c.router()
         world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
         host = c.start("host", "agent", *mission_args(c, *args, "--uav", "1-3", "--checkpoint-dir", str(folder)))
-        assert c.wait(world, 120) == 0
+        assert c.wait(world, 120) == 3           # incomplete: UAV 2 never came
         assert c.wait(host, 30) == 2             # it ran, and says a UAV of it could not
         log = c.log("host")
     assert "UAV 2 is left out of this process" in log and "uav-2.ckpt.json" in log
     assert "starting without agents [2]" in c.log("world")
+    uavs = json.loads((tmp_path / "out" / "world-result.json").read_text())["uavs"]
+    assert uavs["2"]["decided"] == 0 and uavs["2"]["lost"][0]["to_cycle"] is None and uavs["1"]["lost"] == []
     for k in (1, 3):
         assert json.loads((folder / f"uav-{k}.ckpt.json").read_text())["step"] == 20
     assert (folder / "uav-2.ckpt.json").read_text() == "{ not a checkpoint"      # left as it was

@@ -173,4 +173,30 @@ def test_prl_up_secure_runs_a_recorded_mission(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert "mission done" in result.stdout and "tls/127.0.0.1" in result.stderr
     assert (out / "certs" / "ca.pem").is_file() and json.loads((out / "summary.json").read_text())["train_steps"] == 60
+    assert not (out / "certs" / "ca.key").exists() and (out / "certs.ca" / "ca.key").is_file()   # the CA's own folder
     assert "nothing lost" in (out / "logs" / "recorder.log").read_text()
+
+
+def test_the_ca_key_stays_in_its_own_folder_and_no_node_needs_it(tmp_path):
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test certificates")
+    certs = make_certs(tmp_path / "certs")
+    assert not (certs / "ca.key").exists() and (tmp_path / "certs.ca" / "ca.key").is_file()
+    machine = tmp_path / "machine"
+    nodes = ["supervisor", "router", "recorder", "world", "agent-1", "agent-2", "agent-3"]
+    made = subprocess.run([*PRL, "certs", "machine", *nodes, "--from", str(certs), "--to", str(machine)],
+                          capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0, made.stderr
+    assert sorted(p.name for p in machine.iterdir()) == sorted(
+        ["ca.pem", "users.txt", *(f"{n}{ext}" for n in nodes for ext in (".pem", ".key", ".password"))])
+    refused = subprocess.run([*PRL, "certs", "machine", "agent-9", "--from", str(certs), "--to", str(tmp_path / "x")],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "agent-9.pem" in refused.stderr and not (tmp_path / "x").exists()
+
+    shutil.rmtree(tmp_path / "certs.ca")            # the CA goes offline: the mission must not need its key
+    out = tmp_path / "out"
+    result = subprocess.run([*PRL, "up", "--secure", "--certs", str(machine), "--clock", "lockstep", "--steps", "30",
+                             "--set", "run.test_steps=5", "--out", str(out)], capture_output=True, text=True,
+                            timeout=180)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "made certificates" not in result.stderr and not list(tmp_path.rglob("ca.key"))

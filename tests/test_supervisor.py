@@ -10,7 +10,7 @@ import signal
 import subprocess
 import time
 
-from cluster import PRL, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
+from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
 
 
 def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):
@@ -52,7 +52,7 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
         os.kill(pids(err, "agent-2")[-1], signal.SIGKILL)
         wait_until(lambda: "restarting agent-2" in err.read_text(), 20, "agent 2 restarted", proc, err)
         recovery = time.monotonic() - killed
-        assert proc.wait(90) == 0, err.read_text()[-3000:]
+        assert proc.wait(90) == 3, err.read_text()[-3000:]       # incomplete: UAV 2 missed some cycles
     finally:
         reap(proc)
     log = (tmp_path / "out" / "logs" / "agent-2.restart1.log").read_text()   # each start logs to a file of its own
@@ -62,6 +62,7 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["train_steps"] == 600 and set(summary["q"]) == {"1", "2", "3"}
     assert any(q != 0 for q in summary["q"]["2"]["motion"]) and any(q != 0 for q in q_before)
+    assert_lost_and_back(summary, {2}, 3)
     assert recovery < 2.0, recovery
     print(f"\nFAULT SIGKILL agent: restarted in {recovery:.2f} s, resumed at cycle {resumed.group(1)}")
 
@@ -78,7 +79,7 @@ def test_a_killed_host_is_restarted_and_every_uav_it_carries_resumes(tmp_path):
         q_before = {k: json.loads((ckpts / f"uav-{k}.ckpt.json").read_text())["q_motion"] for k in range(1, 6)}
         os.kill(pids(err, "host-1-5")[-1], signal.SIGKILL)
         wait_until(lambda: "restarting host-1-5" in err.read_text(), 20, "host 1-5 restarted", proc, err)
-        assert proc.wait(90) == 0, err.read_text()[-3000:]
+        assert proc.wait(90) == 3, err.read_text()[-3000:]       # incomplete: UAVs 1-5 missed some cycles
     finally:
         reap(proc)
     text = err.read_text()
@@ -92,6 +93,7 @@ def test_a_killed_host_is_restarted_and_every_uav_it_carries_resumes(tmp_path):
         assert any(q != 0 for q in q_before[k])
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["train_steps"] == 600 and set(summary["q"]) == {str(k) for k in range(1, 11)}
+    assert_lost_and_back(summary, {1, 2, 3, 4, 5}, 10)
 
 
 def test_a_process_that_keeps_crashing_makes_up_exit_1_naming_it(tmp_path):
