@@ -261,7 +261,8 @@ def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
     assert uavs["1"]["lost"] == uavs["2"]["lost"] == [] and uavs["1"]["decided"] == steps + 10
     late_row = uavs["3"]["lost"]
     assert len(late_row) == 1 and late_row[0]["from_cycle"] == 0 and late_row[0]["seconds"] is None  # never came
-    assert 0 < late_row[0]["to_cycle"] == steps + 10 - uavs["3"]["decided"]
+    missed = steps + 10 - uavs["3"]["decided"]      # back during cycle to_cycle, it joins at that or the next one
+    assert 0 < late_row[0]["to_cycle"] <= missed <= late_row[0]["to_cycle"] + 1, (late_row, missed)
     joined_for = json.loads((tmp_path / "uav-3.json").read_text())["step"]
     assert 0 < joined_for < json.loads((tmp_path / "uav-1.json").read_text())["step"] == steps
 
