@@ -15,7 +15,7 @@ from rich.table import Table
 from common import keys
 from common.config import Scenario, load_scenario, load_scenario_text
 from common.errors import ScenarioError
-from common.messages import tracked_sets
+from common.messages import NodeStats, tracked_sets
 from prl import plots
 from prl.mcap_io import McapContents
 from prl.recorder import message_type
@@ -143,13 +143,26 @@ def plot_file(contents: McapContents, out: Path) -> list[Path]:
     return written
 
 
+def _recorder_stats(topic: str) -> bool:
+    parsed = keys.parse(topic)
+    return parsed is not None and topic == keys.stats(parsed.run, "recorder", 0)
+
+
 def replay(contents: McapContents, session: Any, run: str, speed: float, stop: Any) -> int:
-    """Republish the recorded messages under run id `run`, paced by log time / speed (0: as fast as possible)."""
+    """Republish the recorded messages under run id `run`, paced by log time / speed (0: as fast as possible).
+
+    Each message keeps its sender and sequence number, so a gap the original recording had shows again. A
+    NodeStats message's `sent` counts become what this replay has republished for its sender so far (under the
+    new run's keys): the original publishers' counts would name messages the recording never held, or keys of
+    the old run, and make a complete replay look incomplete. The original recorder's own stats are left out: the
+    recorder of the replay publishes its own on that key."""
     from common.bus import declare_blocking_publisher
 
-    ours = [m for m in contents.messages if message_type(contents.topic(m)) is not None]
+    ours = [m for m in contents.messages if message_type(contents.topic(m)) is not None
+            and not _recorder_stats(contents.topic(m))]
     ours.sort(key=lambda m: m.log_time)
     publishers: dict[str, Any] = {}
+    republished: dict[str, dict[str, int]] = {}      # sender -> key -> messages put for it
     start_wall, start_log = time.monotonic(), ours[0].log_time if ours else 0
     sent = 0
     for m in ours:
@@ -158,6 +171,9 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
         key = keys.with_run(contents.topic(m), run)
         content = json.loads(m.data)
         content["run"] = run
+        counts = republished.setdefault(str(content.get("sender")), {})
+        if "sent" in content and message_type(contents.topic(m)) is NodeStats:
+            content["sent"] = dict(counts)
         if speed > 0:
             delay = (m.log_time - start_log) / 1e9 / speed - (time.monotonic() - start_wall)
             if delay > 0 and stop.wait(delay):
@@ -165,6 +181,7 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
         if key not in publishers:
             publishers[key] = declare_blocking_publisher(session, key)
         publishers[key].put(msgpack.packb(content, use_bin_type=True))
+        counts[key] = counts.get(key, 0) + 1
         sent += 1
     for pub in publishers.values():
         pub.undeclare()

@@ -382,3 +382,54 @@ def test_the_scene_of_a_large_team_is_compact_and_valid():
     assert set(by_id) == {"arena", "targets", "uavs", "cones", "rays"}
     assert len(by_id["uavs"]["spheres"]) == n and len(by_id["targets"]["cubes"]) == t
     assert len(by_id["cones"]["lines"][0]["points"]) == 4 * n and len(by_id["rays"]["lines"][0]["points"]) == 6
+
+
+def _replay_recorded(tmp_path: Path, source: Path, run: str) -> dict:
+    """Replay `source` as run `run` while `prl record` records it; returns the new file's prl.counts."""
+    out = tmp_path / run
+    with cluster(tmp_path) as c:
+        c.router()
+        rec = c.start(f"record-{run}", "record", "--run", run, "--connect", c.endpoint, "--out", str(out))
+        c.wait_for_log(f"record-{run}", "RECORDING", 30)
+        time.sleep(0.5)
+        result = subprocess.run([*PRL, "replay", str(source), "--run", run, "--speed", "0", "--connect", c.endpoint],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr
+        time.sleep(1.0)
+        rec.send_signal(signal.SIGINT)
+        assert rec.wait(60) == 0, c.log(f"record-{run}")[-3000:]
+        log = c.log(f"record-{run}")
+    files = sorted(out.glob("*.mcap"))
+    counts = {k: json.loads(v) for k, v in read_mcap(files[0]).metadata_named("prl.counts").items()}
+    return {"log": log, "counts": counts}
+
+
+def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_gaps(lockstep_recording, tmp_path):
+    from mcap.writer import CompressionType, Writer
+
+    path, _, run = lockstep_recording
+    clean = _replay_recorded(tmp_path, path, "replayed")
+    assert "nothing lost" in clean["log"] and "SOME MESSAGES MISSING" not in clean["log"], clean["log"][-3000:]
+    assert all(row["reported"] in (None, row["recorded"]) and not row["gaps"] for row in clean["counts"].values())
+
+    # the same recording lacking one command of UAV 1: the replay must show that loss, not hide it
+    contents = read_mcap(path)
+    cmd_topic = keys.cmd(run, 1)
+    dropped = next(m for m in contents.messages if contents.topic(m) == cmd_topic and m.sequence > 10)
+    damaged = tmp_path / "lacking-one.mcap"
+    with open(damaged, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start()
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in contents.schemas.items()}
+        channels = {cid: writer.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0))
+                    for cid, ch in contents.channels.items()}
+        for m in contents.messages:
+            if m is not dropped:
+                writer.add_message(channels[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+        for record in contents.metadata:
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    lossy = _replay_recorded(tmp_path, damaged, "replayed-lossy")
+    assert "SOME MESSAGES MISSING" in lossy["log"]
+    row = lossy["counts"][keys.cmd("replayed-lossy", 1)]
+    assert len(row["gaps"]) == 1, row           # the original's gap, seen again
