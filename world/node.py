@@ -107,8 +107,7 @@ class WorldNode:
         self.world.rngs[0].bit_generator.state = data["rng"]
         self.reward_sums = {m: ExactSum(p) for m, p in data["reward_partials"].items()}
         self.reward_counts = data["reward_counts"]
-        if "attendance" in data:
-            self.attendance.restore(data["attendance"])
+        self.attendance.restore(data["attendance"])
         self.first_step, self.start_time = data["next_step"], data["start_time"]
         self.step = max(self.first_step - 1, 0)     # the last cycle run
         self.log.info("resumed from %s at cycle %d", self.checkpoint_path, self.first_step)
@@ -280,8 +279,7 @@ class WorldNode:
 
 WORLD_CHECKPOINT_FIELDS = ("next_step", "mode", "start_time", "uav_pos", "target_pos", "target_heading", "episode",
                            "world_step", "rng", "run", "fingerprint", "scenario_toml", "reward_partials",
-                           "reward_counts")
-WORLD_CHECKPOINT_OPTIONAL = ("attendance",)     # absent from checkpoints written before it was kept
+                           "reward_counts", "attendance")
 
 
 def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
@@ -293,7 +291,7 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
     missing = [f for f in WORLD_CHECKPOINT_FIELDS if not isinstance(data, dict) or f not in data]
     if missing:
         raise CheckpointError(f"{path}: not a world checkpoint (missing {', '.join(missing)})")
-    unknown = sorted(set(data) - set(WORLD_CHECKPOINT_FIELDS) - set(WORLD_CHECKPOINT_OPTIONAL))
+    unknown = sorted(set(data) - set(WORLD_CHECKPOINT_FIELDS))
     if unknown:
         raise CheckpointError(f"{path}: unknown world checkpoint field {', '.join(map(repr, unknown))}")
     problems = [f"run {run!r} here, {data['run']!r} in the checkpoint"] if data["run"] != run else []
