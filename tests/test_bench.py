@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
@@ -43,6 +44,14 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
         assert 0 < figures["lockstep3_cores_busy"] <= cores * 1.05
     elif name == "sweep":    # both backends gave the same bits
         assert figures["sweep_results_identical"] == 1 and figures[expected] > 0
+    elif "--fastest" in args:   # the fastest tick kept is one at which every UAV decided; nan if the first failed
+        ticks = {k.removesuffix("_min_decisions_per_tick"): v for k, v in figures.items()
+                 if k.endswith("_min_decisions_per_tick")}
+        first = max(ticks, key=lambda tag: int(tag.split("tick")[-1].removesuffix("ms")))
+        if math.isnan(figures[expected]):
+            assert ticks[first] < 0.99, ticks
+        else:
+            assert ticks[f"async_team10_tick{figures[expected]:.0f}ms"] >= 0.99, ticks
     else:
         assert figures[expected] > 0
     assert data["machine"]["cores"] >= 1 and "eclipse-zenoh" in data["machine"]["versions"]
