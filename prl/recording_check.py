@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
+from common import keys
 from prl.mcap_io import McapFileError, read_mcap, read_recordings, recover
 
 
@@ -31,27 +33,98 @@ def recover_damaged(paths: list[Path], console: Console) -> list[Path]:
     return readable
 
 
-def sent_totals(reports: list[list[dict[str, int]]]) -> dict[str, int]:
-    """Messages sent per key: the sum over every publisher's reports (one `sent` dict per start of it)."""
-    sent: dict[str, int] = {}
-    for starts in reports:
-        for counts in starts:
-            for key, count in counts.items():
-                sent[key] = sent.get(key, 0) + count
-    return sent
+Report = tuple[int, int, dict[str, int]]
+"""One NodeStats of a publisher: (its wall time in ns, its seq, the messages it had sent per key, itself
+included on its own stats key)."""
 
 
-def report_loss(files: list[Path], sent: dict[str, int], console: Console) -> dict[str, int]:
-    """Print and return, per channel, how many of the messages sent the recording in `files` lacks."""
-    recorded: dict[str, int] = {}
-    for contents in read_recordings(files) if files else []:
-        for topic, msgs in contents.by_topic().items():
-            recorded[topic] = recorded.get(topic, 0) + len(msgs)
-    lost = {key: count - recorded.get(key, 0) for key, count in sorted(sent.items()) if count > recorded.get(key, 0)}
-    lines = "\n".join(f"  {key}: {n} of {sent[key]} lost" for key, n in lost.items())
-    console.print(f"[red]prl up: the recording is incomplete: at least {sum(lost.values())} messages lost[/red]"
-                  + (f" on {len(lost)} channels:\n{lines}" if lost else ""))
+def report_of(content: dict[str, Any], stats_key: str) -> Report:
+    sent = {str(k): int(v) for k, v in content["sent"].items()}
+    sent[stats_key] = sent.get(stats_key, 0) + 1           # `sent` is counted before the stats message itself
+    return int(float(content["wall_time"]) * 1e9), int(content["seq"]), sent
+
+
+def exact_loss(paths: list[Path], run: str, heard: dict[str, list[Report]]) -> dict[str, int]:
+    """Per channel, exactly how many of the messages the publishers report having sent the recording in `paths`
+    (every file of the session, damaged ones read as far as they go) lacks.
+
+    Every start of a publisher numbers its messages on each key from 0, so a key's recorded messages, in the
+    order they were published, fall into one run per start (the seq goes back at a restart). Each start's last
+    report (NodeStats: recorded, or `heard` live by the supervisor, keyed by sender) says how many it sent; a
+    run belongs to the first start whose last report is not older than the run's first message. A start lacks
+    max(reported, highest seq + 1) less the distinct seqs recorded: its gaps, its head and the tail its report
+    covers. What a killed publisher sent after its last report is not counted: nobody reported it."""
+    published: dict[str, list[tuple[int, int]]] = {}
+    reports = {sender: list(rows) for sender, rows in heard.items()}
+    for contents in read_recordings(paths) if paths else []:
+        for message in contents.messages:
+            key = contents.topic(message)
+            parts = keys.parse(key)
+            if parts is None or parts.run != run or keys.sender_of(key) is None:
+                continue                  # derived channels, liveliness, invalid messages
+            published.setdefault(key, []).append((message.publish_time, message.sequence))
+            if parts.topic == "stats":
+                reports.setdefault(keys.sender_of(key), []).append(
+                    report_of(json.loads(message.data), key))
+    starts = {sender: _last_of_each_start(rows) for sender, rows in reports.items()}
+    sent_keys = {key for rows in starts.values() for _, _, sent in rows for key in sent} | set(published)
+    lost: dict[str, int] = {}
+    for key in sorted(sent_keys):
+        sender = keys.sender_of(key)
+        if sender is None or keys.parse(key).run != run:
+            continue
+        n = _lost_on(key, _runs(published.get(key, [])), starts.get(sender, []))
+        if n:
+            lost[key] = n
     return lost
+
+
+def _last_of_each_start(rows: list[Report]) -> list[Report]:
+    """A publisher's reports, one per start (its last), in start order: a start begins where the seq goes back."""
+    ordered = sorted(set((t, seq, tuple(sorted(sent.items()))) for t, seq, sent in rows))
+    last: list[Report] = []
+    for t, seq, sent in ordered:
+        if last and seq > last[-1][1]:
+            last[-1] = (t, seq, dict(sent))
+        else:
+            last.append((t, seq, dict(sent)))
+    return last
+
+
+def _runs(published: list[tuple[int, int]]) -> list[tuple[int, set[int]]]:
+    """(first publish time, distinct seqs) of each start's messages on one key, in publish order."""
+    runs: list[tuple[int, set[int]]] = []
+    previous = None
+    for t, seq in sorted(published):
+        if previous is None or seq < previous:
+            runs.append((t, set()))
+        runs[-1][1].add(seq)
+        previous = seq
+    return runs
+
+
+def _lost_on(key: str, runs: list[tuple[int, set[int]]], starts: list[Report]) -> int:
+    expected = [sent.get(key, 0) for _, _, sent in starts]
+    seen: list[set[int]] = [set() for _ in starts]
+    lost = 0
+    for first, seqs in runs:
+        i = next((i for i, (t, _, _) in enumerate(starts) if t >= first), None)
+        if i is None:           # a start with no report: only its gaps and head count
+            lost += max(seqs) + 1 - len(seqs)
+        else:
+            seen[i] |= seqs
+    for want, seqs in zip(expected, seen):
+        lost += max(want, max(seqs, default=-1) + 1) - len(seqs)
+    return lost
+
+
+def print_loss(lost: dict[str, int], console: Console) -> None:
+    if not lost:
+        console.print("prl up: the recording lacks nothing the publishers reported having sent")
+        return
+    lines = "\n".join(f"  {key}: {n} lost" for key, n in lost.items())
+    console.print(f"[red]prl up: the recording is incomplete: {sum(lost.values())} of the messages the publishers "
+                  f"reported having sent are missing, on {len(lost)} channels:[/red]\n{lines}")
 
 
 def channel_gaps(paths: list[Path]) -> dict[str, int] | None:

@@ -104,7 +104,8 @@ class Supervisor:
         self.members = status_view.Members({})
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
-        self.earlier_sent: dict[str, list[dict[str, int]]] = {}   # per process: `sent` of its earlier starts
+        self.heard: dict[str, list[recording_check.Report]] = {}   # per sender: its last report of each start
+        self.recording_lost: dict[str, int] | None = None          # counted once a recorder failed
         self.started_at = time.time()
         self.summary: dict | None = None
         self.alive: set[str] = set()
@@ -149,8 +150,7 @@ class Supervisor:
         finally:
             self._shutdown(node)
         if self.summary is not None and "recorder" in self.procs:
-            mission_summary.add_recording(self.summary, recording_check.channel_gaps(
-                self.mcap_files(since=self.started_at)), self.opt.out)
+            mission_summary.add_recording(self.summary, self._recording_loss(), self.opt.out)
         if self.summary is not None and not self.summary["complete"]:
             self.exit_code = self.exit_code or EXIT_INCOMPLETE
         return self._report()
@@ -263,9 +263,8 @@ class Supervisor:
                 if msg.state.startswith("write error") and (previous is None or previous.state != msg.state):
                     self.console.print(f"[red]prl up: {name}: {msg.state}; the recording stopped, the mission goes "
                                        f"on[/red]")
-                if previous is not None and msg.seq < previous.seq:        # it restarted: counting from 0 again
-                    self.earlier_sent.setdefault(name, []).append(previous.sent)
                 self.stats[name] = msg
+                self._note_report(msg)
             elif isinstance(msg, Status):
                 self.world_state = msg.state
             elif isinstance(msg, Learning):
@@ -355,10 +354,36 @@ class Supervisor:
     def _recover_and_report(self) -> None:
         """Recover this session's damaged recordings and report what the whole recording lost (exit status 1)."""
         self.exit_code = self.exit_code or 1
+        self.recording_lost = self._exact_loss()
+
+    def _note_report(self, msg: NodeStats) -> None:
+        """Keep each sender's last report of each of its starts (a start begins where its seq goes back)."""
+        ident = msg.sender.rsplit("-", 1)[-1] if msg.sender != "world" else 0
+        report = recording_check.report_of({"sent": msg.sent, "wall_time": msg.wall_time, "seq": msg.seq},
+                                           keys.stats(self.opt.run, msg.role, ident))
+        starts = self.heard.setdefault(msg.sender, [])
+        if starts and msg.seq > starts[-1][1]:
+            starts[-1] = report
+        else:
+            starts.append(report)
+
+    def _recording_loss(self) -> dict[str, int] | None:
+        """Per channel, what the recording lacks. A mission with one recorder start, no restart and finished files
+        is counted from the recorders' own counts (metadata only); any other, from every message of every file
+        (damaged ones recovered first) against every report of every start of each publisher."""
+        if self.recording_lost is not None:
+            return self.recording_lost
+        if not any(p.starts > 1 for p in self.procs.values()):
+            missing = recording_check.channel_gaps(self.mcap_files(since=self.started_at))
+            if missing is not None:
+                return missing
+        return self._exact_loss()
+
+    def _exact_loss(self) -> dict[str, int]:
         readable = recording_check.recover_damaged(self.mcap_files(since=self.started_at), self.console)
-        sent = recording_check.sent_totals([[*self.earlier_sent.get(name, []), stats.sent]
-                                            for name, stats in self.stats.items()])
-        recording_check.report_loss(readable, sent, self.console)
+        lost = recording_check.exact_loss(readable, self.opt.run, self.heard)
+        recording_check.print_loss(lost, self.console)
+        return lost
 
     # -- the outcome --------------------------------------------------------------------------------
     def _report(self) -> int:

@@ -90,16 +90,19 @@ def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable
     finally:
         reap(proc)
     assert recovery < 2.0, recovery
-    files = sorted((tmp_path / "out").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    files = sorted((f for f in (tmp_path / "out").glob("*.mcap") if not f.name.endswith(".recovered.mcap")),
+                   key=lambda p: p.stat().st_mtime)
     assert len(files) == 2, files
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["complete"] is False and summary["recording"]["missing"], summary      # the loss is told
     assert all(row["lost"] == [] for row in summary["uavs"].values())                      # the team was whole
     out = subprocess.run([*PRL, "inspect", str(tmp_path / "out"), "--json"], capture_output=True, text=True,
                          timeout=120)
-    infos = json.loads(out.stdout)
-    assert [i["file"] for i in infos] == [str(f) for f in files]
-    assert not infos[0]["complete"] and infos[1]["complete"] and infos[0]["messages"] > 0
+    infos = {i["file"]: i for i in json.loads(out.stdout)}
+    recovered = files[0].with_name(files[0].stem + ".recovered.mcap")     # prl up recovered it at the end
+    assert set(infos) == {str(recovered), str(files[1])}        # a folder's damaged file is shown by its copy
+    assert infos[str(files[1])]["complete"] and infos[str(recovered)]["complete"]
+    assert infos[str(recovered)]["messages"] > 0
     fixed = subprocess.run([*PRL, "recover", str(files[0])], capture_output=True, text=True, timeout=120)
     assert fixed.returncode == 0 and "verified" in fixed.stdout
     report(tmp_path, "SIGKILL recorder", recovery)

@@ -433,3 +433,46 @@ def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_ga
     assert "SOME MESSAGES MISSING" in lossy["log"]
     row = lossy["counts"][keys.cmd("replayed-lossy", 1)]
     assert len(row["gaps"]) == 1, row           # the original's gap, seen again
+
+
+def _write_recording(path: Path, messages: list[tuple[str, int, float, dict]], finish: bool = True) -> None:
+    """An MCAP file holding `messages` (key, seq, publish wall time in s, content); unfinished if not `finish`."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f, use_chunking=finish)    # an unfinished file keeps what it wrote outside chunks
+        writer.start()
+        channels: dict[str, int] = {}
+        for key, seq, t, content in messages:
+            if key not in channels:
+                channels[key] = writer.register_channel(key, "json", 0)
+            writer.add_message(channels[key], int(t * 1e9), json.dumps(content).encode(), int(t * 1e9), seq)
+        if finish:
+            writer.finish()
+
+
+def test_the_loss_of_a_recording_is_counted_exactly_across_restarts_of_publishers_and_recorder(tmp_path):
+    """A world started twice and a recorder started twice (its first file damaged): each start's messages are
+    counted against that start's last report, recorded or heard live; derived channels do not count."""
+    from prl.recording_check import exact_loss, report_of
+
+    run, sensors, cmd = "r", keys.sensors("r", 1), keys.cmd("r", 2)
+    stats = keys.stats(run, "world", 0)
+
+    def report(seq: int, t: float, sent: dict[str, int]) -> tuple[str, int, float, dict]:
+        return stats, seq, t, {"seq": seq, "wall_time": t, "sent": sent, "sender": "world"}
+
+    first_file = [*[(sensors, s, 1.0 + s, {}) for s in range(5)], report(0, 5.5, {sensors: 6}),
+                  ("/scene", 0, 5.6, {})]
+    second_file = [*[(sensors, s, 1.0 + s, {}) for s in range(7, 12)], report(1, 9.5, {sensors: 10, stats: 1}),
+                   # the world's second start: seq 3 and its tail seq 7 lost; its later report heard live only
+                   *[(sensors, s, 20.0 + s, {}) for s in (0, 1, 2, 4, 5, 6)], report(0, 30.0, {sensors: 8}),
+                   *[(cmd, s, 2.0 + s, {}) for s in (0, 1, 3)]]          # no report of agent 2: its gap counts
+    _write_recording(tmp_path / "a.mcap", first_file, finish=False)
+    _write_recording(tmp_path / "b.mcap", second_file)
+    heard = {"world": [report_of({"seq": 1, "wall_time": 35.0, "sent": {sensors: 8, stats: 1}}, stats)]}
+    lost = exact_loss([tmp_path / "a.mcap", tmp_path / "b.mcap"], run, heard)
+    # start 1: seqs 5 and 6 (its seqs 10, 11 came after its last report but show nothing else missing);
+    # start 2: seqs 3 and 7; its stats seq 1 was heard but never recorded; agent 2: seq 2
+    assert lost == {sensors: 4, stats: 1, cmd: 1}
+    assert exact_loss([tmp_path / "b.mcap"], run, heard)[sensors] == 4 + 5       # without the damaged file
