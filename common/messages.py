@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import msgpack
+import msgspec
 import numpy as np
 
 from common.errors import PrlError
@@ -170,8 +172,30 @@ class Message:
 
     @classmethod
     def decode(cls, payload: bytes, limits: Limits) -> Any:
-        """Strictly decode a msgpack payload; raises MessageError naming what is wrong."""
-        return cls.from_dict(cls.unpack(payload), limits)
+        """Strictly decode a msgpack payload; raises MessageError naming what is wrong. The compiled codec
+        decodes and checks it at C speed; whatever it refuses goes through `from_dict`, the reference checker,
+        which names exactly what is wrong (so every refusal has the same reason either way)."""
+        return cls.of_wire(cls.wire(payload, limits), limits)
+
+    @classmethod
+    def of_wire(cls, struct: Any, limits: Limits) -> Any:
+        """The message of a struct `wire` checked, its array fields as numpy arrays."""
+        return _message_of(cls, struct, limits)
+
+    @classmethod
+    def wire(cls, payload: bytes, limits: Limits) -> Any:
+        """The payload decoded and fully checked, as the compiled codec's struct (plain lists, no arrays): what
+        the recorder needs, which writes the content as sent and reads only a few fields of most messages."""
+        if len(payload) > MAX_MESSAGE_BYTES:
+            raise MessageError(f"{cls.TYPE}: {len(payload)} bytes is over the {MAX_MESSAGE_BYTES} byte limit")
+        codec = _codec(cls, limits)
+        try:
+            struct = codec.decoder.decode(payload)
+            codec.check_lengths(struct)
+            return struct
+        except (msgspec.DecodeError, msgspec.ValidationError, _Refused):
+            cls.from_dict(cls.unpack(payload), limits)          # raises, naming what is wrong
+            raise MessageError(f"{cls.TYPE}: refused by the compiled codec only (a bug: the two must agree)") from None
 
     @classmethod
     def unpack(cls, payload: bytes) -> Any:
@@ -357,6 +381,90 @@ def _schema(spec: Spec) -> dict[str, Any]:
             arr["minItems"] = arr["maxItems"] = d
         item = arr
     return item
+
+
+# ---- the compiled codec ------------------------------------------------------------------------
+# The same declarations, compiled: per message type and run (its Limits), a msgspec Struct whose field types
+# carry every kind, exact type, shape and bound, so msgspec decodes and checks a payload in C. What a type
+# annotation cannot say (fields sharing a variable length, increasing ids) is checked after, in one pass.
+
+MAX_COUNTS = 4096             # keys of a `counts` map
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+_DOUBLE = sys.float_info.max  # a float within +-this is finite: NaN fails both bounds
+
+
+class _Refused(Exception):
+    """The compiled codec's own checks failed: the reference checker says why."""
+
+
+@dataclass(frozen=True)
+class _Codec:
+    decoder: msgspec.msgpack.Decoder
+    arrays: tuple[tuple[str, Any, int], ...]           # (field, numpy dtype, trailing fixed size or 0)
+    letters: tuple[tuple[str, ...], ...]               # groups of fields sharing a variable length
+    increasing: tuple[str, ...]
+
+    def check_lengths(self, struct: Any) -> None:
+        for group in self.letters:
+            n = len(getattr(struct, group[0]))
+            if any(len(getattr(struct, name)) != n for name in group[1:]):
+                raise _Refused
+        for name in self.increasing:
+            ids = getattr(struct, name)
+            if any(a >= b for a, b in zip(ids, ids[1:])):
+                raise _Refused
+
+
+def _wire_type(spec: Spec, limits: Limits) -> Any:
+    """The msgspec type of one field: kind, exact element type, shape and bounds, resolved for `limits`."""
+    if spec.kind == "counts":
+        key = Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
+        return Annotated[dict[key, Annotated[int, msgspec.Meta(ge=0)]], msgspec.Meta(max_length=MAX_COUNTS)]
+    lo, hi = spec.bounds(limits)
+    if spec.kind == "str":
+        item: Any = Literal[spec.choices] if spec.choices else Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
+    elif spec.kind == "bool":
+        item = bool
+    elif spec.kind == "int":
+        floor, ceiling = _INT64 if spec.shape else (None, None)     # array elements must fit int64
+        item = Annotated[int, msgspec.Meta(ge=floor if lo is None else lo, le=ceiling if hi is None else hi)]
+    else:
+        item = Annotated[float, msgspec.Meta(ge=-_DOUBLE if lo is None else lo, le=_DOUBLE if hi is None else hi)]
+    bounds = {"N": limits.n_uavs, "T": limits.n_targets, "N*T": limits.n_uavs * limits.n_targets}
+    for d in reversed(spec.shape):
+        if d in VARIABLE:
+            item = Annotated[list[item], msgspec.Meta(max_length=bounds[VARIABLE[d]])]
+        else:
+            n = bounds[d] if isinstance(d, str) else int(d)
+            item = Annotated[list[item], msgspec.Meta(min_length=n, max_length=n)]
+    return item
+
+
+@functools.cache
+def _codec(cls: type[Message], limits: Limits) -> _Codec:
+    specs = cls.specs()
+    struct = msgspec.defstruct(f"{cls.TYPE}Wire", [(name, _wire_type(spec, limits)) for name, spec in specs.items()],
+                               forbid_unknown_fields=True)
+    letters: dict[str, list[str]] = {}
+    for name, spec in specs.items():
+        if spec.shape and spec.shape[0] in VARIABLE:
+            letters.setdefault(str(spec.shape[0]), []).append(name)
+    arrays = tuple((name, _DTYPES[spec.kind], int(spec.shape[1]) if len(spec.shape) > 1 else 0)
+                   for name, spec in specs.items() if spec.shape)
+    return _Codec(msgspec.msgpack.Decoder(struct), arrays, tuple(tuple(g) for g in letters.values() if len(g) > 1),
+                  tuple(name for name, spec in specs.items() if spec.increasing))
+
+
+def _message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
+    """The message object of a checked struct, its array fields as numpy arrays."""
+    values = msgspec.structs.asdict(struct)
+    del values["v"]
+    for name, dtype, inner in _codec(cls, limits).arrays:
+        array = np.array(values[name], dtype=dtype)
+        values[name] = array.reshape(len(array), inner) if inner and not len(array) else array
+    msg = object.__new__(cls)
+    msg.__dict__.update(values)
+    return msg
 
 
 # ---- the message types ------------------------------------------------------------------------

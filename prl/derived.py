@@ -39,9 +39,9 @@ def derived(source: type[Message], schema_name: str, schema: dict[str, Any] | No
     return register
 
 
-def derived_from(message: Message) -> list[DerivedChannel]:
-    """The channels derived from a message of this type (subclasses included)."""
-    cls = type(message)
+def derived_from(message: Message | type[Message]) -> list[DerivedChannel]:
+    """The channels derived from a message of this type, or from messages of this class (subclasses included)."""
+    cls = message if isinstance(message, type) else type(message)
     found = _BY_TYPE.get(cls)
     if found is None or found[0] != len(CHANNELS):      # a channel registered since: look again
         found = _BY_TYPE[cls] = (len(CHANNELS), [c for c in CHANNELS if issubclass(cls, c.source)])

@@ -292,20 +292,24 @@ class Recorder:
         try:
             if cls is None:
                 raise MessageError("not a prl message key")
-            content = cls.unpack(payload)
-            msg = cls.from_dict(content, self.limits)     # checked; `content` is recorded as it was sent
-            if msg.run != self.run:
-                raise MessageError(f"run {msg.run!r} is not this run")
+            wire = cls.wire(payload, self.limits)        # checked at C speed
+            if wire.run != self.run:
+                raise MessageError(f"run {wire.run!r} is not this run")
+            content = cls.unpack(payload)                # recorded as it was sent
         except MessageError as exc:
             self._record_invalid(key, payload, str(exc), arrival)
             return
-        self.tally[key].see(msg.seq, time.monotonic())
+        self.tally[key].see(wire.seq, time.monotonic())
         self.recorded += 1
-        self.sim_time = max(self.sim_time, msg.sim_time)
-        log_time, publish_time = self._log_time(msg.sim_time), int(msg.wall_time * 1e9)
+        self.sim_time = max(self.sim_time, wire.sim_time)
+        log_time, publish_time = self._log_time(wire.sim_time), int(wire.wall_time * 1e9)
         self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), content, log_time,
-                        publish_time, msg.seq)
-        for channel in derived_from(msg):
+                        publish_time, wire.seq)
+        channels = derived_from(cls)
+        if not channels and cls not in (NodeStats, Status):
+            return                       # most messages: no message object is built at all
+        msg = cls.of_wire(wire, self.limits)
+        for channel in channels:
             out = channel.derive(key, msg, log_time, self.scenario)
             if out is not None:
                 self.mcap.write(out[0], channel.schema_name, schema_bytes(channel.schema_name), out[1], log_time,

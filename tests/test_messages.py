@@ -223,3 +223,97 @@ def test_a_field_is_declared_once_and_the_codec_checker_schema_and_contract_all_
                                                "description": "remaining battery (fraction)"}
     jsonschema.validate(msg.to_dict(), schema)
     assert "battery" in BatteryBeacon.own_specs() and describe(BatteryBeacon.own_specs()["battery"])[2] == "[0.0, 1.0]"
+
+
+def reference_decode(cls, payload):
+    """The reference checker alone (pure Python), without the compiled codec."""
+    return cls.from_dict(cls.unpack(payload), LIMITS)
+
+
+def outcome(decode, cls, payload):
+    try:
+        return "ok", decode(cls, payload).to_dict()
+    except MessageError as exc:
+        return "refused", str(exc)
+
+
+hostile_value = st.one_of(
+    st.none(), st.booleans(), st.integers(-2**64, 2**64 - 1), st.floats(), st.text(max_size=300),
+    st.sampled_from(["move", "align", "train", "test", "lockstep", "done", ""]),
+    st.lists(st.one_of(st.floats(-1, 3), st.integers(-2, 7), st.booleans()), max_size=8),
+    st.lists(st.lists(st.one_of(st.floats(-1, 3), st.integers(-1, 3)), min_size=1, max_size=3), max_size=4),
+    st.lists(st.integers(-1, 7), max_size=7).map(sorted),
+    st.dictionaries(st.text(max_size=5), st.one_of(st.integers(-2, 9), st.booleans()), max_size=3))
+
+
+@settings(max_examples=600, deadline=None)
+@given(any_message, st.data())
+def test_the_compiled_codec_accepts_and_refuses_exactly_what_the_reference_checker_does(msg, data):
+    """One to three fields of a valid message replaced by anything (right or wrong kind, shape, length, range),
+    fields dropped or added: both decoders accept it with the same values, or refuse it for the same reason."""
+    plain = msg.to_dict()
+    names = sorted(plain)
+    for name in data.draw(st.lists(st.sampled_from(names), min_size=1, max_size=3, unique=True)):
+        change = data.draw(st.sampled_from(["replace", "replace", "replace", "drop"]))
+        if change == "drop":
+            del plain[name]
+        else:
+            plain[name] = data.draw(hostile_value)
+    if data.draw(st.booleans()):
+        plain[data.draw(st.text(max_size=8))] = 1
+    payload = msgpack.packb(plain, use_bin_type=True)
+    cls = type(msg)
+    assert outcome(lambda c, p: c.decode(p, LIMITS), cls, payload) == outcome(reference_decode, cls, payload)
+
+
+@settings(max_examples=300, deadline=None)
+@given(any_message)
+def test_the_compiled_codec_decodes_every_valid_message_as_the_reference_does(msg):
+    payload = msg.encode()
+    fast, slow = type(msg).decode(payload, LIMITS), reference_decode(type(msg), payload)
+    for name in type(msg).field_names():
+        a, b = getattr(fast, name), getattr(slow, name)
+        if isinstance(b, np.ndarray):
+            assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), name
+        else:
+            assert type(a) is type(b) and a == b, name
+
+
+HEAD = dict(run="r1", sender="world", step=3, seq=4, sim_time=3.6, wall_time=1.7e9)
+EXAMPLES = {m.TYPE: m for m in (
+    Sensors(**HEAD, phase="move", mode="train", episode=0, own_pos=np.array([0.5, 0.5]), uav_ids=np.array([0, 2]),
+            uav_pos=np.array([[0.1, 0.2], [1.0, 1.5]]), target_ids=np.array([1, 4]),
+            target_pos=np.array([[0.3, 0.3], [1.9, 0.0]]), target_values=np.array([3.0, 1.0]),
+            team=np.array([True, True, False])),
+    Command(**HEAD, phase="align", destination=np.array([0.5, 1.0]), aim=2),
+    Beacon(**HEAD, pos=np.array([0.5, 1.0]), aim=2, tracked=np.array([0, 2, 5])),
+    Learning(**HEAD, mode="test", reward=2.5, epsilon=0.1, q_sensor=np.array([1.0, 2.0, 3.0, 4.0]),
+             q_motion=np.array([0.0, -1.0, 0.5, 2.0]), td_sensor=0.1, td_motion=-0.2),
+    WorldState(**HEAD, mode="train", episode=1, uav_pos=np.zeros((3, 2)), target_pos=np.ones((6, 2)),
+               target_values=np.full(6, 2.0), aims=np.array([-1, 0, 5]), tracked_uavs=np.array([0, 1]),
+               tracked_targets=np.array([0, 5]), rewards=np.array([0.0, 1.0, 2.0]), live=np.array([True, False, True])),
+    Status(**HEAD, state="running", clock="lockstep", train_steps=10, test_steps=2, start_time=1.7e9, step_s=1.2,
+           fingerprint="0123456789abcdef"),
+    NodeStats(**HEAD, role="agent", state="train", msgs_in=1, msgs_out=2, dropped=0, link_lost=0, steps_per_s=3.0,
+              reward=1.0, sent={"prl/r1/uav/1/cmd": 3}))}
+
+CORPUS = [None, True, False, 0, 1, -1, 2, 5, 6, 2**63, 2**64 - 1, 0.0, 1.5, -0.5, 2.0, 2.5, math.nan, math.inf,
+          -math.inf, "", "move", "align", "test", "x" * 257, [], [0], [1, 1], [2, 1], [0, 1], [0, 2, 5], [0, 6],
+          [-1, 0], list(range(7)), [0.5, 0.5], [0.5, 2.5], [1, 1.5], [True, False, True], [True], [1, 0, 1],
+          [[0.5, 0.5]], [[0.5, 0.5], [1, 1]], [[0.5, 0.5], [1, 1], [2, 0]], [[0.5]], [[0.5, True]], [[0.5, 3.0]],
+          [2**63], [0.0, 1.0, 2.0, 3.0], [0.0, math.nan, 1.0, 2.0], {"a": 1}, {"a": -1}, {"a": True}]
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+def test_the_compiled_codec_agrees_with_the_reference_on_every_field_and_hostile_value(cls):
+    """Every field of a valid message set, in turn, to each value of a corpus of right and wrong kinds, shapes,
+    lengths (shared with other fields or not), orders and ranges: the same outcome either way."""
+    base = EXAMPLES[cls.TYPE].to_dict()
+    disagreements = []
+    for name in base:
+        for value in CORPUS:
+            payload = msgpack.packb({**base, name: value}, use_bin_type=True)
+            fast, slow = outcome(lambda c, p: c.decode(p, LIMITS), cls, payload), outcome(reference_decode, cls, payload)
+            if fast != slow and not (fast[0] == slow[0] == "ok" and value != value):
+                disagreements.append((name, value, fast, slow))
+    assert not disagreements, disagreements[:5]

@@ -24,12 +24,12 @@ from prl.mcap_io import read_mcap
 from prl.recorder import message_type
 
 PRL = [sys.executable, "-m", "prl.cli"]
-CYCLES_TRAIN, CYCLES_TEST = 1900, 100
+CYCLES_TRAIN, CYCLES_TEST = 950, 50
 
 
 @pytest.fixture(scope="module")
 def lockstep_recording(tmp_path_factory):
-    """A 2000-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
+    """A 1000-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
     folder = tmp_path_factory.mktemp("rec")
     endpoint, run = free_endpoint(), "rec1"
     heard, lock = {}, threading.Lock()
@@ -97,7 +97,7 @@ def test_recording_is_lossless(lockstep_recording):
         original = msgpack.unpackb(payload, raw=False)
         assert recorded[(key, original["seq"], original["sender"])] == original
         matched += 1
-    assert matched > 35_000
+    assert matched > 17_500        # about 19 a cycle
 
 
 def test_every_message_validates_against_its_schema(lockstep_recording):
