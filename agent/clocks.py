@@ -52,6 +52,12 @@ class LockstepClock:
             return MAX_WAIT_S
         return min(max(self._deadline - time.monotonic(), 0.0), MAX_WAIT_S)
 
+    def awaits_sensors(self) -> int | None:
+        """The last row waiting for sensors (no cycle open, none queued), or None: a cycle is open, beacons due."""
+        if self.open:
+            return None
+        return next((i for i in range(len(self.queues) - 1, -1, -1) if not self.queues[i]), None)
+
     def advance(self) -> None:
         h = self.h
         while True:
@@ -147,6 +153,10 @@ class AsyncClock:
 
     def wait_s(self) -> float:
         return MAX_WAIT_S
+
+    def awaits_sensors(self) -> int | None:
+        """The last row: every tick the world sends each UAV its sensors, in UAV order."""
+        return len(self.h.uavs) - 1
 
     def advance(self) -> None:
         h = self.h

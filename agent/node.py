@@ -25,7 +25,6 @@ cycle's reward is computed, as in the in-process runner.
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from collections.abc import Iterator
@@ -41,7 +40,7 @@ from agent.clocks import CLOCKS
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
-from common.bus import Node, Received, ZenohTransport, close_all, load_config, open_session
+from common.bus import Intake, Node, Received, Source, ZenohTransport, close_all, load_config, open_session
 from common.config import Scenario, check_world_info
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
@@ -93,12 +92,12 @@ class AgentHost:
         self.n = n = scenario.world.n_uavs
         self.transport = transport
         limits, seed = Limits.of(scenario), scenario.run.seed
-        inbox: queue.SimpleQueue[Received] = queue.SimpleQueue()
-        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, inbox=inbox,
+        intake = Intake()
+        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, intake=intake,
                            owns_transport=False)
         self.run_id = self.shared.run
         self.uavs = [Hosted(k, Node(transport, run, "agent", k, limits, scenario.link, make_rng(seed, "link", k),
-                                    inbox=inbox, owns_transport=False),
+                                    intake=intake, owns_transport=False),
                             checkpoints.get(k), scenario.learning.epsilon_start) for k in uavs]
         self.row_of = {k: i for i, k in enumerate(uavs)}
         self.row_of_sensors = {keys.sensors(self.run_id, k): i for i, k in enumerate(uavs)}
@@ -122,11 +121,10 @@ class AgentHost:
             log.info("UAV %d resumed from %s at cycle %d in %s (epsilon %.4f)", k, checkpoints[k], ckpt.step,
                      ckpt.mode, ckpt.epsilon)
         self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
-        # a lone agent's own beacons need not come back to it; a host's UAVs hear each other's like anyone's
-        self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon, remote_only=len(uavs) == 1)
+        # every beacon, its own UAVs' too (the reward leaves a UAV's own out)
+        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon)
         self.shared.subscribe(keys.world_status(self.run_id), Status)
-        for h in self.uavs:
-            h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors)
+        self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors) for h in self.uavs]
         for h in self.uavs:
             h.node.announce()
 
@@ -193,7 +191,7 @@ class AgentHost:
         """The one event loop: read the inbox, let the clock act, housekeeping; until stopped or the mission is
         done and no cycle is open. Open cycles are closed with what they have, then everything is saved."""
         while not self.stop.is_set() and not (self.done and self.clock.idle):
-            self.shared.pump(self.clock.wait_s(), self._dispatch)
+            self.shared.pump(self.clock.wait_s(), self._dispatch, bell=self._bell())
             self.clock.advance()
             self._housekeeping()
             if self._world_silent():
@@ -201,6 +199,12 @@ class AgentHost:
         self.clock.close()
         for i in range(len(self.uavs)):
             self.save(i)
+
+    def _bell(self) -> Source:
+        """What the host waits on: the peers' beacons while a cycle is open, else the sensors of the last hosted
+        UAV still waiting for them (the world sends a phase's sensors in UAV order: the last come last)."""
+        row = self.clock.awaits_sensors()
+        return self.beacons if row is None else self.sensors[row]
 
     def _world_silent(self) -> bool:
         """Whether the world has been silent for `run.world_silence_s` (gone, or cut off by a partition that

@@ -15,10 +15,11 @@ import heapq
 import itertools
 import json
 import logging
-import queue
+import os
 import re
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib import resources
@@ -31,7 +32,7 @@ from common import keys
 from common.config import LinkConfig
 from common.errors import PrlError, RuntimeFailure
 from common.messages import Limits, Message, MessageError, NodeStats
-from common.transport import Handle, Publisher, Transport
+from common.transport import Fifo, Handle, Publisher, Transport, ring_key
 
 log = logging.getLogger("prl.bus")
 
@@ -40,6 +41,8 @@ _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):
 BAD_INPUT_LOG_INTERVAL_S = 5.0
 CONNECT_ATTEMPTS = 30
 PUMP_BATCH = 1000             # messages one pump hands on before the loop gets its turn again
+FIFO_CAPACITY = 1 << 16       # samples a subscription queues for the node before it holds back their senders
+RING_CAP_S = 0.2              # a node blocked on a FIFO is woken at least this often (stop requests, housekeeping)
 
 
 class EndpointError(PrlError):
@@ -174,16 +177,10 @@ class ZenohTransport(Transport):
         pub = declare_blocking_publisher(self.session, key)
         return Publisher(pub.put, self._handle(pub).undeclare)
 
-    def subscribe(self, key_expr: str, on_payload: Callable[[str, bytes], None], remote_only: bool) -> Handle:
-        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        sub = self.session.declare_subscriber(
-            key_expr, direct(lambda sample: on_payload(str(sample.key_expr), sample.payload.to_bytes())),
-            allowed_origin=origin)
-        return self._handle(sub)
-
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
+    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
         sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
         fifo = sub.handler       # kept: after the undeclare, what it holds can still be taken
+        rung, local = ring_key(key_expr), zenoh.Locality.SESSION_LOCAL
 
         def take() -> tuple[str, bytes] | None:
             try:
@@ -191,7 +188,20 @@ class ZenohTransport(Transport):
             except zenoh.ZError:        # undeclared and emptied
                 return None
             return None if sample is None else (str(sample.key_expr), sample.payload.to_bytes())
-        return take, self._handle(sub)
+
+        def wait() -> tuple[str, bytes] | None:
+            try:                        # zenoh releases the GIL while it waits, and runs signal handlers
+                sample = fifo.recv()
+            except zenoh.ZError:
+                return None
+            return str(sample.key_expr), sample.payload.to_bytes()
+
+        def ring(payload: bytes) -> None:
+            try:
+                self.session.put(rung, payload, allowed_destination=local)
+            except zenoh.ZError:        # the session is closing
+                pass
+        return Fifo(take, wait, ring, self._handle(sub).undeclare)
 
     def token(self, key: str) -> Handle:
         return self._handle(self.session.liveliness().declare_token(key))
@@ -225,14 +235,109 @@ class Received:
     to: int | None = None     # the hosted UAV (row) a delayed beacon is for; None: as the key says
 
 
+@dataclass
+class Source:
+    """One subscription: its FIFO, the message type it carries, and the node whose checks and counts apply."""
+
+    fifo: Fifo
+    cls: type[Message]
+    node: Node
+    check_sender: bool
+
+
+class Intake:
+    """What a node receives (or the nodes of one agent host, which share one): its subscriptions' FIFOs, which
+    the node's own thread drains in batches and decodes (no Python callback, no thread woken per sample), and the
+    messages ready for it, those the link model delayed too. To wait, that thread blocks on one FIFO, the one
+    whose message it awaits (its `bell`), until a sample comes or a timer rings that FIFO at the deadline with a
+    local sample of this process's own (a random token no other process can send)."""
+
+    def __init__(self) -> None:
+        self.sources: list[Source] = []
+        self.ready: deque[Received] = deque()          # appended by the delay line's thread too (atomic)
+        self.token = os.urandom(16)
+        self._cond = threading.Condition()
+        self._ring_at: tuple[float, Fifo] | None = None
+        self._timer: threading.Thread | None = None
+        self._closing = False
+
+    def next(self, timeout_s: float, bell: Source | None = None) -> Received | None:
+        """The next message; if none is there, wait on `bell` (default: the first subscription) up to
+        `timeout_s`, at most RING_CAP_S (a caller that waits longer calls again: stop requests are seen)."""
+        if not self.ready:
+            self._drain()
+        if self.ready:
+            return self.ready.popleft()
+        if timeout_s <= 0 or not self.sources:
+            return None
+        source = bell or self.sources[0]
+        self._arm(time.monotonic() + min(timeout_s, RING_CAP_S), source.fifo)
+        sample = source.fifo.wait()
+        with self._cond:
+            self._ring_at = None
+        if sample is not None:
+            self._take(source, *sample)
+        self._drain()
+        return self.ready.popleft() if self.ready else None
+
+    def push(self, item: Received) -> None:
+        """Hand a message to the node's thread from another thread (the delay line), waking it if it waits."""
+        self.ready.append(item)
+        with self._cond:
+            blocked = self._ring_at
+        if blocked is not None:
+            blocked[1].ring(self.token)
+
+    def _drain(self) -> None:
+        budget = PUMP_BATCH
+        for source in self.sources:
+            take = source.fifo.take
+            while budget > 0 and (sample := take()) is not None:
+                self._take(source, *sample)
+                budget -= 1
+
+    def _take(self, source: Source, key: str, payload: bytes) -> None:
+        if payload != self.token:
+            source.node.receive(source, key, payload)
+
+    def _arm(self, at: float, fifo: Fifo) -> None:
+        with self._cond:
+            earlier = self._ring_at is None or at < self._ring_at[0]
+            self._ring_at = (at, fifo)
+            if self._timer is None:
+                self._timer = threading.Thread(target=self._ring_when_due, name="prl-ring", daemon=True)
+                self._timer.start()
+            elif earlier:
+                self._cond.notify()
+
+    def _ring_when_due(self) -> None:
+        with self._cond:
+            while not self._closing:
+                if self._ring_at is None:
+                    self._cond.wait()
+                    continue
+                at, fifo = self._ring_at
+                wait = at - time.monotonic()
+                if wait > 0:
+                    self._cond.wait(wait)
+                    continue
+                self._ring_at = None
+                fifo.ring(self.token)       # a local put: into the FIFO the node's thread blocks on
+
+    def close(self) -> None:
+        with self._cond:
+            self._closing = True
+            self._cond.notify()
+
+
 class Node:
     """One node on the bus: publish with headers, subscribe with validation, liveliness, stats. Runs on a
     Transport (a zenoh session is wrapped in ZenohTransport; common.transport.MemoryTransport needs no router).
     A context manager: `with Node(...) as node:` closes it in order."""
 
     def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits,
-                 link: LinkConfig | None = None, link_rng: Any = None,
-                 inbox: queue.SimpleQueue[Received] | None = None, owns_transport: bool = True):
+                 link: LinkConfig | None = None, link_rng: Any = None, intake: Intake | None = None,
+                 owns_transport: bool = True):
         self.transport = session if isinstance(session, Transport) else ZenohTransport(session)
         self.owns_transport = owns_transport    # False: nodes of one agent host share its session
         self.link = link if link is not None and link.impaired else None
@@ -245,7 +350,7 @@ class Node:
         self.role, self.ident = role, ident
         self.sender = f"{role}-{ident}" if role != "world" else "world"
         self.limits = limits
-        self.inbox: queue.SimpleQueue[Received] = queue.SimpleQueue() if inbox is None else inbox  # C: no Python locks
+        self.intake = Intake() if intake is None else intake     # shared by the nodes of one agent host
         self.msgs_in = 0
         self.msgs_out = 0
         self.dropped = 0
@@ -293,40 +398,45 @@ class Node:
         return pub
 
     # -- subscribing -----------------------------------------------------------------------------
-    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True, remote_only: bool = False) -> None:
-        """Deliver valid `cls` messages on `key_expr` to the inbox; drop, count and log the rest. With
-        `remote_only`, this session's own puts on the key are not delivered back to it."""
-        def on_payload(key: str, payload: bytes) -> None:
-            try:
-                msg = cls.decode(payload, self.limits)
-                if msg.run != self.run:
-                    raise MessageError(f"run {msg.run!r} is not this run")
-                expected = keys.sender_of(key)
-                if check_sender and expected is not None and msg.sender != expected:
-                    raise MessageError(f"sender {msg.sender!r} may not publish on this key")
-            except MessageError as exc:
-                self.reject(key, str(exc))
-                return
-            with self._lock:
-                self.msgs_in += 1
-                delay = self._impair(key) if self.link is not None else 0.0
-                if delay is None:
-                    return
-                if delay > 0:
-                    self._delay_locked(Received(key, msg), delay)
-                    return
-            self.inbox.put(Received(key, msg))
+    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True) -> Source:
+        """Receive `cls` messages on `key_expr` (`next`, `pump`): valid ones are delivered, the rest dropped,
+        counted and logged. Returns the subscription, which a caller may name as the `bell` it waits on."""
+        source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY), cls, self, check_sender)
+        self._declared.append(source.fifo)
+        self.intake.sources.append(source)
+        return source
 
-        self._declared.append(self.transport.subscribe(key_expr, on_payload, remote_only))
+    def receive(self, source: Source, key: str, payload: bytes) -> None:
+        """Check one sample of `source` (on the node's own thread) and make it ready, delay it or drop it."""
+        cls = source.cls
+        try:
+            msg = cls.decode(payload, self.limits)
+            if msg.run != self.run:
+                raise MessageError(f"run {msg.run!r} is not this run")
+            expected = keys.sender_of(key)
+            if source.check_sender and expected is not None and msg.sender != expected:
+                raise MessageError(f"sender {msg.sender!r} may not publish on this key")
+        except MessageError as exc:
+            self.reject(key, str(exc))
+            return
+        with self._lock:
+            self.msgs_in += 1
+            delay = self._impair(key) if self.link is not None else 0.0
+            if delay is None:
+                return
+            if delay > 0:
+                self._delay_locked(Received(key, msg), delay)
+                return
+        self.intake.ready.append(Received(key, msg))
 
     def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (with zenoh:
         no Python thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the
         function that takes the next one as (key, payload), or None when there is none (the recorder), and the
         subscription (undeclared, it takes no new samples, and what it holds can still be taken)."""
-        take, sub = self.transport.subscribe_fifo(key_expr, capacity)
-        self._declared.append(sub)
-        return take, sub
+        fifo = self.transport.subscribe_fifo(key_expr, capacity)
+        self._declared.append(fifo)
+        return fifo.take, fifo
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""
@@ -379,25 +489,23 @@ class Node:
                 log.warning("%s: dropped a bad message on %s: %s (%d dropped so far)", self.sender, short,
                             reason[:200], self.dropped)
 
-    def next(self, timeout_s: float) -> Received | None:
-        """The next received message, or None after `timeout_s`."""
-        try:
-            return self.inbox.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
+    def next(self, timeout_s: float, bell: Source | None = None) -> Received | None:
+        """The next received message, or None after waiting up to `timeout_s` (see `Intake.next`)."""
+        return self.intake.next(timeout_s, bell)
 
-    def pump(self, timeout_s: float, handle: Callable[[Received], None], batch: int = PUMP_BATCH) -> int:
-        """A node's event loop reads its inbox here: wait up to `timeout_s` for a message, then hand it and those
-        already queued behind it (at most `batch`, so a flood cannot starve the loop) to `handle`, in arrival
-        order. Returns how many were handled."""
+    def pump(self, timeout_s: float, handle: Callable[[Received], None], batch: int = PUMP_BATCH,
+             bell: Source | None = None) -> int:
+        """A node's event loop reads what it receives here: wait up to `timeout_s` on `bell` for a message, then
+        hand it and those already there behind it (at most `batch`, so a flood cannot starve the loop) to
+        `handle`. Returns how many were handled."""
         handled = 0
-        item = self.next(timeout_s)
+        item = self.intake.next(timeout_s, bell)
         while item is not None:
             handle(item)
             handled += 1
             if handled >= batch:
                 break
-            item = self.next(0.0)
+            item = self.intake.next(0.0)
         return handled
 
     def delay(self, item: Received, delay_s: float) -> None:
@@ -420,7 +528,7 @@ class Node:
                 if wait > 0:
                     self._wake.wait(wait)
                     continue
-                self.inbox.put(heapq.heappop(self._delayed)[2])
+                self.intake.push(heapq.heappop(self._delayed)[2])
 
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float,
@@ -441,6 +549,7 @@ class Node:
         with self._wake:
             self._closing = True
             self._wake.notify()
+        self.intake.close()
         if linger and self.msgs_out:
             time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):
@@ -467,7 +576,7 @@ def close_all(nodes: list[Node], transport: Transport) -> None:
 
 def direct(callback: Callable[[Any], None]) -> Any:
     """Run `callback` on zenoh's receiving thread (zenoh-python's default hands every sample to an extra
-    Python thread first: one more thread wake-up per message). Our callbacks only decode and enqueue."""
+    Python thread first: one more thread wake-up per message): the benchmarks' bare round trips."""
     return zenoh.handlers.Callback(callback, indirect=False)
 
 

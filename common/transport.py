@@ -33,20 +33,32 @@ class Publisher(Handle):
         self.put = put
 
 
+class Fifo(Handle):
+    """One subscription's queue of undecoded samples, which the node's own thread takes in batches: `take` the
+    next (key, payload) or None; `wait` blocks until there is one (None once undeclared and empty); `ring` puts a
+    sample of this process's only, on a key of the subscription, so a blocked `wait` returns (a deadline)."""
+
+    def __init__(self, take: Callable[[], tuple[str, bytes] | None], wait: Callable[[], tuple[str, bytes] | None],
+                 ring: Callable[[bytes], None], undeclare: Callable[[], None]):
+        super().__init__(undeclare)
+        self.take, self.wait, self.ring = take, wait, ring
+
+
+def ring_key(key_expr: str) -> str:
+    """A key in `key_expr` that none of ours is (its wildcards filled with "ring"): where a node rings itself."""
+    return "/".join("ring" if chunk in ("*", "**") else chunk for chunk in key_expr.split("/"))
+
+
 class Transport:
-    """The pub/sub operations a node uses; every callback runs on the transport's own thread (it must only
-    decode and enqueue)."""
+    """The pub/sub operations a node uses. Data comes through FIFOs the node's own thread drains; only liveliness
+    changes and queries call back, on the transport's own thread."""
 
     def publisher(self, key: str) -> Publisher:
         raise NotImplementedError
 
-    def subscribe(self, key_expr: str, on_payload: Callable[[str, bytes], None], remote_only: bool) -> Handle:
-        """Call on_payload(key, payload) for every put on `key_expr` (not this transport's own, if remote_only)."""
-        raise NotImplementedError
-
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
-        """Queue every put on `key_expr`; returns the function that takes the next (key, payload) or None, and
-        the subscription (undeclared, it takes no new samples, and what it holds can still be taken)."""
+    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
+        """Queue every put on `key_expr` (up to `capacity`; a full FIFO holds its senders back, it never drops);
+        undeclared, it takes no new samples, and what it holds can still be taken."""
         raise NotImplementedError
 
     def token(self, key: str) -> Handle:
@@ -89,15 +101,14 @@ class MemoryHub:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._ids = itertools.count()
-        self._subs: dict[int, tuple[str, Callable[[str, bytes], None], object, bool]] = {}
+        self._subs: dict[int, tuple[str, Callable[[str, bytes], None]]] = {}
         self._watchers: dict[int, tuple[str, Callable[[str, bool], None]]] = {}
         self._tokens: dict[int, tuple[str, object]] = {}
         self._queryables: dict[int, tuple[str, Callable[[], bytes]]] = {}
 
-    def put(self, key: str, payload: bytes, sender: object) -> None:
+    def put(self, key: str, payload: bytes) -> None:
         with self._lock:
-            targets = [cb for expr, cb, owner, remote in self._subs.values()
-                       if matches(expr, key) and not (remote and owner is sender)]
+            targets = [cb for expr, cb in self._subs.values() if matches(expr, key)]
         for cb in targets:
             cb(key, payload)
 
@@ -150,21 +161,19 @@ class MemoryTransport(Transport):
         return handle
 
     def publisher(self, key: str) -> Publisher:
-        return Publisher(lambda payload: self.hub.put(key, payload, self))
+        return Publisher(lambda payload: self.hub.put(key, payload))
 
-    def subscribe(self, key_expr: str, on_payload: Callable[[str, bytes], None], remote_only: bool) -> Handle:
-        return self._keep(self.hub.add("_subs", (key_expr, on_payload, self, remote_only)))
-
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
+    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
         fifo: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
-        handle = self._keep(self.hub.add("_subs", (key_expr, lambda k, p: fifo.put((k, p)), self, False)))
+        handle = self._keep(self.hub.add("_subs", (key_expr, lambda k, p: fifo.put((k, p)))))
+        rung = ring_key(key_expr)
 
         def take() -> tuple[str, bytes] | None:
             try:
                 return fifo.get_nowait()
             except queue.Empty:
                 return None
-        return take, handle
+        return Fifo(take, fifo.get, lambda payload: fifo.put((rung, payload)), handle.undeclare)
 
     def token(self, key: str) -> Handle:
         return self._keep(self.hub.add_token(key, self))

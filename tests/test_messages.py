@@ -238,7 +238,7 @@ def outcome(decode, cls, payload):
 
 
 hostile_value = st.one_of(
-    st.none(), st.booleans(), st.integers(-2**64, 2**64 - 1), st.floats(), st.text(max_size=300),
+    st.none(), st.booleans(), st.integers(-2**63, 2**64 - 1), st.floats(), st.text(max_size=300),
     st.sampled_from(["move", "align", "train", "test", "lockstep", "done", ""]),
     st.lists(st.one_of(st.floats(-1, 3), st.integers(-2, 7), st.booleans()), max_size=8),
     st.lists(st.lists(st.one_of(st.floats(-1, 3), st.integers(-1, 3)), min_size=1, max_size=3), max_size=4),

@@ -166,7 +166,7 @@ def test_a_stalled_recorder_is_killed_its_file_recovered_and_the_loss_reported(t
         reap(proc)
     text = " ".join(err.read_text().split())
     assert "recorder: KILLED" in text and "recovered" in text, text[-3000:]
-    assert "the recording is incomplete: at least" in text and "prl/" in text, text[-3000:]
+    assert "the recording is incomplete:" in text and "are missing" in text and "prl/" in text, text[-3000:]
     recovered = list((tmp_path / "out").glob("*.recovered.mcap"))
     assert len(recovered) == 1
     from prl.mcap_io import read_mcap
