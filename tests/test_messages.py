@@ -101,6 +101,7 @@ def test_the_batch_path_encodes_the_same_bytes(msg):
     plain = msg.to_dict()
     header = tuple(plain[name] for name in HEADER)
     assert type(msg).encode_plain(header, {k: v for k, v in plain.items() if k not in HEADER}) == msg.encode()
+    assert msg.encode() == msgpack.packb(plain, use_bin_type=True)       # the wire stays plain msgpack maps
 
 
 @settings(max_examples=200, deadline=None)
