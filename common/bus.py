@@ -15,6 +15,7 @@ import heapq
 import itertools
 import json
 import logging
+import math
 import os
 import re
 import threading
@@ -258,6 +259,7 @@ class Intake:
         self.token = os.urandom(16)
         self._cond = threading.Condition()
         self._ring_at: tuple[float, Fifo] | None = None
+        self._timer_wakes = math.inf                    # when the timer thread looks again
         self._timer: threading.Thread | None = None
         self._closing = False
 
@@ -302,23 +304,24 @@ class Intake:
 
     def _arm(self, at: float, fifo: Fifo) -> None:
         with self._cond:
-            earlier = self._ring_at is None or at < self._ring_at[0]
             self._ring_at = (at, fifo)
             if self._timer is None:
                 self._timer = threading.Thread(target=self._ring_when_due, name="prl-ring", daemon=True)
                 self._timer.start()
-            elif earlier:
+            elif at < self._timer_wakes:            # else the timer looks again before it is due anyway
                 self._cond.notify()
 
     def _ring_when_due(self) -> None:
         with self._cond:
             while not self._closing:
                 if self._ring_at is None:
+                    self._timer_wakes = math.inf
                     self._cond.wait()
                     continue
                 at, fifo = self._ring_at
                 wait = at - time.monotonic()
                 if wait > 0:
+                    self._timer_wakes = at
                     self._cond.wait(wait)
                     continue
                 self._ring_at = None

@@ -67,18 +67,19 @@ class McapLog:
             self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
         return self.channels[topic]
 
-    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
+    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
               publish_time: int, sequence: int | None = None) -> None:
+        """Write one message: `content` as a dict, or already encoded as JSON bytes."""
         channel = self.channel(topic, schema_name, schema)
         seq = self.sequence[topic] if sequence is None else sequence
         self.sequence[topic] += 1
-        data = orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)   # numpy scalars in derived content too
+        data = content if isinstance(content, bytes) else orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)
         self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
                                 sequence=seq & 0xFFFFFFFF)
         if self.first_log_time is None:
             self.first_log_time = log_time
         if self.live is not None:
-            self.live.log(topic, schema, content, log_time)
+            self.live.log(topic, schema, data, log_time)
 
     def bytes_written(self) -> int:
         return self.stream.tell()
@@ -117,7 +118,7 @@ class McapSequence:
         self._guard(lambda: self.current.writer.add_attachment(**attachment))
 
     # -- writing -------------------------------------------------------------------------------------
-    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any], log_time: int,
+    def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
               publish_time: int, sequence: int | None = None) -> None:
         if self.error is not None:
             self.unwritten += 1

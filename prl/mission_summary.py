@@ -50,9 +50,12 @@ def save(summary: dict[str, Any], out: Path) -> None:
 
 
 def add_recording(summary: dict[str, Any], missing: dict[str, int] | None, out: Path) -> None:
-    """Add the recording's losses per channel (None: no finished recording to count from) and save again."""
+    """Add the recording's losses per channel (None: they cannot be counted) and save again."""
     summary["recording"] = {"counted": missing is not None, "missing": missing or {}}
-    if missing:
+    if missing is None:
+        summary["complete"] = False
+        summary["incomplete"].append("the recording could not be counted (its recorder could not write)")
+    elif missing:
         summary["complete"] = False
         summary["incomplete"].append(f"the recording lacks {sum(missing.values())} messages on {len(missing)} "
                                      f"channels")

@@ -38,6 +38,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from agent.labels import calibration_path
 from common import keys
 from common.bus import Node, load_config, open_session
@@ -76,10 +78,16 @@ INVALID_SCHEMA = {"type": "object", "title": "prl.Invalid", "required": ["key", 
 BY_TYPE_NAME = {cls.TYPE: cls for cls in MESSAGE_TYPES}
 
 
+@functools.lru_cache(maxsize=1 << 16)
 def message_type(key: str) -> type[Message] | None:
     """The message type published on `key` (from the topic table, common.keys), or None for keys that are not
     ours or carry no messages."""
     return BY_TYPE_NAME.get(keys.message_type_name(key))
+
+
+TO_JSON = msgspec.json.Encoder().encode
+"""A checked message's JSON, in C from its decoded struct: its fields in declared order, as the schema says (an
+integer sent for a float field is written as that float)."""
 
 
 @functools.cache
@@ -295,7 +303,6 @@ class Recorder:
             wire = cls.wire(payload, self.limits)        # checked at C speed
             if wire.run != self.run:
                 raise MessageError(f"run {wire.run!r} is not this run")
-            content = cls.unpack(payload)                # recorded as it was sent
         except MessageError as exc:
             self._record_invalid(key, payload, str(exc), arrival)
             return
@@ -303,7 +310,7 @@ class Recorder:
         self.recorded += 1
         self.sim_time = max(self.sim_time, wire.sim_time)
         log_time, publish_time = self._log_time(wire.sim_time), int(wire.wall_time * 1e9)
-        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), content, log_time,
+        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), TO_JSON(wire), log_time,
                         publish_time, wire.seq)
         channels = derived_from(cls)
         if not channels and cls not in (NodeStats, Status):

@@ -29,6 +29,7 @@ def recover_damaged(paths: list[Path], console: Console) -> list[Path]:
             console.print(f"prl up: {path} was damaged; recovered {count} messages into {dst}")
             readable.append(dst)
         except (McapFileError, OSError) as exc:
+            path.with_name(path.stem + ".recovered.mcap").unlink(missing_ok=True)      # no partial copy left
             console.print(f"[red]prl up: {path}: cannot be recovered: {exc}[/red]")
     return readable
 

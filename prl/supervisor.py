@@ -106,6 +106,7 @@ class Supervisor:
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
         self.heard: dict[str, list[recording_check.Report]] = {}   # per sender: its last report of each start
         self.recording_lost: dict[str, int] | None = None          # counted once a recorder failed
+        self.recording_unwritable = False                          # its disk was full: nothing to count on it
         self.started_at = time.time()
         self.summary: dict | None = None
         self.alive: set[str] = set()
@@ -342,6 +343,7 @@ class Supervisor:
                                f"{time.monotonic() - last_progress:.0f} s[/red]")
         elif code == EXIT_WRITE_FAILED:
             self.exit_code = self.exit_code or 1
+            self.recording_unwritable = True
             self.console.print(f"[red]prl up: the recording is incomplete: {proc.last_line()}[/red]")
             return      # its disk is full: recover it elsewhere, as the recorder's error says
         elif code == EXIT_RECORDING_INCOMPLETE:
@@ -368,9 +370,11 @@ class Supervisor:
             starts.append(report)
 
     def _recording_loss(self) -> dict[str, int] | None:
-        """Per channel, what the recording lacks. A mission with one recorder start, no restart and finished files
+        """Per channel, what the recording lacks (None: it cannot be counted, its recorder could not write). A mission with one recorder start, no restart and finished files
         is counted from the recorders' own counts (metadata only); any other, from every message of every file
         (damaged ones recovered first) against every report of every start of each publisher."""
+        if self.recording_unwritable:
+            return None
         if self.recording_lost is not None:
             return self.recording_lost
         if not any(p.starts > 1 for p in self.procs.values()):

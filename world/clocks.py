@@ -38,6 +38,8 @@ class LockstepClock:
         self.got: dict[int, Command] = {}
         self.moved: list[int] = []          # the UAVs whose move command of this cycle came in time
         self.deadline = 0.0
+        self.waiting: set[int] | None = None
+        self.live_seen = -1
 
     def begin(self, t: int) -> None:
         w = self.w
@@ -51,11 +53,14 @@ class LockstepClock:
 
     def _await(self, phase: str) -> None:
         self.phase, self.got = phase, {}
+        self.waiting: set[int] | None = None         # the live agents of the phase not heard yet (made lazily)
         self.deadline = time.monotonic() + self.w.scenario.run.lockstep_timeout_s
 
     def on_command(self, k: int, cmd: Command) -> None:
         if cmd.step == self.t and cmd.phase == self.phase:
             self.got[k] = cmd
+            if self.waiting is not None:
+                self.waiting.discard(k)
 
     def wait_s(self) -> float:
         return min(max(self.deadline - time.monotonic(), 0.0), MAX_WAIT_S)
@@ -78,7 +83,10 @@ class LockstepClock:
         return False
 
     def _phase_complete(self) -> bool:
-        waiting = (self.expected & self.w.live) - set(self.got)
+        if self.waiting is None or self.live_seen != self.w.live_version:   # made again when liveliness changed
+            self.live_seen = self.w.live_version
+            self.waiting = (self.expected & self.w.live) - set(self.got)
+        waiting = self.waiting
         if not waiting:
             return True
         if time.monotonic() < self.deadline:

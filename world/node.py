@@ -53,6 +53,7 @@ class WorldNode:
         self.first_step = 0
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
+        self.live_version = 0         # counts liveliness changes (the lockstep clock's cue to look again)
         self.attendance = Attendance(self.n)
         self.started = False          # the mission began: from now on a lost agent is a loss
         self.world = self._new_world("world")
@@ -137,6 +138,7 @@ class WorldNode:
             self.live.discard(k)
             if self.started:
                 self.attendance.lost(k, self.step)
+        self.live_version += 1
 
     # -- the mission --------------------------------------------------------------------------------
     def run(self) -> bool:
