@@ -370,9 +370,10 @@ class Supervisor:
             starts.append(report)
 
     def _recording_loss(self) -> dict[str, int] | None:
-        """Per channel, what the recording lacks (None: it cannot be counted, its recorder could not write). A mission with one recorder start, no restart and finished files
-        is counted from the recorders' own counts (metadata only); any other, from every message of every file
-        (damaged ones recovered first) against every report of every start of each publisher."""
+        """Per channel, what the recording lacks (None: it cannot be counted, its recorder could not write). A
+        mission with one recorder start, no restart and finished files is counted from the recorders' own counts
+        (metadata only); any other, from every message of every file (damaged ones recovered first) against every
+        report of every start of each publisher."""
         if self.recording_unwritable:
             return None
         if self.recording_lost is not None:
