@@ -34,6 +34,8 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     elif name == "lockstep" and "--record" in args:     # hosts of 4, 4 and 2 UAVs, recorded whole
         assert figures["team10_k4_agent_processes"] == 3 and figures["team10_k4_recorded_lost"] == 0
         assert figures["team10_k4_msgs_per_cycle"] >= 6 * 10 and figures["team10_k4_rss_host_max_mb"] > 0
+        per_msg = [figures[f"team10_k4_cpu_per_msg_{p}_us"] for p in ("world", "host-1-4", "recorder", "router")]
+        assert all(us > 0 for us in per_msg) and figures["team10_k4_cpu_over_model"] > 1, per_msg
     elif name == "lockstep":  # the parts of a cycle are disjoint intervals within it
         parts = [figures[f"lockstep3_{p}_us"] for p in ("sense_move", "wait_move", "fly_sense_align", "wait_align",
                                                          "ground_truth")]

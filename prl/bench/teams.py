@@ -39,6 +39,17 @@ def model_cpu_us(scenario_name: str, cycles: int = 10) -> float:
     return 1e6 * (time.process_time() - start) / cycles
 
 
+def per_message_cpu(p: str, cpu: dict[str, float], hosts: dict[str, list[int]], n: int) -> dict[str, float]:
+    """CPU per message each lockstep cycle makes a process handle: the world sends 2N sensors and a state and
+    receives 2N commands; a host receives its UAVs' 2 sensors and every UAV's beacon, and sends its UAVs' 2
+    commands, beacon and learning."""
+    figures = {f"{p}_cpu_per_msg_world_us": cpu["world"] / (4 * n + 1)} if "world" in cpu else {}
+    for proc, uavs in hosts.items():
+        if proc in cpu:
+            figures[f"{p}_cpu_per_msg_{proc}_us"] = cpu[proc] / (5 * len(uavs) + n)
+    return figures
+
+
 def team_figures(name: str, cycles: int, per_process: int | None, record: bool, endpoint: str, folder,
                  router_pid: int, bare_us: float) -> dict[str, float]:
     scenario = load_scenario(name)
@@ -77,10 +88,17 @@ def team_figures(name: str, cycles: int, per_process: int | None, record: bool, 
     mission_us = total_us - cpu.get("recorder", 0.0)
     figures[f"{p}_cpu_total_us"] = total_us
     figures[f"{p}_cpu_without_recorder_us"] = mission_us
+    figures[f"{p}_cpu_over_model"] = total_us / model_us              # the issue's ratios, in this run
+    for proc in ("world", "recorder"):
+        if proc in cpu:
+            figures[f"{p}_{proc}_over_model"] = cpu[proc] / model_us
+    figures.update(per_message_cpu(p, cpu, hosts, n))
     if rec is not None:
         messages = recorded_messages(folder / f"rec-{name}")
         per_cycle = messages / result["steps"]
         budget = OVERHEAD_FACTOR * per_cycle * bare_us + model_us
+        figures[f"{p}_cpu_per_msg_recorder_us"] = cpu["recorder"] / per_cycle
+        figures[f"{p}_cpu_per_msg_router_us"] = cpu["router"] / per_cycle
         figures.update({f"{p}_recorded_messages": messages, f"{p}_recorded_lost": lost_messages(folder / f"rec-{name}"),
                         f"{p}_msgs_per_cycle": per_cycle, f"{p}_overhead_budget_us": budget,
                         f"{p}_cpu_over_budget": total_us / budget,
