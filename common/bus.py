@@ -3,10 +3,11 @@ that imports zenoh; the model never does): configs from deploy/zenoh/, sessions,
 sequence numbers, validated subscriptions that drop and count bad input, liveliness and stats.
 
 Configs come only from the json5 files in deploy/zenoh (shipped as `prl.zenoh_configs`) plus endpoint
-overrides; multicast scouting and gossip stay off and clients listen nowhere. Received messages are
-decoded on zenoh's receiving threads and handed to the node's own thread through a queue, which the
-node reads with deadlines, so no zenoh call ever blocks shutdown. The recorder instead polls zenoh's
-own FIFO of undecoded samples, so no Python thread wakes per message.
+overrides; multicast scouting and gossip stay off and clients listen nowhere. Every subscription is a
+zenoh FIFO of undecoded samples that the node's own thread drains in batches and decodes with the compiled
+codec (`Intake`): no Python callback and no thread wake-up per message. A node waits by blocking on the FIFO
+whose message it awaits; a timer rings that FIFO with a local-only sample at the deadline (at most 0.2 s
+away), so no wait outlives its deadline or a stop request. Liveliness changes stay callbacks (they are rare).
 """
 
 from __future__ import annotations

@@ -100,20 +100,25 @@ def test_recording_is_lossless(lockstep_recording):
     assert matched > 17_500        # about 19 a cycle
 
 
-def test_every_message_validates_against_its_schema(lockstep_recording):
+def test_recorded_messages_validate_against_their_schemas(lockstep_recording):
+    """Every channel's first 150 messages and one in ten after (jsonschema is slow; the codec's own tests check
+    every field against its schema)."""
     path, _, _ = lockstep_recording
     contents = read_mcap(path)
     validators = {sid: jsonschema.Draft202012Validator(json.loads(s.data)) for sid, s in contents.schemas.items()}
     official = json.loads(resources.files("prl.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
-    checked = {}
+    checked, per_channel = {}, {}
     for m in contents.messages:
+        seen = per_channel[m.channel_id] = per_channel.get(m.channel_id, 0) + 1
+        if seen > 150 and seen % 10:       # every message of the first 150 per channel, then one in ten
+            continue
         channel = contents.channels[m.channel_id]
         assert channel.message_encoding == "json"
         assert contents.schemas[channel.schema_id].encoding == "jsonschema"
         validators[channel.schema_id].validate(json.loads(m.data))
         name = contents.schemas[channel.schema_id].name
         checked[name] = checked.get(name, 0) + 1
-    assert checked["foxglove.SceneUpdate"] == CYCLES_TRAIN + CYCLES_TEST
+    assert checked["foxglove.SceneUpdate"] == 150 + (CYCLES_TRAIN + CYCLES_TEST - 150) // 10
     scene = next(json.loads(m.data) for m in contents.messages if contents.topic(m) == "/scene")
     jsonschema.validate(scene, official)
     assert {e["id"] for e in scene["entities"]} >= {"arena", "uav/1", "uav/2", "uav/3", "target/0"}
