@@ -40,7 +40,7 @@ from agent.clocks import CLOCKS
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
-from common.bus import Intake, Node, Received, Source, ZenohTransport, close_all, load_config, open_session
+from common.bus import Intake, Node, Received, Source, ZenohTransport, close_all, load_config, open_session, put_all
 from common.config import Scenario, check_world_info
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
@@ -321,23 +321,28 @@ class AgentHost:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             destinations = sub.decide_move(stack([observation(m, MOVE, self.uavs[i].k) for i, m in chosen]))
+            commands = []
             for (i, m), destination in zip(chosen, destinations.tolist()):
                 h = self.uavs[i]
-                h.node.publish_plain(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
-                                     {"phase": MOVE, "destination": destination, "aim": -1})
+                commands.append(h.node.prepare(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
+                                               {"phase": MOVE, "destination": destination, "aim": -1}))
                 h.moved_at = h.last_step = m.step
+            put_all(commands)
 
     def decide_align(self, batch: Batch) -> None:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             aims = sub.decide_align(stack([observation(m, ALIGN, self.uavs[i].k) for i, m in chosen]))
+            messages = []
             for j, ((i, m), aim) in enumerate(zip(chosen, aims.tolist())):
                 h, pos = self.uavs[i], m.own_pos.tolist()
-                h.node.publish_plain(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
-                                     {"phase": ALIGN, "destination": pos, "aim": aim})
-                h.node.publish_plain(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time,
-                                     {"pos": pos, "aim": aim, "tracked": sub.target_ids[j, sub.tracked[j]].tolist()})
+                messages.append(h.node.prepare(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
+                                               {"phase": ALIGN, "destination": pos, "aim": aim}))
+                messages.append(h.node.prepare(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time,
+                                               {"pos": pos, "aim": aim,
+                                                "tracked": sub.target_ids[j, sub.tracked[j]].tolist()}))
                 h.last_step = m.step
+            put_all(messages)
 
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None:
         """The reward of each UAV of the batch from the beacons of the peers `counted` (len(batch), n + 1) marks
@@ -351,15 +356,18 @@ class AgentHost:
             rewards = sub.end_cycle(slot_counts(sub.target_ids, announced[where])).tolist()
             learned = zip(rewards, sub.epsilon.tolist(), sub.sensor.q.tolist(), sub.motion.q.tolist(),
                           sub.sensor.last_delta.tolist(), sub.motion.last_delta.tolist())
+            messages = []
             for b, (reward, epsilon, q_sensor, q_motion, td_sensor, td_motion) in zip(where, learned):
                 i, m = batch[b]
                 h = self.uavs[i]
-                h.node.publish_plain(keys.learning(self.run_id, h.k), Learning, m.step, m.sim_time,
-                                     {"mode": h.mode, "reward": reward, "epsilon": epsilon, "q_sensor": q_sensor,
-                                      "q_motion": q_motion, "td_sensor": td_sensor, "td_motion": td_motion})
+                messages.append(h.node.prepare(keys.learning(self.run_id, h.k), Learning, m.step, m.sim_time,
+                                               {"mode": h.mode, "reward": reward, "epsilon": epsilon,
+                                                "q_sensor": q_sensor, "q_motion": q_motion, "td_sensor": td_sensor,
+                                                "td_motion": td_motion}))
                 h.cycles += h.mode == "train"
                 h.next_step = m.step + 1
                 h.reward = reward
+            put_all(messages)
         for i, m in batch:
             if (m.step + 1) % every == 0:     # at the world's checkpoints' cycles
                 self.save(i)

@@ -387,11 +387,17 @@ class Node:
     def publish_plain(self, key: str, cls: type[Message], step: int, sim_time: float, fields: dict[str, Any]) -> None:
         """`publish` with the fields already plain Python values (lists, not arrays; `Message.encode_plain`): the
         same bytes, for nodes that make many messages at once from arrays."""
-        pub = self._publisher(key)
+        put_all([self.prepare(key, cls, step, sim_time, fields)])
+
+    def prepare(self, key: str, cls: type[Message], step: int, sim_time: float, fields: dict[str, Any],
+                wall_time: float | None = None) -> tuple[Publisher, bytes]:
+        """The publisher and bytes of the next message on `key` (its sequence number taken), for `put_all`."""
         seq = self.sent.get(key, 0)
-        pub.put(cls.encode_plain((self.run, self.sender, step, seq, sim_time, time.time()), fields))
+        payload = cls.encode_plain((self.run, self.sender, step, seq, sim_time,
+                                    time.time() if wall_time is None else wall_time), fields)
         self.sent[key] = seq + 1
         self.msgs_out += 1
+        return self._publisher(key), payload
 
     def _publisher(self, key: str) -> Publisher:
         pub = self._publishers.get(key)
@@ -567,6 +573,13 @@ class Node:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def put_all(prepared: list[tuple[Publisher, bytes]]) -> None:
+    """Put messages made beforehand (`Node.prepare`) back to back: zenoh batches puts that come back to back
+    into shared frames, and sends each of the others alone."""
+    for pub, payload in prepared:
+        pub.put(payload)
 
 
 def close_all(nodes: list[Node], transport: Transport) -> None:

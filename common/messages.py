@@ -223,6 +223,12 @@ _ENCODE = msgspec.msgpack.Encoder().encode
 """msgpack, the same bytes as msgpack.packb(use_bin_type=True) gives (tested), about 3x faster."""
 
 
+def encoded_once(value: Any) -> msgspec.Raw:
+    """A plain field value encoded once, for `encode_plain` to put as it is into many messages (the same bytes
+    as the value itself: a 1000-UAV team mask costs 7 us to encode, per message)."""
+    return msgspec.Raw(_ENCODE(value))
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()

@@ -226,6 +226,15 @@ def test_a_field_is_declared_once_and_the_codec_checker_schema_and_contract_all_
     assert "battery" in BatteryBeacon.own_specs() and describe(BatteryBeacon.own_specs()["battery"])[2] == "[0.0, 1.0]"
 
 
+def test_a_field_encoded_once_gives_the_same_bytes():
+    from common.messages import encoded_once
+    plain = EXAMPLES["Sensors"].to_dict()
+    header = tuple(plain[name] for name in HEADER)
+    fields = {k: v for k, v in plain.items() if k not in HEADER}
+    assert Sensors.encode_plain(header, {**fields, "team": encoded_once(fields["team"])}) == \
+        Sensors.encode_plain(header, fields) == msgpack.packb(plain, use_bin_type=True)
+
+
 def reference_decode(cls, payload):
     """The reference checker alone (pure Python), without the compiled codec."""
     return cls.from_dict(cls.unpack(payload), LIMITS)

@@ -27,12 +27,12 @@ from typing import Any
 import numpy as np
 
 from common import keys, provenance
-from common.bus import Node, Received, load_config, open_session
+from common.bus import Node, Received, load_config, open_session, put_all
 from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, EXIT_INCOMPLETE, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
 from common.keys import uav_spec
-from common.messages import Command, Limits, Sensors, Status, WorldState
+from common.messages import Command, Limits, Sensors, Status, WorldState, encoded_once
 from common.rng import make_rng
 from world.attendance import Attendance
 from world.clocks import CLOCKS
@@ -218,11 +218,11 @@ class WorldNode:
     def publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
         """Every UAV's sensor message of this phase: the listings of all of them made in one pass (batched), then
         one message per UAV key."""
-        in_team = [k in team for k in range(1, self.n + 1)]
-        sim_time, run = self._sim_time(t), self.node.run
-        for k, fields in enumerate(listings(observe(self.world, phase)), 1):
-            self.node.publish_plain(keys.sensors(run, k), Sensors, t, sim_time,
-                                    {"phase": phase, "mode": self.mode, **fields, "team": in_team})
+        in_team = encoded_once([k in team for k in range(1, self.n + 1)])   # the same in every message
+        sim_time, run, now = self._sim_time(t), self.node.run, time.time()
+        put_all([self.node.prepare(keys.sensors(run, k), Sensors, t, sim_time,
+                                   {"phase": phase, "mode": self.mode, **fields, "team": in_team}, now)
+                 for k, fields in enumerate(listings(observe(self.world, phase)), 1)])
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
