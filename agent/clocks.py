@@ -77,7 +77,8 @@ class LockstepClock:
                 deadline = time.monotonic() + h.scenario.run.lockstep_timeout_s
                 for i, m in aligns:
                     self.open[i] = (m, deadline)
-                    self.needs[i, 1:] = m.team
+                    self.needs[i, 1:] = True
+                    self.needs[i, m.absent + 1] = False
                     self.needs[i, h.uavs[i].k] = False
                 self._deadline = min(self._deadline, deadline)
                 self._checked = None                # a new open cycle is always checked

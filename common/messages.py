@@ -22,7 +22,8 @@ import numpy as np
 
 from common.errors import PrlError
 
-VERSION = 4
+VERSION = 5
+READABLE_VERSIONS = (4, 5)   # recordings of these are read (v4's Sensors carried the team as N booleans)
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256
 
@@ -51,8 +52,9 @@ class Limits:
 class Spec:
     """How one field is typed, shaped and bounded.
 
-    `shape` entries: an int, "N" (UAVs) or "T" (targets), or a variable length "n" (at most N), "t" (at most T)
-    or "p" (at most N * T: UAV-target pairs) that every field of the message using the same letter must share.
+    `shape` entries: an int, "N" (UAVs) or "T" (targets), or a variable length "n" or "a" (at most N), "t" (at
+    most T) or "p" (at most N * T: UAV-target pairs) that every field of the message using the same letter must
+    share.
     """
 
     kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int)
@@ -76,7 +78,7 @@ class Spec:
         return tuple(fixed[d] if d in fixed else lengths[d] if isinstance(d, str) else int(d) for d in self.shape)
 
 
-VARIABLE = {"n": "N", "t": "T", "p": "N*T"}
+VARIABLE = {"n": "N", "a": "N", "t": "T", "p": "N*T"}
 """Variable length letters and the fixed size that bounds them."""
 
 
@@ -496,7 +498,9 @@ class Sensors(Message):
     target_ids: np.ndarray = wire(Spec("int", ("t",), 0, "T-1", increasing=True), "sensed targets by index")
     target_pos: np.ndarray = wire(Spec("float", ("t", 2), 0.0, "arena"), "their positions", "arena units")
     target_values: np.ndarray = wire(Spec("float", ("t",), lo=0.0), "their values V_n")
-    team: np.ndarray = wire(Spec("bool", ("N",)), "UAVs whose agents take part in this cycle (lockstep waits for them)")
+    absent: np.ndarray = wire(Spec("int", ("a",), 0, "N-1", increasing=True),
+                              "UAVs (by index) whose agents take no part in this cycle (lockstep does not wait for "
+                              "them); usually none")
 
     TYPE = "Sensors"
 
@@ -602,3 +606,20 @@ class NodeStats(Message):
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)
+
+
+def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
+    """A recorded message's content (JSON) in this schema version: v4's Sensors said who took part in the cycle
+    as N booleans per message (`team`, 2 MB a phase at 1000 UAVs); v5 lists who did not (`absent`). Nothing else
+    changed. Raises MessageError for a version this code cannot read."""
+    version = content.get("v")
+    if version == VERSION:
+        return content
+    if version not in READABLE_VERSIONS:
+        raise MessageError(f"{type_name}: schema version {version!r} cannot be read (this code reads "
+                           f"{', '.join(map(str, READABLE_VERSIONS))})")
+    out = {**content, "v": VERSION}
+    if type_name == "Sensors":
+        team = out.pop("team", [])
+        out["absent"] = [i for i, taking_part in enumerate(team) if not taking_part]
+    return out

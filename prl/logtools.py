@@ -15,7 +15,7 @@ from rich.table import Table
 from common import keys
 from common.config import Scenario, load_scenario, load_scenario_text
 from common.errors import ScenarioError
-from common.messages import NodeStats, tracked_sets
+from common.messages import NodeStats, tracked_sets, upgrade
 from prl import plots
 from prl.mcap_io import McapContents
 from prl.recorder import message_type
@@ -169,7 +169,7 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
         if stop.is_set():
             break
         key = keys.with_run(contents.topic(m), run)
-        content = json.loads(m.data)
+        content = upgrade(message_type(contents.topic(m)).TYPE, json.loads(m.data))     # v4 recordings too
         content["run"] = run
         counts = republished.setdefault(str(content.get("sender")), {})
         if "sent" in content and message_type(contents.topic(m)) is NodeStats:

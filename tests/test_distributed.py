@@ -166,7 +166,7 @@ def _valid_examples() -> list[dict]:
         Beacon(**head, sender="agent-2", pos=z2, aim=0, tracked=np.array([0, 3])),
         Sensors(**head, sender="world", phase="move", mode="train", episode=0, own_pos=z2, uav_ids=np.array([1, 2]),
                 uav_pos=np.ones((2, 2)), target_ids=np.arange(6), target_pos=np.ones((6, 2)), target_values=z6,
-                team=np.ones(3, dtype=bool)),
+                absent=np.array([], dtype=np.int64)),
         Status(**head, sender="world", state="running", clock="lockstep", train_steps=1, test_steps=1, fingerprint="0" * 16,
                start_time=1.0, step_s=1.2))]
 

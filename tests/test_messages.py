@@ -49,7 +49,7 @@ def sensors(draw):
                    mode=draw(st.sampled_from(["train", "test"])), episode=draw(st.integers(0, 10**6)),
                    own_pos=draw(arr(coord, (2,))), uav_ids=uav_ids, uav_pos=draw(arr(coord, (len(uav_ids), 2))),
                    target_ids=target_ids, target_pos=draw(arr(coord, (len(target_ids), 2))),
-                   target_values=draw(arr(nonneg, (len(target_ids),))), team=draw(arr(st.booleans(), (N,), bool)))
+                   target_values=draw(arr(nonneg, (len(target_ids),))), absent=draw(ids(N)))
 
 
 header = dict(run=st.just("r1"), sender=st.sampled_from(["world", "agent-2"]), step=st.integers(0, 2**40),
@@ -152,7 +152,7 @@ def valid_sensors(**changes):
     base = Sensors(run="r1", sender="world", step=3, seq=0, sim_time=3.6, wall_time=1.0, phase="move", mode="train",
                    episode=0, own_pos=np.array([1.0, 1.0]), uav_ids=np.array([0, 2]), uav_pos=np.ones((2, 2)),
                    target_ids=np.array([1, 4, 5]), target_pos=np.ones((3, 2)), target_values=np.ones(3),
-                   team=np.ones(N, dtype=bool)).to_dict()
+                   absent=np.array([], dtype=np.int64)).to_dict()
     base.update(changes)
     return msgpack.packb(base)
 
@@ -231,7 +231,7 @@ def test_a_field_encoded_once_gives_the_same_bytes():
     plain = EXAMPLES["Sensors"].to_dict()
     header = tuple(plain[name] for name in HEADER)
     fields = {k: v for k, v in plain.items() if k not in HEADER}
-    assert Sensors.encode_plain(header, {**fields, "team": encoded_once(fields["team"])}) == \
+    assert Sensors.encode_plain(header, {**fields, "absent": encoded_once(fields["absent"])}) == \
         Sensors.encode_plain(header, fields) == msgpack.packb(plain, use_bin_type=True)
 
 
@@ -294,7 +294,7 @@ EXAMPLES = {m.TYPE: m for m in (
     Sensors(**HEAD, phase="move", mode="train", episode=0, own_pos=np.array([0.5, 0.5]), uav_ids=np.array([0, 2]),
             uav_pos=np.array([[0.1, 0.2], [1.0, 1.5]]), target_ids=np.array([1, 4]),
             target_pos=np.array([[0.3, 0.3], [1.9, 0.0]]), target_values=np.array([3.0, 1.0]),
-            team=np.array([True, True, False])),
+            absent=np.array([2])),
     Command(**HEAD, phase="align", destination=np.array([0.5, 1.0]), aim=2),
     Beacon(**HEAD, pos=np.array([0.5, 1.0]), aim=2, tracked=np.array([0, 2, 5])),
     Learning(**HEAD, mode="test", reward=2.5, epsilon=0.1, q_sensor=np.array([1.0, 2.0, 3.0, 4.0]),
@@ -327,3 +327,13 @@ def test_the_compiled_codec_agrees_with_the_reference_on_every_field_and_hostile
             if fast != slow and not (fast[0] == slow[0] == "ok" and value != value):
                 disagreements.append((name, value, fast, slow))
     assert not disagreements, disagreements[:5]
+
+
+def test_a_v4_sensors_message_is_read_as_v5_and_other_versions_are_refused():
+    from common.messages import upgrade
+    v5 = EXAMPLES["Sensors"].to_dict()
+    v4 = {**{k: v for k, v in v5.items() if k != "absent"}, "v": 4, "team": [True, True, False]}
+    assert upgrade("Sensors", v4) == v5 and list(upgrade("Sensors", v4)) == list(v5)   # the same fields, in order
+    assert upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 4}) == EXAMPLES["Beacon"].to_dict()
+    with pytest.raises(MessageError, match="schema version 3 cannot be read"):
+        upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 3})

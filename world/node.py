@@ -218,10 +218,10 @@ class WorldNode:
     def publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
         """Every UAV's sensor message of this phase: the listings of all of them made in one pass (batched), then
         one message per UAV key."""
-        in_team = encoded_once([k in team for k in range(1, self.n + 1)])   # the same in every message
+        absent = encoded_once([k - 1 for k in range(1, self.n + 1) if k not in team])   # the same in every message
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
         put_all([self.node.prepare(keys.sensors(run, k), Sensors, t, sim_time,
-                                   {"phase": phase, "mode": self.mode, **fields, "team": in_team}, now)
+                                   {"phase": phase, "mode": self.mode, **fields, "absent": absent}, now)
                  for k, fields in enumerate(listings(observe(self.world, phase)), 1)])
 
     def publish_state(self, t: int) -> None:
