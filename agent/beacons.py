@@ -20,6 +20,7 @@ class BeaconBook:
 
     def __init__(self, hosted: int, n: int):
         self.heard = np.full((hosted, n + 1), -1, dtype=np.int64)
+        self.heard_max = np.full(n + 1, -1, dtype=np.int64)    # per peer, the latest cycle any hosted UAV heard
         self.version = 0                      # counts changes of `heard` (a clock re-checks only after one)
         self._kept: dict[int, dict[int, Beacon]] = {}
 
@@ -35,6 +36,7 @@ class BeaconBook:
     def hear(self, rows: slice | int, k: int, step: int) -> None:
         """The hosted UAVs `rows` heard peer k's beacon of cycle `step` (kept before)."""
         self.heard[rows, k] = step
+        self.heard_max[k] = max(self.heard_max[k], step)
         self.version += 1
 
     def forget(self, row: int) -> None:

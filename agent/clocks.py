@@ -37,6 +37,8 @@ class LockstepClock:
         self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
         self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
         self.needs = np.zeros((len(host.uavs), host.n + 1), dtype=bool)    # the peers of each open cycle's team
+        self.need_count = np.zeros(len(host.uavs), dtype=np.int64)    # of them, those alive when last counted
+        self._counted_alive = -1                                           # the liveliness they were counted with
         self._checked: tuple[int, int] | None = None     # the beacons and liveliness the last check saw
         self._deadline = np.inf                                # the first wait to run out
 
@@ -80,6 +82,8 @@ class LockstepClock:
                     self.needs[i, 1:] = True
                     self.needs[i, m.absent + 1] = False
                     self.needs[i, h.uavs[i].k] = False
+                opened = np.array([i for i, _ in aligns])
+                self.need_count[opened] = (self.needs[opened] & h.alive).sum(axis=1)
                 self._deadline = min(self._deadline, deadline)
                 self._checked = None                # a new open cycle is always checked
 
@@ -106,6 +110,8 @@ class LockstepClock:
         else:
             rows = np.fromiter(self.open, dtype=np.int64, count=len(self.open))
             steps = np.array([self.open[i][0].step for i in rows])
+            if now < self._deadline and self._none_can_close(rows, steps):
+                return
             missing = self.needs[rows] & h.alive & (h.book.heard[rows] < steps[:, None])
             waiting = missing.any(axis=1)
             late = waiting & (np.array([self.open[i][1] for i in rows]) <= now)
@@ -115,6 +121,16 @@ class LockstepClock:
             done = rows[~waiting | late]
         self._finish(done)
         self._deadline = min((d for _, d in self.open.values()), default=np.inf)
+
+    def _none_can_close(self, rows: np.ndarray, steps: np.ndarray) -> bool:
+        """A bound, O(N) instead of O(A N): no open cycle can close while fewer peers have been heard at its cycle by
+        any hosted UAV (`heard_max`) than it waits for (its live team peers, counted again when liveliness changed)."""
+        h = self.h
+        if self._counted_alive != h.alive_version:
+            self._counted_alive = h.alive_version
+            self.need_count[rows] = (self.needs[rows] & h.alive).sum(axis=1)
+        heard = {s: int((h.book.heard_max >= s).sum()) for s in np.unique(steps).tolist()}
+        return bool((np.array([heard[s] for s in steps.tolist()]) < self.need_count[rows]).all())
 
     def _warn_late(self, rows: list[int], steps: list[int], gaps: list[list[int]]) -> None:
         """One warning per cycle and set of missing peers, naming the hosted UAVs it holds for."""
