@@ -40,7 +40,7 @@ from agent.clocks import CLOCKS
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
-from common.bus import Intake, Node, Received, Source, ZenohTransport, close_all, load_config, open_session, put_all
+from common.bus import Inbox, Node, Received, Source, ZenohTransport, close_all, load_config, open_session, put_all
 from common.config import Scenario, check_world_info
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
@@ -92,12 +92,12 @@ class AgentHost:
         self.n = n = scenario.world.n_uavs
         self.transport = transport
         limits, seed = Limits.of(scenario), scenario.run.seed
-        intake = Intake()
-        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, intake=intake,
+        inbox = Inbox()
+        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, inbox=inbox,
                            owns_transport=False)
         self.run_id = self.shared.run
         self.uavs = [Hosted(k, Node(transport, run, "agent", k, limits, scenario.link, make_rng(seed, "link", k),
-                                    intake=intake, owns_transport=False),
+                                    inbox=inbox, owns_transport=False),
                             checkpoints.get(k), scenario.learning.epsilon_start) for k in uavs]
         self.row_of = {k: i for i, k in enumerate(uavs)}
         self.row_of_sensors = {keys.sensors(self.run_id, k): i for i, k in enumerate(uavs)}

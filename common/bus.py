@@ -5,7 +5,7 @@ sequence numbers, validated subscriptions that drop and count bad input, livelin
 Configs come only from the json5 files in deploy/zenoh (shipped as `prl.zenoh_configs`) plus endpoint
 overrides; multicast scouting and gossip stay off and clients listen nowhere. Every subscription is a
 zenoh FIFO of undecoded samples that the node's own thread drains in batches and decodes with the compiled
-codec (`Intake`): no Python callback and no thread wake-up per message. A node waits by blocking on the FIFO
+codec (`Inbox`): no Python callback and no thread wake-up per message. A node waits by blocking on the FIFO
 whose message it awaits; a timer rings that FIFO with a local-only sample at the deadline (at most 0.2 s
 away), so no wait outlives its deadline or a stop request. Liveliness changes stay callbacks (they are rare).
 """
@@ -247,7 +247,7 @@ class Source:
     check_sender: bool
 
 
-class Intake:
+class Inbox:
     """What a node receives (or the nodes of one agent host, which share one): its subscriptions' FIFOs, which
     the node's own thread drains in batches and decodes (no Python callback, no thread woken per sample), and the
     messages ready for it, those the link model delayed too. To wait, that thread blocks on one FIFO, the one
@@ -340,7 +340,7 @@ class Node:
     A context manager: `with Node(...) as node:` closes it in order."""
 
     def __init__(self, session: Any, run: str, role: str, ident: int | str, limits: Limits,
-                 link: LinkConfig | None = None, link_rng: Any = None, intake: Intake | None = None,
+                 link: LinkConfig | None = None, link_rng: Any = None, inbox: Inbox | None = None,
                  owns_transport: bool = True):
         self.transport = session if isinstance(session, Transport) else ZenohTransport(session)
         self.owns_transport = owns_transport    # False: nodes of one agent host share its session
@@ -354,7 +354,7 @@ class Node:
         self.role, self.ident = role, ident
         self.sender = f"{role}-{ident}" if role != "world" else "world"
         self.limits = limits
-        self.intake = Intake() if intake is None else intake     # shared by the nodes of one agent host
+        self.inbox = Inbox() if inbox is None else inbox     # shared by the nodes of one agent host
         self.msgs_in = 0
         self.msgs_out = 0
         self.dropped = 0
@@ -413,7 +413,7 @@ class Node:
         counted and logged. Returns the subscription, which a caller may name as the `bell` it waits on."""
         source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY), cls, self, check_sender)
         self._declared.append(source.fifo)
-        self.intake.sources.append(source)
+        self.inbox.sources.append(source)
         return source
 
     def receive(self, source: Source, key: str, payload: bytes) -> None:
@@ -437,7 +437,7 @@ class Node:
             if delay > 0:
                 self._delay_locked(Received(key, msg), delay)
                 return
-        self.intake.ready.append(Received(key, msg))
+        self.inbox.ready.append(Received(key, msg))
 
     def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (with zenoh:
@@ -500,8 +500,8 @@ class Node:
                             reason[:200], self.dropped)
 
     def next(self, timeout_s: float, bell: Source | None = None) -> Received | None:
-        """The next received message, or None after waiting up to `timeout_s` (see `Intake.next`)."""
-        return self.intake.next(timeout_s, bell)
+        """The next received message, or None after waiting up to `timeout_s` (see `Inbox.next`)."""
+        return self.inbox.next(timeout_s, bell)
 
     def pump(self, timeout_s: float, handle: Callable[[Received], None], batch: int = PUMP_BATCH,
              bell: Source | None = None) -> int:
@@ -509,13 +509,13 @@ class Node:
         hand it and those already there behind it (at most `batch`, so a flood cannot starve the loop) to
         `handle`. Returns how many were handled."""
         handled = 0
-        item = self.intake.next(timeout_s, bell)
+        item = self.inbox.next(timeout_s, bell)
         while item is not None:
             handle(item)
             handled += 1
             if handled >= batch:
                 break
-            item = self.intake.next(0.0)
+            item = self.inbox.next(0.0)
         return handled
 
     def delay(self, item: Received, delay_s: float) -> None:
@@ -538,7 +538,7 @@ class Node:
                 if wait > 0:
                     self._wake.wait(wait)
                     continue
-                self.intake.push(heapq.heappop(self._delayed)[2])
+                self.inbox.push(heapq.heappop(self._delayed)[2])
 
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float,
@@ -559,7 +559,7 @@ class Node:
         with self._wake:
             self._closing = True
             self._wake.notify()
-        self.intake.close()
+        self.inbox.close()
         if linger and self.msgs_out:
             time.sleep(CLOSE_LINGER_S)
         for entity in reversed(self._declared):
