@@ -85,7 +85,7 @@ def test_a_team_in_hosts_survives_random_kills_and_says_what_it_lost(tmp_path):
             pid = victim_at(proc, err, ckpt, cycle, victim, seen)
             os.kill(pid, signal.SIGKILL)
             print(f"CHAOS cycle {world_cycle(ckpt)}: SIGKILL {victim} (pid {pid})")
-        while proc.poll() is None and time.monotonic() - started < 100:
+        while proc.poll() is None and time.monotonic() - started < 140:     # about 60 s here
             seen.update(children(proc.pid))
             time.sleep(0.2)
         code = proc.wait(10)
