@@ -605,6 +605,13 @@ class NodeStats(Message):
     TYPE = "NodeStats"
 
 
+def sent_counting_itself(sent: dict[str, int], stats_key: str) -> dict[str, int]:
+    """A NodeStats' `sent` (counted before it) with the stats message itself counted on its key, `stats_key`."""
+    out = {str(k): int(v) for k, v in sent.items()}
+    out[stats_key] = out.get(stats_key, 0) + 1
+    return out
+
+
 MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)
 
 

@@ -52,6 +52,7 @@ from common.messages import (
     MessageError,
     NodeStats,
     Status,
+    sent_counting_itself,
 )
 from common.provenance import cpu_model, numpy_simd
 from prl.derived import derived_from, derived_schema
@@ -322,7 +323,7 @@ class Recorder:
                 self.mcap.write(out[0], channel.schema_name, schema_bytes(channel.schema_name), out[1], log_time,
                                 publish_time)
         if isinstance(msg, NodeStats):
-            self._note_stats(msg)
+            self._note_stats(key, msg)
         elif isinstance(msg, Status):
             self.running = msg.state == "running"
 
@@ -334,15 +335,12 @@ class Recorder:
         self.mcap.write("/invalid", "prl.Invalid", schema_bytes("prl.Invalid"),
                         content, self._log_time(self.sim_time), now)
 
-    def _note_stats(self, msg: NodeStats) -> None:
+    def _note_stats(self, key: str, msg: NodeStats) -> None:
         previous = self.last_stats.get(msg.sender)
         if previous is not None and msg.seq < previous.seq:
             self.incarnation[msg.sender] += 1
         self.last_stats[msg.sender] = msg
-        stats_key = keys.stats(self.run, msg.role, msg.sender.split("-")[-1] if msg.sender != "world" else 0)
-        sent = dict(msg.sent)
-        sent[stats_key] = sent.get(stats_key, 0) + 1           # `sent` is counted before this message
-        self.reported[f"{msg.sender}#{self.incarnation[msg.sender]}"] = sent
+        self.reported[f"{msg.sender}#{self.incarnation[msg.sender]}"] = sent_counting_itself(msg.sent, key)
 
     def _check_stalls(self) -> None:
         now = time.monotonic()

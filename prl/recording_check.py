@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 from rich.console import Console
 
 from common import keys
+from common.messages import sent_counting_itself
 from prl.mcap_io import McapFileError, read_mcap, read_recordings, recover
 
 
@@ -39,10 +39,9 @@ Report = tuple[int, int, dict[str, int]]
 included on its own stats key)."""
 
 
-def report_of(content: dict[str, Any], stats_key: str) -> Report:
-    sent = {str(k): int(v) for k, v in content["sent"].items()}
-    sent[stats_key] = sent.get(stats_key, 0) + 1           # `sent` is counted before the stats message itself
-    return int(float(content["wall_time"]) * 1e9), int(content["seq"]), sent
+def report_of(stats_key: str, seq: int, wall_time: float, sent: dict[str, int]) -> Report:
+    """The Report of a NodeStats that came on `stats_key`."""
+    return int(float(wall_time) * 1e9), int(seq), sent_counting_itself(sent, stats_key)
 
 
 def exact_loss(paths: list[Path], run: str, heard: dict[str, list[Report]]) -> dict[str, int]:
@@ -65,8 +64,9 @@ def exact_loss(paths: list[Path], run: str, heard: dict[str, list[Report]]) -> d
                 continue                  # derived channels, liveliness, invalid messages
             published.setdefault(key, []).append((message.publish_time, message.sequence))
             if parts.topic == "stats":
+                content = json.loads(message.data)
                 reports.setdefault(keys.sender_of(key), []).append(
-                    report_of(json.loads(message.data), key))
+                    report_of(key, content["seq"], content["wall_time"], content["sent"]))
     starts = {sender: _last_of_each_start(rows) for sender, rows in reports.items()}
     sent_keys = {key for rows in starts.values() for _, _, sent in rows for key in sent} | set(published)
     lost: dict[str, int] = {}

@@ -265,7 +265,7 @@ class Supervisor:
                     self.console.print(f"[red]prl up: {name}: {msg.state}; the recording stopped, the mission goes "
                                        f"on[/red]")
                 self.stats[name] = msg
-                self._note_report(msg)
+                self._note_report(item.key, msg)
             elif isinstance(msg, Status):
                 self.world_state = msg.state
             elif isinstance(msg, Learning):
@@ -358,11 +358,9 @@ class Supervisor:
         self.exit_code = self.exit_code or 1
         self.recording_lost = self._exact_loss()
 
-    def _note_report(self, msg: NodeStats) -> None:
+    def _note_report(self, key: str, msg: NodeStats) -> None:
         """Keep each sender's last report of each of its starts (a start begins where its seq goes back)."""
-        ident = msg.sender.rsplit("-", 1)[-1] if msg.sender != "world" else 0
-        report = recording_check.report_of({"sent": msg.sent, "wall_time": msg.wall_time, "seq": msg.seq},
-                                           keys.stats(self.opt.run, msg.role, ident))
+        report = recording_check.report_of(key, msg.seq, msg.wall_time, msg.sent)
         starts = self.heard.setdefault(msg.sender, [])
         if starts and msg.seq > starts[-1][1]:
             starts[-1] = report

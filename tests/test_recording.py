@@ -475,7 +475,7 @@ def test_the_loss_of_a_recording_is_counted_exactly_across_restarts_of_publisher
                    *[(cmd, s, 2.0 + s, {}) for s in (0, 1, 3)]]          # no report of agent 2: its gap counts
     _write_recording(tmp_path / "a.mcap", first_file, finish=False)
     _write_recording(tmp_path / "b.mcap", second_file)
-    heard = {"world": [report_of({"seq": 1, "wall_time": 35.0, "sent": {sensors: 8, stats: 1}}, stats)]}
+    heard = {"world": [report_of(stats, 1, 35.0, {sensors: 8, stats: 1})]}
     lost = exact_loss([tmp_path / "a.mcap", tmp_path / "b.mcap"], run, heard)
     # start 1: seqs 5 and 6 (its seqs 10, 11 came after its last report but show nothing else missing);
     # start 2: seqs 3 and 7; its stats seq 1 was heard but never recorded; agent 2: seq 2
