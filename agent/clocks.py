@@ -82,8 +82,7 @@ class LockstepClock:
                     self.needs[i, 1:] = True
                     self.needs[i, m.absent + 1] = False
                     self.needs[i, h.uavs[i].k] = False
-                opened = np.array([i for i, _ in aligns])
-                self.need_count[opened] = (self.needs[opened] & h.alive).sum(axis=1)
+                self._counted_alive = -1            # their live peers are counted at the next check
                 self._deadline = min(self._deadline, deadline)
                 self._checked = None                # a new open cycle is always checked
 

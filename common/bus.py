@@ -292,12 +292,14 @@ class Inbox:
             blocked[1].ring(self.token)
 
     def _drain(self) -> None:
-        budget = PUMP_BATCH
+        """Up to PUMP_BATCH samples of each subscription: a flooded one cannot starve the others."""
         for source in self.sources:
             take = source.fifo.take
-            while budget > 0 and (sample := take()) is not None:
+            for _ in range(PUMP_BATCH):
+                sample = take()
+                if sample is None:
+                    break
                 self._take(source, *sample)
-                budget -= 1
 
     def _take(self, source: Source, key: str, payload: bytes) -> None:
         if payload != self.token:
@@ -439,14 +441,12 @@ class Node:
                 return
         self.inbox.ready.append(Received(key, msg))
 
-    def subscribe_polled(self, key_expr: str, capacity: int) -> tuple[Callable[[], tuple[str, bytes] | None], Handle]:
-        """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (with zenoh:
-        no Python thread is woken per sample; a full FIFO holds back the sender, it never drops); returns the
-        function that takes the next one as (key, payload), or None when there is none (the recorder), and the
-        subscription (undeclared, it takes no new samples, and what it holds can still be taken)."""
+    def subscribe_polled(self, key_expr: str, capacity: int) -> Fifo:
+        """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (a full FIFO
+        holds back the sender, it never drops), for a caller that takes them itself (the recorder)."""
         fifo = self.transport.subscribe_fifo(key_expr, capacity)
         self._declared.append(fifo)
-        return fifo.take, fifo
+        return fifo
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(key, alive) for every token on `key_expr`, existing ones included."""

@@ -627,6 +627,8 @@ def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
                            f"{', '.join(map(str, READABLE_VERSIONS))})")
     out = {**content, "v": VERSION}
     if type_name == "Sensors":
-        team = out.pop("team", [])
+        team = out.pop("team", None)
+        if not isinstance(team, list):
+            raise MessageError("Sensors: a v4 message without its team list cannot be read")
         out["absent"] = [i for i, taking_part in enumerate(team) if not taking_part]
     return out

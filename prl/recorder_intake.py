@@ -21,7 +21,7 @@ Item = tuple[str, bytes, float]
 class Intake:
     def __init__(self, node: Node, capacity: int = FIFO_CAPACITY):
         self.events: queue.SimpleQueue[Item] = queue.SimpleQueue()
-        self.take_sample, self.subscription = node.subscribe_polled(keys.everything(node.run), capacity)
+        self.fifo = node.subscribe_polled(keys.everything(node.run), capacity)
         node.watch_liveliness(keys.all_alive(node.run), self._on_alive)
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -40,10 +40,10 @@ class Intake:
                 break
             count += 1
         now = time.time()
-        while count < limit and (sample := self.take_sample()) is not None:
+        while count < limit and (sample := self.fifo.take()) is not None:
             yield sample[0], sample[1], now
             count += 1
 
     def close(self) -> None:
         """Take no new samples; what the FIFO holds can still be taken."""
-        self.subscription.undeclare()
+        self.fifo.undeclare()

@@ -335,5 +335,7 @@ def test_a_v4_sensors_message_is_read_as_v5_and_other_versions_are_refused():
     v4 = {**{k: v for k, v in v5.items() if k != "absent"}, "v": 4, "team": [True, True, False]}
     assert upgrade("Sensors", v4) == v5 and list(upgrade("Sensors", v4)) == list(v5)   # the same fields, in order
     assert upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 4}) == EXAMPLES["Beacon"].to_dict()
+    with pytest.raises(MessageError, match="without its team list"):
+        upgrade("Sensors", {k: v for k, v in v4.items() if k != "team"})
     with pytest.raises(MessageError, match="schema version 3 cannot be read"):
         upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 3})

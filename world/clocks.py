@@ -53,7 +53,7 @@ class LockstepClock:
 
     def _await(self, phase: str) -> None:
         self.phase, self.got = phase, {}
-        self.waiting: set[int] | None = None         # the live agents of the phase not heard yet (made lazily)
+        self.waiting = None         # the live agents of the phase not heard yet (made lazily)
         self.deadline = time.monotonic() + self.w.scenario.run.lockstep_timeout_s
 
     def on_command(self, k: int, cmd: Command) -> None:
