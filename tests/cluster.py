@@ -134,6 +134,14 @@ def wait_until(condition, timeout_s: float, what: str, proc: subprocess.Popen, e
     raise AssertionError(f"{what} not reached (up exit {proc.poll()}):\n{err.read_text()[-4000:]}")
 
 
+def world_cycle(path: Path) -> int:
+    """The cycle a world checkpoint resumes at (its `next_step`), or -1 while there is none."""
+    try:
+        return json.loads(path.read_text())["next_step"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
 def checkpoint_step(path: Path) -> int:
     try:
         return json.loads(path.read_text())["step"]

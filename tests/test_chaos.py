@@ -12,7 +12,7 @@ import signal
 import time
 from pathlib import Path
 
-from cluster import reap, start_up
+from cluster import reap, start_up, world_cycle
 
 from common.errors import EXIT_INCOMPLETE
 
@@ -39,13 +39,6 @@ def children(parent: int) -> dict[int, str]:
             role = "host-" + argv[argv.index(b"--uav") + 1].decode()
         found[int(stat.parent.name)] = role
     return found
-
-
-def world_cycle(ckpt: Path) -> int:
-    try:
-        return json.loads(ckpt.read_text())["next_step"]
-    except (OSError, ValueError, KeyError):
-        return -1
 
 
 def victim_at(proc, err: Path, ckpt: Path, cycle: int, victim: str, seen: dict[int, str]) -> int:

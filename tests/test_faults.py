@@ -10,7 +10,7 @@ import signal
 import subprocess
 import time
 
-from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, wait_until
+from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, wait_until, world_cycle
 
 ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set",
          "run.checkpoint_every=10"]
@@ -39,7 +39,7 @@ def test_killed_world_resumes_from_its_checkpoint(tmp_path):
     ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"
     try:
         wait_until(lambda: ckpt.is_file() and pids(err, "world"), 60, "a world checkpoint", proc, err)
-        wait_until(lambda: json.loads(ckpt.read_text())["next_step"] >= 60, 60, "world past cycle 60", proc, err)
+        wait_until(lambda: world_cycle(ckpt) >= 60, 60, "world past cycle 60", proc, err)
         killed = time.monotonic()
         os.kill(pids(err, "world")[-1], signal.SIGKILL)
         recovery = restarted_at(err, "world", killed, proc)
@@ -147,7 +147,7 @@ def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path
     ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"
     try:
         wait_until(lambda: ckpt.is_file() and pids(err, "world"), 60, "a world checkpoint", proc, err)
-        wait_until(lambda: json.loads(ckpt.read_text())["next_step"] >= 100, 60, "world past cycle 100", proc, err)
+        wait_until(lambda: world_cycle(ckpt) >= 100, 60, "world past cycle 100", proc, err)
         os.kill(pids(err, "world")[-1], signal.SIGKILL)
         assert proc.wait(120) == 0, err.read_text()[-3000:]
     finally:

@@ -16,6 +16,7 @@ import json
 import time
 
 import pytest
+from cluster import world_cycle
 from netns import addr, check_ip, make_hosts
 
 PORT = 7447
@@ -48,11 +49,8 @@ def wait_for_cycle(hosts, tmp_path, cycle: int, timeout_s: float) -> None:
     path = tmp_path / "a" / "checkpoints" / "world.ckpt.json"
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        try:
-            if json.loads(path.read_text())["next_step"] >= cycle:
-                return
-        except (OSError, ValueError, KeyError):
-            pass
+        if world_cycle(path) >= cycle:
+            return
         time.sleep(0.1)
     raise AssertionError(f"the world did not reach cycle {cycle}:\n{hosts.tail('up-a')}\n{hosts.tail('up-b')}")
 
