@@ -271,7 +271,7 @@ class Inbox:
             self._drain()
         if self.ready:
             return self.ready.popleft()
-        if timeout_s <= 0 or not self.sources:
+        if timeout_s <= 0 or not self.sources or self._closing:      # closed: its timer rings no more
             return None
         source = bell or self.sources[0]
         self._arm(time.monotonic() + min(timeout_s, RING_CAP_S), source.fifo)

@@ -83,3 +83,9 @@ def test_bad_input_on_a_fifo_is_dropped_and_counted_and_the_rest_delivered_in_or
     while (item := node.next(0.5)) is not None:
         got.append(item.message.seq)
     assert got == [0, 1, 3] and node.dropped == 2 and node.msgs_in == 3
+
+
+def test_a_closed_inbox_never_blocks(node):
+    node.inbox.close()
+    item, waited = bounded(lambda: node.next(5.0), 2.0)
+    assert item is None and waited < 0.1
