@@ -2,7 +2,7 @@
 that imports zenoh; the model never does): configs from deploy/zenoh/, sessions, publishers with headers and
 sequence numbers, validated subscriptions that drop and count bad input, liveliness and stats.
 
-Configs come only from the json5 files in deploy/zenoh (shipped as `prl.zenoh_configs`) plus endpoint
+Configs come only from the json5 files in deploy/zenoh (shipped as `common.zenoh_configs`) plus endpoint
 overrides; multicast scouting and gossip stay off and clients listen nowhere. Every subscription is a
 zenoh FIFO of undecoded samples that the node's own thread drains in batches and decodes with the compiled
 codec (`Inbox`): no Python callback and no thread wake-up per message. A node waits by blocking on the FIFO
@@ -73,7 +73,7 @@ def load_config(role: str, listen: list[str] | None = None, connect: list[str] |
     """The deploy/zenoh/{role}.json5 config with explicit listen/connect endpoints applied; with `certs`
     (a folder made by make_certs.sh) the secure profile deploy/zenoh/secure/{role}.json5, with `identity`'s
     certificate, key and password (the router's: "router")."""
-    package = "prl.zenoh_configs.secure" if certs is not None else "prl.zenoh_configs"
+    package = "common.zenoh_configs.secure" if certs is not None else "common.zenoh_configs"
     config = zenoh.Config.from_json5(resources.files(package).joinpath(f"{role}.json5").read_text())
     if listen is not None:
         config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e, certs is not None) for e in listen]))

@@ -20,7 +20,7 @@ from typing import Any
 
 from common.errors import MismatchError, ScenarioError
 
-BUILTIN_PACKAGE = "prl.scenarios"
+BUILTIN_PACKAGE = "common.scenarios"
 DEFAULT_SCENARIO = "paper"
 
 

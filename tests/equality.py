@@ -11,8 +11,8 @@ import numpy as np
 from agent.labels import load_labels
 from common.config import Scenario
 from common.messages import WorldState
-from prl.runner import RunBatch, evaluate
-from prl.train import run_train
+from prl.experiments.runner import RunBatch, evaluate
+from prl.experiments.train import run_train
 
 
 def assert_equals_runner(scenario: Scenario, states: dict[int, WorldState], checkpoints: Path, result: Path) -> None:

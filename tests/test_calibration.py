@@ -11,7 +11,7 @@ import pytest
 from agent.policy import tied
 from common.config import builtin_names, load_scenario
 from common.errors import ScenarioError
-from prl.calibrate import calibrate
+from prl.experiments.calibrate import calibrate
 
 TINY = {"model.calibration_runs": 3, "model.calibration_steps": 40, "run.train_steps": 60}
 

@@ -102,7 +102,7 @@ def test_a_team_in_hosts_survives_random_kills_and_says_what_it_lost(tmp_path):
     files = sorted((tmp_path / "out").glob("chaos-*.mcap"))
     damaged = [f for f in files if not f.name.endswith(".recovered.mcap")
                and not f.with_name(f.stem + ".recovered.mcap").exists()]
-    from prl.mcap_io import read_mcap
+    from prl.recording.reading import read_mcap
     assert all(read_mcap(f).complete for f in damaged), files       # each file complete, or recovered beside it
     assert len([f for f in files if not f.name.endswith(".recovered.mcap")]) == 2, files
     print(f"CHAOS done in {elapsed:.0f} s: exit {code}; lost per UAV "

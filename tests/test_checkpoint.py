@@ -61,7 +61,7 @@ def test_a_checkpoint_with_a_field_it_does_not_know_is_refused(tmp_path, paper):
 
 def test_a_fresh_mission_refuses_a_recordings_folder_holding_its_run(tmp_path, paper):
     from common.errors import MismatchError
-    from prl.mission import claim
+    from prl.mission.folder import claim
     shared = tmp_path / "recordings"
     shared.mkdir()
     (shared / "other-20261216T120000Z.mcap").write_bytes(b"")          # another run's: no objection

@@ -67,8 +67,8 @@ def test_tiny_table1(tmp_path):
 def test_tiny_baselines_random_equals_table1s_before_column_on_the_same_seeds(tmp_path):
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import evaluate
-    from prl.team_metrics import run_means
+    from prl.experiments.metrics import run_means
+    from prl.experiments.runner import evaluate
 
     out = tmp_path / "bl"
     prl("experiment", "baselines", "team10", "--runs", "3", "--seed", "5", "--steps", "60", "--set",
@@ -169,7 +169,7 @@ def test_a_bad_agent_host_spec_exits_2(args, message):
 
 
 def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_for_large_ones():
-    from prl.plan import agent_groups, default_per_process
+    from prl.mission.plan import agent_groups, default_per_process
 
     assert default_per_process(3, cores=2) == 1 and default_per_process(10, cores=2) == 1
     assert default_per_process(30, cores=2) == 15 and default_per_process(300, cores=8) == 38

@@ -8,7 +8,7 @@ from agent.policy import PolicyPair, slot_counts
 from common.config import load_scenario
 from common.observation import ALIGN, MOVE, single
 from common.rng import make_rng
-from prl.runner import History, RunBatch, peer_counts, train_and_test
+from prl.experiments.runner import History, RunBatch, peer_counts, train_and_test
 from world.sensors import listings, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")

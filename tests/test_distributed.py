@@ -26,7 +26,7 @@ from common.messages import (
     NodeStats,
     WorldState,
 )
-from prl.runner import RunBatch, evaluate
+from prl.experiments.runner import RunBatch, evaluate
 
 RUN = "t1"
 
@@ -110,7 +110,7 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
         assert ckpt["q_motion"] == team.agents.motion.q[k - 1].tolist()
         assert ckpt["q_sensor"] == team.agents.sensor.q[k - 1].tolist()
         assert ckpt["step"] == steps
-    from prl.train import run_train
+    from prl.experiments.train import run_train
     reference = run_train(scenario, tmp_path / "in-process")
     result = json.loads((tmp_path / "out" / "world-result.json").read_text())
     assert result["avg_reward_train"] == reference["avg_reward_train"]    # the same bits: both sum exactly

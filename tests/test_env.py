@@ -13,9 +13,9 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from agent.labels import load_labels
 from common.config import load_scenario
 from common.errors import ScenarioError
-from prl.baselines import FuzzyTeam, GreedyTeam, OracleTeam, RandomTeam, run_episode
 from prl.env import InvalidActionError, parallel_env
-from prl.runner import evaluate, train_and_test
+from prl.experiments.runner import evaluate, train_and_test
+from prl.experiments.teams import FuzzyTeam, GreedyTeam, OracleTeam, RandomTeam, run_episode
 
 
 @pytest.mark.parametrize("name", ["paper", "team10"])

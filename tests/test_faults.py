@@ -18,7 +18,7 @@ ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_st
 
 def report(tmp_path, fault: str, recovery_s: float) -> None:
     """Print the fault's figures: recovery time, and messages lost per the recordings' sequence numbers."""
-    from prl.mcap_io import read_mcap
+    from prl.recording.reading import read_mcap
     missing = gaps = 0
     for f in (tmp_path / "out").glob("*.mcap"):
         for row in (json.loads(v) for v in read_mcap(f).metadata_named("prl.counts").values()):
@@ -160,7 +160,7 @@ def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path
         log = (logs / f"agent-{k}.log").read_text()
         assert "no checkpoint of that cycle" not in log, log[-2000:]
         went_back += f"the world went back to cycle {resumed}: reloaded my checkpoint" in log
-    from prl.train import run_train
+    from prl.experiments.train import run_train
     scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": 20,
                                 "run.checkpoint_every": 10})
     reference = run_train(scenario, tmp_path / "in-process")

@@ -6,7 +6,7 @@ import pytest
 from agent.learner import TDLambda
 from agent.policy import select
 from common.observation import ALIGN, MOVE
-from prl.runner import RunBatch
+from prl.experiments.runner import RunBatch
 from world.sensors import observe
 
 

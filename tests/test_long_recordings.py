@@ -12,8 +12,8 @@ import pytest
 from cluster import PRL, reap, start_up
 from mcap.reader import make_reader
 
-from prl.mcap_io import read_mcap, read_recordings
-from prl.mcap_sequence import McapSequence, Split
+from prl.recording.reading import read_mcap, read_recordings
+from prl.recording.writer import McapSequence, Split
 
 
 def test_a_sequence_split_by_log_time_reads_back_as_one_recording(tmp_path):
@@ -29,7 +29,7 @@ def test_a_sequence_split_by_log_time_reads_back_as_one_recording(tmp_path):
         assert part.metadata_named("prl.run") == {"run": "r1"}
         assert part.metadata_named("prl.split") == {"recording": "rec", "part": str(i + 1)}
         assert ("prl.counts" in {m.name for m in part.metadata}) == (i == 2)   # the counts close the recording
-    from prl.mcap_io import recover
+    from prl.recording.reading import recover
     recover(seq.paths[1], tmp_path / "rec.part2.recovered.mcap")        # a copy of part 2: counted once
     (joined,) = read_recordings([*reversed(seq.paths), tmp_path / "rec.part2.recovered.mcap"])
     assert joined.complete and len(joined.parts) == 3

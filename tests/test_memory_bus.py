@@ -107,7 +107,7 @@ def reference(scenario, labels, steps):
     import tempfile
     from pathlib import Path
 
-    from prl.train import run_train
+    from prl.experiments.train import run_train
     with tempfile.TemporaryDirectory() as d:
         return run_train(scenario.replace(**{"run.train_steps": steps}), Path(d))
 

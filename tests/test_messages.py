@@ -205,7 +205,7 @@ def test_a_field_is_declared_once_and_the_codec_checker_schema_and_contract_all_
     import jsonschema
 
     from common.messages import Beacon, Spec, wire
-    from prl.contract import describe
+    from prl.cli.contract import describe
 
     @dataclass(frozen=True)
     class BatteryBeacon(Beacon):

@@ -34,7 +34,7 @@ def reference_q():
     """UAV k's final (q_motion, q_sensor) from the single-host in-process runner."""
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import RunBatch
+    from prl.experiments.runner import RunBatch
 
     s = load_scenario("paper").replace(**{"run.clock": "lockstep", "run.train_steps": STEPS,
                                           "run.test_steps": TEST_STEPS, "run.seed": SEED})
@@ -94,8 +94,8 @@ def test_team30_in_two_hosts_across_namespaces_equals_in_process(hosts, tmp_path
     its own namespace's router; every UAV's final q-values and the mission's averages equal the in-process run."""
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import RunBatch
-    from prl.train import run_train
+    from prl.experiments.runner import RunBatch
+    from prl.experiments.train import run_train
 
     steps, test_steps = 40, 10
     a_b, a_c = addr(LINKS[0][2]), addr(LINKS[1][2])

@@ -16,7 +16,7 @@ STEPS, TEST_STEPS, SEED = 200, 20, 0
 def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
     from agent.labels import load_labels
     from common.config import load_scenario
-    from prl.runner import RunBatch
+    from prl.experiments.runner import RunBatch
 
     a, b, c = free_endpoint(), free_endpoint(), free_endpoint()
     common = ["--run", "mission1", "--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]

@@ -20,8 +20,8 @@ from cluster import client_session, cluster, free_endpoint
 from mcap.reader import make_reader
 
 from common import keys
-from prl.mcap_io import read_mcap
-from prl.recorder import message_type
+from prl.recording.reading import read_mcap
+from prl.recording.recorder import message_type
 
 PRL = [sys.executable, "-m", "prl.cli"]
 CYCLES_TRAIN, CYCLES_TEST = 950, 50
@@ -106,7 +106,7 @@ def test_recorded_messages_validate_against_their_schemas(lockstep_recording):
     path, _, _ = lockstep_recording
     contents = read_mcap(path)
     validators = {sid: jsonschema.Draft202012Validator(json.loads(s.data)) for sid, s in contents.schemas.items()}
-    official = json.loads(resources.files("prl.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
+    official = json.loads(resources.files("prl.recording.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
     checked, per_channel = {}, {}
     for m in contents.messages:
         seen = per_channel[m.channel_id] = per_channel.get(m.channel_id, 0) + 1
@@ -292,7 +292,7 @@ def test_live_view_serves_the_channels_on_loopback(tmp_path):
 def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
     import numpy as np
 
-    from prl.mcap_sequence import McapLog
+    from prl.recording.writer import McapLog
     log = McapLog(tmp_path / "x.mcap", None)
     log.write("/t", "prl.X", b"{}", {"a": np.float64(1.5), "b": np.int64(2), "c": np.arange(2)}, 1, 1)
     log.finish()
@@ -302,7 +302,7 @@ def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
 
 @pytest.mark.parametrize("priority,expected", [("idle", "idle"), ("low", "nice 10"), ("normal", "nice 0")])
 def test_recorder_priority_choices_set_the_process_scheduling(priority, expected):
-    code = ("import os; from prl.lifecycle import lower_thread_priority as lower; lower(%r); "
+    code = ("import os; from prl.runtime.lifecycle import lower_thread_priority as lower; lower(%r); "
             "print('idle' if os.sched_getscheduler(0) == os.SCHED_IDLE else f'nice {os.nice(0)}')" % priority)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == expected, out.stderr
@@ -341,8 +341,8 @@ def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
     import numpy as np
 
     from common.messages import Beacon
-    from prl import derived
-    from prl.recorder import Recorder
+    from prl.recording import derived
+    from prl.recording.recorder import Recorder
 
     @derived.derived(Beacon, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
     def tracked_count(key, msg, log_time, scenario):
@@ -371,7 +371,7 @@ def test_the_scene_of_a_large_team_is_compact_and_valid():
     UAVs), every one valid against the official schema, with every UAV, target, cone and tracked pair in it."""
     from common.config import load_scenario
     from common.messages import WorldState
-    from prl.scene import scene_update
+    from prl.recording.scene import scene_update
 
     s = load_scenario("team300")
     rng = np.random.default_rng(0)
@@ -381,7 +381,7 @@ def test_the_scene_of_a_large_team_is_compact_and_valid():
                        target_values=np.ones(t), aims=np.arange(n) % t, tracked_uavs=np.array([0, 0, 5]),
                        tracked_targets=np.array([1, 2, 3]), rewards=np.zeros(n), live=np.ones(n, dtype=bool))
     scene = scene_update(state, s, 0)
-    official = json.loads(resources.files("prl.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
+    official = json.loads(resources.files("prl.recording.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
     jsonschema.validate(scene, official)
     by_id = {e["id"]: e for e in scene["entities"]}
     assert set(by_id) == {"arena", "targets", "uavs", "cones", "rays"}
@@ -459,7 +459,7 @@ def _write_recording(path: Path, messages: list[tuple[str, int, float, dict]], f
 def test_the_loss_of_a_recording_is_counted_exactly_across_restarts_of_publishers_and_recorder(tmp_path):
     """A world started twice and a recorder started twice (its first file damaged): each start's messages are
     counted against that start's last report, recorded or heard live; derived channels do not count."""
-    from prl.recording_check import exact_loss, report_of
+    from prl.recording.loss import exact_loss, report_of
 
     run, sensors, cmd = "r", keys.sensors("r", 1), keys.cmd("r", 2)
     stats = keys.stats(run, "world", 0)

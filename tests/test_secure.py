@@ -24,14 +24,14 @@ from cluster import PRL, cluster, free_endpoint
 from common import keys
 from common.bus import load_config
 from common.messages import Command, Limits, Sensors
-from prl.runner import RunBatch
+from prl.experiments.runner import RunBatch
 
 RUN = "sec1"
 STEPS = 80
 
 
 def make_certs(folder: Path, ca_name: str = "prl-ca", identities: str = "") -> Path:
-    script = resources.files("prl.zenoh_configs").joinpath("make_certs.sh")
+    script = resources.files("common.zenoh_configs").joinpath("make_certs.sh")
     subprocess.run(["bash", str(script), str(folder), ca_name], check=True, capture_output=True, timeout=120,
                    env={**os.environ, "IDENTITIES": identities})
     return folder

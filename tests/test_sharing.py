@@ -31,7 +31,7 @@ def test_shared_target_halves_each_reward(paper, labels):
 
 def test_lost_beacons_only_change_what_agents_believe(paper, labels):
     """Without beacons every UAV thinks it tracks alone: its own reward is at least the true one."""
-    from prl.runner import RunBatch
+    from prl.experiments.runner import RunBatch
     lossy = RunBatch(paper.replace(**{"link.beacon_loss": 1.0}), labels, [9], [0.0])
     clean = RunBatch(paper, labels, [9], [0.0])
     inflated = 0

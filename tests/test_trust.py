@@ -51,7 +51,7 @@ def test_a_reused_folder_is_refused_and_resume_continues_the_mission_exactly(tmp
     result = json.loads((tmp_path / "out" / "world-result.json").read_text())
     assert summary["train_steps"] == steps and result["reward_cycles"] == {"train": steps, "test": 20}
 
-    from prl.train import run_train
+    from prl.experiments.train import run_train
     scenario = paper.replace(**{"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": 20,
                                 "run.checkpoint_every": 10})
     reference = run_train(scenario, tmp_path / "in-process")
@@ -119,7 +119,7 @@ def test_no_child_outlives_a_sigkilled_supervisor_and_the_recording_is_complete(
 
 
 def test_the_test_phase_records_the_epsilon_it_acts_with(tmp_path):
-    from prl.mcap_io import read_mcap
+    from prl.recording.reading import read_mcap
 
     proc, err = start_up(tmp_path, *LOCKSTEP, "--steps", "60")
     try:
@@ -148,8 +148,8 @@ def test_a_recorder_behind_at_the_end_is_let_finish_and_loses_nothing(tmp_path):
         reap(proc)
     text = err.read_text()
     assert "recorder finishing its file" in text and "KILLED" not in text, text[-3000:]
-    from prl.logtools import inspect_dict
-    from prl.mcap_io import read_mcap
+    from prl.recording.inspect import inspect_dict
+    from prl.recording.reading import read_mcap
     info = inspect_dict(read_mcap(next((tmp_path / "out").glob("*.mcap"))))
     assert info["complete"] and not info["gaps"]
     assert all(row["reported"] == row["recorded"] for row in info["counts"].values()), info["counts"]
@@ -169,5 +169,5 @@ def test_a_stalled_recorder_is_killed_its_file_recovered_and_the_loss_reported(t
     assert "the recording is incomplete:" in text and "are missing" in text and "prl/" in text, text[-3000:]
     recovered = list((tmp_path / "out").glob("*.recovered.mcap"))
     assert len(recovered) == 1
-    from prl.mcap_io import read_mcap
+    from prl.recording.reading import read_mcap
     assert read_mcap(recovered[0]).complete

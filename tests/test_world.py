@@ -7,7 +7,7 @@ from hypothesis.extra.numpy import arrays
 
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
-from prl.runner import RunBatch
+from prl.experiments.runner import RunBatch
 from world.dynamics import World
 from world.sensors import ground_truth, observe
 

@@ -14,8 +14,8 @@ import numpy as np
 from agent.labels import load_labels
 from common.config import Scenario, load_scenario
 from prl.bench.report import report
-from prl.console import progress_bar
-from prl.runner import RunBatch
+from prl.experiments.runner import RunBatch
+from prl.runtime.console import progress_bar
 
 
 def decisions_per_second(scenario: Scenario, runs: int, seconds: float) -> float:

@@ -23,9 +23,9 @@ from common.config import load_scenario
 from common.keys import uav_spec
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
-from prl.plan import agent_groups, default_per_process
-from prl.procs import is_agent_process
-from prl.supervisor import free_port
+from prl.mission.plan import agent_groups, default_per_process
+from prl.mission.supervisor import free_port
+from prl.runtime.processes import is_agent_process
 
 PRL = [sys.executable, "-m", "prl.cli"]
 

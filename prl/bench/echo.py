@@ -11,7 +11,7 @@ import time
 import zenoh
 
 from common.bus import direct, load_config, open_session
-from prl.lifecycle import stop_on_signals
+from prl.runtime.lifecycle import stop_on_signals
 
 
 def main(endpoint: str, prefix: str, stop: threading.Event) -> int:

@@ -14,7 +14,7 @@ from prl.bench.cpu import stat_file
 from prl.bench.distributed import _start, bench_router, lockstep_mission, lockstep_scenario_args
 from prl.bench.recorded import lost_messages, start_recorder, stop_recorder
 from prl.bench.report import report
-from prl.mcap_io import read_mcap
+from prl.recording.reading import read_mcap
 
 
 def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) -> dict[str, float]:

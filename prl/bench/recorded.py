@@ -9,7 +9,7 @@ from pathlib import Path
 
 from common import keys
 from prl.bench.distributed import PRL, _start, wait_alive
-from prl.mcap_io import read_mcap
+from prl.recording.reading import read_mcap
 
 
 def start_recorder(endpoint: str, run: str, folder: Path, name: str, priority: str,

@@ -1,10 +1,10 @@
 """`prl bench lockstep TEAM --agents-per-process K --record`: large teams distributed, against the issue's goals.
 
 One run measures, for each scenario: the bare per-message CPU of this machine (`prl bench zenoh`'s isolated put and
-delivery, the median of 3), the in-process model's CPU per cycle (the same team in `prl.runner`, no messages), then a recorded lockstep
-mission with agent hosts: cycles/s, messages per cycle (what the recording holds), CPU per cycle of every process,
-resident memory per process and per hosted UAV, and what the recording lost. The goals are checked on those figures,
-so every ratio is of numbers taken in the same run.
+delivery, the median of 3), the in-process model's CPU per cycle (the same team in `prl.experiments.runner`, no
+messages), then a recorded lockstep mission with agent hosts: cycles/s, messages per cycle (what the recording
+holds), CPU per cycle of every process, resident memory per process and per hosted UAV, and what the recording lost.
+The goals are checked on those figures, so every ratio is of numbers taken in the same run.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from prl.bench.cpu import stat_file
 from prl.bench.distributed import bench_router, isolated_message_cpu_us, lockstep_mission, lockstep_scenario_args
 from prl.bench.recorded import lost_messages, recorded_messages, start_recorder, stop_recorder
 from prl.bench.report import report
-from prl.plan import agent_groups, default_per_process
-from prl.procs import is_agent_process
-from prl.runner import RunBatch
+from prl.experiments.runner import RunBatch
+from prl.mission.plan import agent_groups, default_per_process
+from prl.runtime.processes import is_agent_process
 
 HOST_BASE_MB, HOST_PER_UAV_MB, MISSION_MB = 100.0, 0.5, 2000.0      # the issue's memory goals
 OVERHEAD_FACTOR = 1.5

@@ -19,14 +19,14 @@ import numpy as np
 
 from agent.labels import load_labels
 from common.config import Scenario
-from prl import plots
-from prl.baselines import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
 from prl.env import UavParallelEnv
+from prl.experiments import plots
+from prl.experiments.intervals import mean_ci, ratio_ci
+from prl.experiments.metrics import METRICS, team_metrics
 from prl.experiments.pool import call, report, run_pool, seed_chunks
+from prl.experiments.runner import RunBatch, greedy_team
 from prl.experiments.table1 import LAMBDAS, column_key
-from prl.runner import RunBatch, greedy_team
-from prl.stats import mean_ci, ratio_ci
-from prl.team_metrics import METRICS, team_metrics
+from prl.experiments.teams import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
 
 HEURISTICS: dict[str, Callable[[], Team]] = {"random": RandomTeam, "greedy": GreedyTeam, "oracle": OracleTeam}
 METRIC_DOCS = {"reward": "team reward per UAV-cycle", "coverage": "share of targets tracked",

@@ -21,12 +21,12 @@ from typing import Any
 import numpy as np
 
 from common.config import Scenario, apply_overrides
-from prl import plots
-from prl.calibrate import calibrate, save_calibration
+from prl.experiments import plots
 from prl.experiments.baselines import HEURISTICS, heuristic_tasks, learned_tasks
+from prl.experiments.calibrate import calibrate, save_calibration
+from prl.experiments.intervals import Estimate, mean_ci, ratio_ci
 from prl.experiments.pool import call, run_pool, seed_chunks
 from prl.experiments.table1 import LAMBDAS, column_key
-from prl.stats import Estimate, mean_ci, ratio_ci
 
 
 @dataclass(frozen=True)

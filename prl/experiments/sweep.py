@@ -287,7 +287,7 @@ def write_outputs(records: list[dict[str, Any]], spec: SweepSpec, base: Scenario
                   elapsed_s: float, backend: str) -> None:
     import csv
 
-    from prl import plots
+    from prl.experiments import plots
     rows = tidy_rows(records, spec)
     fields = [f for f, _ in spec.grid]
     with (out / "sweep.csv").open("w", newline="") as fh:

@@ -19,11 +19,11 @@ import numpy as np
 
 from agent.labels import load_labels
 from common.config import Scenario
-from prl import plots
+from prl.experiments import plots
+from prl.experiments.intervals import Estimate, mean_ci, ratio_ci
+from prl.experiments.metrics import run_means
 from prl.experiments.pool import report, run_pool, seed_chunks
-from prl.runner import Snapshot, evaluate, train_and_test
-from prl.stats import Estimate, mean_ci, ratio_ci
-from prl.team_metrics import run_means
+from prl.experiments.runner import Snapshot, evaluate, train_and_test
 
 LAMBDAS = (0.0, 0.5, 0.9)
 PAPER = {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}

@@ -31,7 +31,7 @@ from common.config import (
     toml_value,
 )
 from common.errors import PrlError, ScenarioError
-from prl.lifecycle import DRAIN_LIMIT_S, MAX_RESTARTS, die_with_parent
+from prl.runtime.lifecycle import DRAIN_LIMIT_S, MAX_RESTARTS, die_with_parent
 
 DEFAULT_RUN = "default"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -162,7 +162,7 @@ def _certs(args: argparse.Namespace) -> Path | None:
 
 def _node_main(name: str, body: Any) -> int:
     """Run a node's main with logging set up and a stop event wired to SIGINT/SIGTERM."""
-    from prl.lifecycle import setup_logging, stop_on_signals
+    from prl.runtime.lifecycle import setup_logging, stop_on_signals
 
     log = setup_logging(name)
     return body(stop_on_signals(), log)
@@ -170,7 +170,7 @@ def _node_main(name: str, body: Any) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
-    from prl import router
+    from prl.runtime import router
 
     certs = _certs(args)
     listen = [check_endpoint(e, certs is not None) for e in (args.listen or [DEFAULT_ENDPOINT])]
@@ -215,9 +215,9 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_up(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run, parse_uav_ids
-    from prl.mission import claim
-    from prl.plan import default_per_process
-    from prl.supervisor import Supervisor, UpOptions, default_run_id
+    from prl.mission.folder import claim
+    from prl.mission.plan import default_per_process
+    from prl.mission.supervisor import Supervisor, UpOptions, default_run_id
 
     scenario = _load_mission(args)
     overrides = [f"{field}={toml_value(value)}" for field, value in overrides_of(args).items()]
@@ -252,8 +252,8 @@ def cmd_up(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run
-    from prl import recorder
-    from prl.mcap_sequence import Split
+    from prl.recording import recorder
+    from prl.recording.writer import Split
 
     scenario = _load_mission(args)
     run, connect = check_run(args.run), check_endpoint(args.connect)
@@ -270,8 +270,8 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prl.logtools import inspect_dict, print_inspection
-    from prl.mcap_io import read_recordings
+    from prl.recording.inspect import inspect_dict, print_inspection
+    from prl.recording.reading import read_recordings
 
     infos = [inspect_dict(c) for c in read_recordings(_recording_files(args.files))]
     if args.json:
@@ -285,7 +285,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def _recording_files(names: list[str]) -> list[Path]:
     """The MCAP files named, a folder standing for every recording in it in the order they were started."""
-    from prl.mcap_io import McapFileError, in_start_order
+    from prl.recording.reading import McapFileError, in_start_order
 
     files: list[Path] = []
     for f in map(Path, names):
@@ -296,7 +296,7 @@ def _recording_files(names: list[str]) -> list[Path]:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from prl.mcap_io import recover
+    from prl.recording.reading import recover
 
     src = Path(args.file)
     dst = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
@@ -307,8 +307,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from prl.logtools import plot_file
-    from prl.mcap_io import read_recordings
+    from prl.recording.inspect import plot_file
+    from prl.recording.reading import read_recordings
 
     src = Path(args.file)
     recordings = read_recordings(_recording_files([args.file]))
@@ -325,9 +325,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint, load_config, open_session
     from common.keys import check_run
-    from prl.lifecycle import stop_on_signals
-    from prl.logtools import replay
-    from prl.mcap_io import read_mcap
+    from prl.recording.inspect import replay
+    from prl.recording.reading import read_mcap
+    from prl.runtime.lifecycle import stop_on_signals
 
     contents = read_mcap(Path(args.file))
     run, connect = check_run(args.run), check_endpoint(args.connect)
@@ -362,7 +362,7 @@ def cmd_scenario_show(args: argparse.Namespace) -> int:
 def cmd_messages(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prl.contract import print_contract
+    from prl.cli.contract import print_contract
 
     print_contract(Console(width=max(Console().width, 120)))
     return 0
@@ -375,8 +375,8 @@ def cmd_scenario_fields(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from prl.console import progress_bar
-    from prl.train import run_train
+    from prl.experiments.train import run_train
+    from prl.runtime.console import progress_bar
 
     scenario = _load(args, "train")
     r = scenario.run
@@ -390,8 +390,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from agent.labels import INPUTS
-    from prl.calibrate import calibrate, calibration_work, save_calibration
-    from prl.console import progress_bar
+    from prl.experiments.calibrate import calibrate, calibration_work, save_calibration
+    from prl.runtime.console import progress_bar
 
     overrides = overrides_of(args)
     scenario = load_scenario(args.scenario, overrides)
@@ -416,8 +416,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
-    from prl.console import progress_bar, stderr
     from prl.experiments import sweep
+    from prl.runtime.console import progress_bar, stderr
 
     base = _load(args, "sweep")
     grid = sweep.parse_grid(args.grid)
@@ -489,7 +489,7 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 @contextlib.contextmanager
 def _pool_progress(total: int, description: str) -> Iterator[Callable[[int, int], None]]:
     """A progress bar fed by a worker pool's on_progress(done, total) callback."""
-    from prl.console import progress_bar
+    from prl.runtime.console import progress_bar
 
     reported = [0]
     with progress_bar(total, description) as advance:
@@ -564,7 +564,7 @@ def cmd_bench_record(args: argparse.Namespace) -> int:
 
 
 def cmd_certs_machine(args: argparse.Namespace) -> int:
-    from prl.certs import write_machine
+    from prl.mission.certs import write_machine
 
     written = write_machine(Path(args.source), args.nodes, Path(args.to))
     print(f"wrote {len(written)} files into {args.to}: {', '.join(p.name for p in written)}")
@@ -796,6 +796,3 @@ def main(argv: list[str] | None = None) -> int:
         print("prl: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

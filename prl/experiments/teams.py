@@ -26,7 +26,7 @@ from agent.policy import NOISE_PER_CYCLE, PolicyLabels, PolicyPair, select
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, ordered_sum
 from common.observation import ALIGN, EMPTY, MOVE, Observation
 from common.rng import make_rng
-from prl.runner import peer_counts
+from prl.experiments.runner import peer_counts
 from world.env import UavParallelEnv, agent_name
 
 

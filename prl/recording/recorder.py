@@ -5,13 +5,13 @@ Queries:    prl/{run}/world/info (the world's scenario, start time and host), un
 Publishes:  prl/{run}/stats/recorder/0 (NodeStats)
 
 Channels: one per key, topic = the key, JSON encoding, the message type's JSON schema; the derived
-channels registered in prl/derived.py (run-independent names, so one Foxglove layout fits every
+channels registered in prl/recording/derived.py (run-independent names, so one Foxglove layout fits every
 recording: `/scene`, `/tf`, `/plot/uav/{k}`); `/alive` (liveliness changes) and `/invalid` (messages
 that failed validation, with the reason).
 
-Its parts: the intake (prl/recorder_intake.py: the FIFO and the liveliness changes, in batches), the writer
-(prl/mcap_sequence.py: channels, chunks, metadata, splitting, write errors), the derived channels
-(prl/derived.py) and this module (checking, counting, the drain). After a stop request the recorder writes its
+Its parts: the intake (prl/recording/intake.py: the FIFO and the liveliness changes, in batches), the writer
+(prl/recording/writer.py: channels, chunks, metadata, splitting, write errors), the derived channels
+(prl/recording/derived.py) and this module (checking, counting, the drain). After a stop request the recorder writes its
 whole backlog (`drain_until_quiet`). log_time is simulated time (the world's start + sim_time), publish_time
 the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses at most that much;
 SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages arrive, and at the
@@ -55,10 +55,10 @@ from common.messages import (
     sent_counting_itself,
 )
 from common.provenance import cpu_model, numpy_simd
-from prl.derived import derived_from, derived_schema
-from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
-from prl.mcap_sequence import McapSequence, Split, pkg_version
-from prl.recorder_intake import ALIVE_EVENT, Intake
+from prl.recording.derived import derived_from, derived_schema
+from prl.recording.intake import ALIVE_EVENT, Intake
+from prl.recording.writer import McapSequence, Split, pkg_version
+from prl.runtime.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 
 FLUSH_INTERVAL_S = 0.5
 POLL_S = 0.01            # the recorder's main loop looks for new samples this often when idle
@@ -95,7 +95,7 @@ integer sent for a float field is written as that float)."""
 def schema_bytes(name: str) -> bytes:
     """The JSON schema of a channel's message type, by schema name (computed once per process)."""
     if name.startswith("foxglove."):
-        return resources.files("prl.foxglove_schemas").joinpath(f"{name.split('.', 1)[1]}.json").read_bytes()
+        return resources.files("prl.recording.foxglove_schemas").joinpath(f"{name.split('.', 1)[1]}.json").read_bytes()
     own = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA}.get(name) or derived_schema(name)
     if own is not None:
         return json.dumps(own).encode()
@@ -406,7 +406,7 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     path = default_path(out, run)
     live = None
     if live_host is not None:
-        from prl.live import LiveView
+        from prl.recording.live import LiveView
         live = LiveView(live_host, live_port)
         print(f"LIVE ws://{live_host}:{live.server.port} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
     recorder = Recorder(scenario, node, path, stop, log, live, split)

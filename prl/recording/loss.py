@@ -10,7 +10,7 @@ from rich.console import Console
 
 from common import keys
 from common.messages import sent_counting_itself
-from prl.mcap_io import McapFileError, read_mcap, read_recordings, recover
+from prl.recording.reading import McapFileError, read_mcap, read_recordings, recover
 
 
 def recover_damaged(paths: list[Path], console: Console) -> list[Path]:

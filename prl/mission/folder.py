@@ -46,7 +46,7 @@ def mission_contents(out: Path) -> list[str]:
 
 
 def recording_pattern(run: str) -> str:
-    """The names of a run's recordings (prl.recorder.default_path): RUN-UTCTIME[-N][.partK].mcap."""
+    """The names of a run's recordings (prl.recording.recorder.default_path): RUN-UTCTIME[-N][.partK].mcap."""
     return f"{run}-????????T??????Z*.mcap"
 
 

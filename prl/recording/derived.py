@@ -15,7 +15,7 @@ from typing import Any
 from common import keys
 from common.config import Scenario
 from common.messages import Learning, Message, WorldState
-from prl.scene import frame_transform, scene_update
+from prl.recording.scene import frame_transform, scene_update
 
 Derive = Callable[[str, Any, int, Scenario], "tuple[str, dict[str, Any]] | None"]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import IO
 
 from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, EXIT_WORLD_LOST
-from prl.lifecycle import PARENT_ENV
+from prl.runtime.lifecycle import PARENT_ENV
 
 LOG_TAIL_LINES = 15
 BACKOFF_START_S = 0.5

@@ -9,10 +9,10 @@ import sys
 from typing import TYPE_CHECKING
 
 from common.keys import identity_of, uav_spec
-from prl.procs import Proc
+from prl.runtime.processes import Proc
 
 if TYPE_CHECKING:
-    from prl.supervisor import UpOptions
+    from prl.mission.supervisor import UpOptions
 
 
 def _cli(*args: str) -> list[str]:

@@ -2,7 +2,7 @@
 restart them, show a live status table, and stop everything in order.
 
 Each start of a process logs to its own file, {out}/logs/NAME.log, then NAME.restart1.log, ... Every
-child gets SIGTERM when the supervisor dies, even by SIGKILL (prl.lifecycle.die_with_parent), so nothing
+child gets SIGTERM when the supervisor dies, even by SIGKILL (prl.runtime.lifecycle.die_with_parent), so nothing
 outlives it. Readiness comes from zenoh itself: the router is ready when the supervisor's session opens,
 the recorder when its liveliness token appears. A crashed process is restarted with exponential backoff up
 to `max_restarts` times (an agent resumes from its checkpoint); after that the supervisor stops everything
@@ -16,11 +16,11 @@ done it writes summary.json, the contract of `prl train`, with every UAV's final
 recording lacking nothing) and why not; an incomplete mission exits 3. An agent that lost its world (exit 5) is
 not restarted: the mission ends here, incomplete (exit 3).
 
-Its parts: prl/mission.py (the output folder, fresh or resumed), prl/plan.py (which processes, with which
-arguments), prl/procs.py (one supervised process and its logs; the process manager: start, watch, restart with
+Its parts: prl/mission/folder.py (the output folder, fresh or resumed), prl/mission/plan.py (which processes, with which
+arguments), prl/runtime/processes.py (one supervised process and its logs; the process manager: start, watch, restart with
 backoff, stop in order), this module (readiness, the mission's messages, the recorder's drain, the outcome),
-prl/status_view.py (the table and the plain lines), prl/recording_check.py (recovery and loss) and
-prl/mission_summary.py (summary.json and the closing lines).
+prl/mission/status.py (the table and the plain lines), prl/recording/loss.py (recovery and loss) and
+prl/mission/summary.py (summary.json and the closing lines).
 """
 
 from __future__ import annotations
@@ -44,11 +44,13 @@ from common.config import Scenario
 from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, PrlError, RuntimeFailure
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
-from prl import mission_summary, recording_check, status_view
-from prl.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
-from prl.mission import recording_pattern
-from prl.plan import agent_groups, plan
-from prl.procs import Proc, ProcessManager
+from prl.mission import status as status_view
+from prl.mission import summary as mission_summary
+from prl.mission.folder import recording_pattern
+from prl.mission.plan import agent_groups, plan
+from prl.recording import loss as recording_check
+from prl.runtime.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
+from prl.runtime.processes import Proc, ProcessManager
 
 READY_TIMEOUT_S = 15.0
 DRAIN_STALL_S = 10.0         # a stopping recorder that records nothing for this long is killed
@@ -202,7 +204,7 @@ class Supervisor:
     def _make_certs(self) -> None:
         """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh); into a folder
         that has its CA, only the missing nodes'."""
-        script = resources.files("prl.zenoh_configs").joinpath("make_certs.sh")
+        script = resources.files("common.zenoh_configs").joinpath("make_certs.sh")
         hosts = [name for name in agent_groups(self.opt.agents, self.opt.agents_per_process) if name.startswith("host-")]
         lone = self.scenario.world.n_uavs if self.opt.agents_per_process == 1 else 0
         env = {**os.environ, "AGENTS": str(lone), "IDENTITIES": " ".join(hosts)}
@@ -215,7 +217,7 @@ class Supervisor:
     def mcap_files(self, since: float = 0.0) -> list[Path]:
         """This mission's recordings (RUN-UTCTIME*.mcap) in the order they were started, those written since the
         Unix time `since` (a restarted recorder starts a new one; a split one continues in parts)."""
-        from prl.mcap_io import in_start_order
+        from prl.recording.reading import in_start_order
 
         return in_start_order([p for p in self.opt.recordings.glob(recording_pattern(self.opt.run))
                                if p.stat().st_mtime >= since])

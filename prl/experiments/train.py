@@ -18,8 +18,8 @@ from agent.labels import load_labels
 from common import provenance
 from common.config import Scenario
 from common.exact_sum import exact_mean
-from prl import plots
-from prl.runner import Outcome, ProgressFn, train_and_test
+from prl.experiments import plots
+from prl.experiments.runner import Outcome, ProgressFn, train_and_test
 
 IN_PROCESS_RUN = "in-process"   # the run id of checkpoints `prl train` writes
 

@@ -13,7 +13,7 @@ from datetime import datetime
 from rich.table import Table
 
 from common.messages import NodeStats
-from prl.procs import Proc
+from prl.runtime.processes import Proc
 
 HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out",
           "dropped"]

@@ -16,7 +16,7 @@ from agent.fuzzy import Labels, firing_strengths
 from agent.labels import INPUTS, labels_to_dict
 from agent.policy import PolicyLabels
 from common.config import Scenario
-from prl.runner import ProgressFn, RunBatch, greedy_team
+from prl.experiments.runner import ProgressFn, RunBatch, greedy_team
 
 PLACEHOLDER = PolicyLabels(Labels((0.0, 0.0), (1.0, 1.0)), Labels((0.0, 0.0), (1.0, 1.0)))
 

@@ -1,0 +1,5 @@
+import sys
+
+from prl.cli import main
+
+sys.exit(main())
