@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from common.config import Scenario, resolve_field
-from prl.cli import refuse_ignored
+from common.scope import Runner
 from world import env as world_env
 from world.env import InvalidActionError, UavParallelEnv, agent_name
 
@@ -24,5 +24,5 @@ def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] |
     """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
     gives them. A broken scenario or override, or one the in-process world cannot honour (the distributed
     runtime's and the calibration's fields, as for `prl train`), raises ScenarioError naming it."""
-    refuse_ignored({resolve_field(k): v for k, v in (overrides or {}).items()}, "env", "prl.env.parallel_env")
+    Runner.ENV.refuse_ignored({resolve_field(k): v for k, v in (overrides or {}).items()})
     return world_env.parallel_env(scenario, overrides, max_cycles, render_mode, strict)

@@ -6,22 +6,19 @@ from __future__ import annotations
 import json
 import re
 import signal
-import socket
 import subprocess
-import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
 from common.bus import load_config
+from prl.runtime.launch import free_port, launch, prl_command, stop_all, wait_router
 
-PRL = [sys.executable, "-m", "prl.cli"]
+PRL = prl_command()
 
 
 def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 class Cluster:
@@ -33,15 +30,12 @@ class Cluster:
         self.endpoint = free_endpoint()
 
     def start(self, name: str, *args: str) -> subprocess.Popen:
-        log = open(self.folder / f"{name}.log", "wb")
-        proc = subprocess.Popen([*PRL, *args], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = launch(prl_command(*args), self.folder / f"{name}.log")
         self.procs.append((name, proc))
         return proc
 
     def router(self) -> subprocess.Popen:
         """A router, ready once it accepts a session (as the supervisor checks it)."""
-        from prl.bench.distributed import wait_router
-
         proc = self.start("router", "router", "--listen", self.endpoint)
         wait_router(self.endpoint, proc, self.folder / "router.log")
         return proc
@@ -66,19 +60,6 @@ class Cluster:
 
     def close(self) -> None:
         stop_all([proc for _, proc in self.procs])
-
-
-def stop_all(procs: list[subprocess.Popen]) -> None:
-    """SIGINT (the nodes' own clean shutdown) to every process still running, newest first; SIGKILL after 5 s."""
-    for proc in reversed(procs):
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-    for proc in reversed(procs):
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
 
 
 @contextmanager

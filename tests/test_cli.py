@@ -124,7 +124,8 @@ def test_scenario_listing_and_show():
     (["train", "--set", "run.clock=\"lockstep\""], "run.clock: `prl train` cannot honour this field"),
     (["calibrate", "--set", "learning.alpha=0.5"], "learning.alpha: `prl calibrate` cannot honour this field"),
     (["bench", "core", "--set", "run.train_steps=5"], "run.train_steps: `prl bench core` cannot honour"),
-    (["up", "--set", "model.calibration_high_pct=99"], "model.calibration_high_pct: `prl up, world, agent and record` cannot honour"),
+    (["up", "--set", "model.calibration_high_pct=99"],
+     "model.calibration_high_pct: `prl up`, `prl world`, `prl agent` and `prl record` cannot honour"),
 ])
 def test_an_override_a_command_cannot_honour_or_given_twice_exits_2(args, message):
     result = prl(*args, check=False)
@@ -176,3 +177,21 @@ def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_fo
     assert agent_groups(list(range(1, 11)), 4) == {"host-1-4": [1, 2, 3, 4], "host-5-8": [5, 6, 7, 8],
                                                    "host-9-10": [9, 10]}
     assert agent_groups([1, 2], 1) == {"agent-1": [1], "agent-2": [2]}
+
+
+def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
+    out = tmp_path / "mission"
+    result = prl("up", "team10", "--agents-per-process", "5", "--clock", "lockstep", "--run", "dry", "--out", str(out),
+                 "--record-to", str(tmp_path / "rec"), "--dry-run")
+    lines = result.stdout.splitlines()
+    assert lines[0] == "prl up --dry-run: nothing is started"
+    procs = {line.split(":")[0].strip(): line for line in lines if line.startswith("  ")}
+    assert list(procs) == ["router", "recorder", "world", "host-1-5", "host-6-10"]
+    assert "--uav 6-10" in procs["host-6-10"] and "--run dry" in procs["world"]
+    assert f"--out {tmp_path / 'rec'}" in procs["recorder"] and "run.clock=\"lockstep\"" in procs["world"]
+    assert f"output: {out}" in result.stdout
+    assert not out.exists() and not (tmp_path / "rec").exists()     # nothing was created, let alone started
+    connected = prl("up", "paper", "--no-world", "--agents", "2", "--connect", "tcp/127.0.0.1:7999", "--run", "dry",
+                    "--out", str(out), "--dry-run").stdout
+    assert "uses the running router tcp/127.0.0.1:7999" in connected and "  agent-2:" in connected
+    assert "  router:" not in connected and "  world:" not in connected and "  recorder:" not in connected

@@ -13,7 +13,7 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from cluster import client_session, cluster
+from cluster import PRL, client_session, cluster
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -235,8 +235,7 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
 @pytest.mark.parametrize("endpoint", ["tcp/nohost", "udp/1.2.3.4", "tcp/127.0.0.1:99999"])
 def test_wrong_endpoint_exits_2(tmp_path, endpoint):
     import subprocess
-    import sys
-    result = subprocess.run([sys.executable, "-m", "prl.cli", "agent", "--uav", "1", "--connect", endpoint],
+    result = subprocess.run([*PRL, "agent", "--uav", "1", "--connect", endpoint],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "expected proto/host:port" in result.stderr
 

@@ -22,8 +22,9 @@ from mcap.reader import make_reader
 from common import keys
 from prl.recording.reading import read_mcap
 from prl.recording.recorder import message_type
+from prl.runtime.launch import prl_command
 
-PRL = [sys.executable, "-m", "prl.cli"]
+PRL = prl_command()
 CYCLES_TRAIN, CYCLES_TEST = 950, 50
 
 

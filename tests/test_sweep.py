@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -18,9 +17,10 @@ import pytest
 from common.config import load_scenario
 from common.errors import ScenarioError
 from prl.experiments import sweep
+from prl.runtime.launch import prl_command
 
 TINY = {"run.train_steps": 60, "run.test_steps": 30}
-CLI = [sys.executable, "-m", "prl.cli"]
+CLI = prl_command()
 
 
 def tiny_sweep(values=(0.2, 0.3), runs=4, batch=2):

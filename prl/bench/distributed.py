@@ -4,7 +4,6 @@ of a real world + N agent processes, measured in the same run so their ratio is 
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import tempfile
 import threading
@@ -18,57 +17,19 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from common.bus import direct, load_config, try_open
+from common.bus import direct, load_config
 from common.config import load_scenario
 from common.keys import uav_spec
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
 from prl.mission.plan import agent_groups, default_per_process
-from prl.mission.supervisor import free_port
+from prl.runtime.launch import free_port, launch, prl_command, stop_all, wait_alive, wait_router
 from prl.runtime.processes import is_agent_process
-
-PRL = [sys.executable, "-m", "prl.cli"]
-
-
-def _start(argv: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(argv, stdout=open(log, "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-
-
-def wait_alive(endpoint: str, token: str, proc: subprocess.Popen, log: Path, timeout_s: float = 20) -> None:
-    """Wait until a started process declares its liveliness `token` (its readiness; never read from logs)."""
-    deadline = time.monotonic() + timeout_s
-    with zenoh.open(load_config("client", connect=[endpoint])) as session:
-        while not any(r.ok is not None for r in session.liveliness().get(token, timeout=0.2)):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"{log.name} not ready (exit {proc.poll()}):\n{log.read_text()}")
-            time.sleep(0.05)
-
-
-def wait_router(endpoint: str, proc: subprocess.Popen, log: Path, timeout_s: float = 15) -> None:
-    """Wait until a started router accepts a session (its readiness)."""
-    deadline = time.monotonic() + timeout_s
-    while (session := try_open(load_config("client", connect=[endpoint]))) is None:
-        if proc.poll() is not None or time.monotonic() > deadline:
-            raise RuntimeError(f"{log.name} not ready (exit {proc.poll()}):\n{log.read_text()}")
-        time.sleep(0.05)
-    session.close()
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
 
 
 def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 400) -> dict[str, float]:
     """Ping-pong through the router with an echo process: p50/p99 in microseconds."""
-    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, "bench"], folder / "echo.log")
+    echo = launch([sys.executable, "-m", "prl.bench.echo", endpoint, "bench"], folder / "echo.log")
     try:
         wait_alive(endpoint, "bench/alive", echo, folder / "echo.log")
         got = threading.Event()
@@ -91,7 +52,7 @@ def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 40
             sub.undeclare()
             pub.undeclare()
     finally:
-        _stop([echo])
+        stop_all([echo])
     return {"rtt_p50_us": float(np.percentile(rtts, 50)), "rtt_p99_us": float(np.percentile(rtts, 99))}
 
 
@@ -106,7 +67,7 @@ class Sink:
 @contextmanager
 def echo_sink(endpoint: str, folder: Path, prefix: str) -> Iterator[Sink]:
     """An echo process counting what arrives on `{prefix}/sink`, and a BLOCK publisher to it once it matches."""
-    echo = _start([sys.executable, "-m", "prl.bench.echo", endpoint, prefix], folder / f"echo-{prefix}.log")
+    echo = launch([sys.executable, "-m", "prl.bench.echo", endpoint, prefix], folder / f"echo-{prefix}.log")
     try:
         wait_alive(endpoint, f"{prefix}/alive", echo, folder / f"echo-{prefix}.log")
         answer: list[bytes] = []
@@ -133,7 +94,7 @@ def echo_sink(endpoint: str, folder: Path, prefix: str) -> Iterator[Sink]:
                 reply.undeclare()
                 pub.undeclare()
     finally:
-        _stop([echo])
+        stop_all([echo])
 
 
 def one_way_throughput(endpoint: str, folder: Path, count: int, size: int) -> dict[str, float]:
@@ -195,9 +156,9 @@ def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | N
     router's) and `cores_busy`, from /proc samples in the middle of the mission, and `peak_rss_mb` per process."""
     args = [*lockstep_scenario_args(scenario, cycles), "--run", "bench", "--connect", endpoint]
     out = folder / "lockstep"
-    world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
+    world = launch(prl_command("world", *args, "--out", str(out)), folder / "world.log")
     n = load_scenario(scenario).world.n_uavs
-    agents = {name: _start([*PRL, "agent", *args, "--uav", uav_spec(uavs)], folder / f"{name}.log")
+    agents = {name: launch(prl_command("agent", *args, "--uav", uav_spec(uavs)), folder / f"{name}.log")
               for name, uavs in agent_groups(list(range(1, n + 1)), per_process).items()}
     stats = {"world": stat_file(world.pid), **{name: stat_file(a.pid) for name, a in agents.items()}}
     try:
@@ -205,7 +166,7 @@ def lockstep_mission(endpoint: str, folder: Path, cycles: int, scenario: str | N
             world.wait(1800)
             end = time.monotonic()
     finally:
-        _stop([*agents.values(), world])
+        stop_all([*agents.values(), world])
     result = json.loads((out / "world-result.json").read_text())
     wall = result["mission_wall_s"]
     result["cpu_per_cycle_us"] = sampler.per_cycle_us(end - wall, end, result["steps"] / wall)
@@ -226,12 +187,12 @@ def bench_router() -> Iterator[BenchRouter]:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = _start([*PRL, "router", "--listen", endpoint], folder / "router.log")
+        router = launch(prl_command("router", "--listen", endpoint), folder / "router.log")
         try:
             wait_router(endpoint, router, folder / "router.log")
             yield BenchRouter(endpoint, folder, router.pid)
         finally:
-            _stop([router])
+            stop_all([router])
 
 
 def async_mission(endpoint: str, folder: Path, cycles: int, time_scale: float, scenario: str | None = None,
@@ -243,14 +204,14 @@ def async_mission(endpoint: str, folder: Path, cycles: int, time_scale: float, s
         "--set", "run.clock=async", "--set", f"run.time_scale={time_scale}", "--set", "run.test_steps=0",
         "--steps", str(cycles), "--run", "bench-async", "--connect", endpoint]
     out = folder / f"async-{name}-{time_scale:g}"
-    world = _start([*PRL, "world", *args, "--out", str(out)], folder / "world.log")
+    world = launch(prl_command("world", *args, "--out", str(out)), folder / "world.log")
     n = load_scenario(scenario).world.n_uavs
-    agents = [_start([*PRL, "agent", *args, "--uav", uav_spec(uavs)], folder / f"{proc}.log")
+    agents = [launch(prl_command("agent", *args, "--uav", uav_spec(uavs)), folder / f"{proc}.log")
               for proc, uavs in agent_groups(list(range(1, n + 1)), per_process).items()]
     try:
         world.wait(120 + 2 * cycles * 1.2 / time_scale)
     finally:
-        _stop([*agents, world])
+        stop_all([*agents, world])
     result = json.loads((out / "world-result.json").read_text())
     wall, steps = result["mission_wall_s"], result["steps"]
     rates = result.get("async_decisions_per_s", {})

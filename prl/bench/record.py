@@ -11,17 +11,18 @@ from pathlib import Path
 import numpy as np
 
 from prl.bench.cpu import stat_file
-from prl.bench.distributed import _start, bench_router, lockstep_mission, lockstep_scenario_args
+from prl.bench.distributed import bench_router, lockstep_mission, lockstep_scenario_args
 from prl.bench.recorded import lost_messages, start_recorder, stop_recorder
 from prl.bench.report import report
 from prl.recording.reading import read_mcap
+from prl.runtime.launch import launch
 
 
 def recorder_throughput(endpoint: str, folder: Path, count: int, priority: str) -> dict[str, float]:
     """A flood of `count` valid messages: publisher rate, recorder rate, and whether all were recorded."""
     rec = start_recorder(endpoint, "flood", folder, "flood-rec", priority)
     start = time.monotonic()
-    flood = _start([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
+    flood = launch([sys.executable, "-m", "prl.bench.flood", endpoint, "flood", str(count)], folder / "flood.log")
     flood.wait(600)
     sent_s = time.monotonic() - start
     time.sleep(1.0)

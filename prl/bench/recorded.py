@@ -8,15 +8,15 @@ import subprocess
 from pathlib import Path
 
 from common import keys
-from prl.bench.distributed import PRL, _start, wait_alive
 from prl.recording.reading import read_mcap
+from prl.runtime.launch import launch, prl_command, wait_alive
 
 
 def start_recorder(endpoint: str, run: str, folder: Path, name: str, priority: str,
                    scenario_args: list[str] | None = None) -> subprocess.Popen:
     log = folder / f"{name}.log"
-    proc = _start([*PRL, "record", *(scenario_args or []), "--run", run, "--connect", endpoint, "--out",
-                   str(folder / name), "--priority", priority], log)
+    proc = launch(prl_command("record", *(scenario_args or []), "--run", run, "--connect", endpoint, "--out",
+                               str(folder / name), "--priority", priority), log)
     wait_alive(endpoint, keys.alive(run, "recorder", 0), proc, log)
     return proc
 

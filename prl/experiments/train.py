@@ -15,26 +15,13 @@ import numpy as np
 
 from agent.checkpoint import Checkpoint, checkpoint_name, save_checkpoint
 from agent.labels import load_labels
-from common import provenance
 from common.config import Scenario
 from common.exact_sum import exact_mean
+from common.summary import summary_dict
 from prl.experiments import plots
 from prl.experiments.runner import Outcome, ProgressFn, train_and_test
 
 IN_PROCESS_RUN = "in-process"   # the run id of checkpoints `prl train` writes
-
-
-def summary_dict(seed: int, lam: float, train_steps: int, avg_train: float, avg_test: float,
-                 q_motion: np.ndarray, q_sensor: np.ndarray, **extra: Any) -> dict[str, Any]:
-    """The summary.json contract: floats at full precision, q-values keyed by UAV id ("1", "2", ...)."""
-    return {
-        "seed": int(seed), "lambda": float(lam), "train_steps": int(train_steps),
-        "avg_reward_train": float(avg_train), "avg_reward_test": float(avg_test),
-        "q": {str(k + 1): {"sensor": [float(x) for x in q_sensor[k]], "motion": [float(x) for x in q_motion[k]]}
-              for k in range(len(q_motion))},
-        "machine": provenance.machine(),      # why last bits may differ from another machine's summary
-        **extra,
-    }
 
 
 def run_train(scenario: Scenario, out: Path, progress: ProgressFn | None = None) -> dict[str, Any]:

@@ -1,29 +1,24 @@
 """Which processes a `prl up` mission runs, with which arguments: the router (unless it uses one already running),
-the recorder, the world and the agents, every one given the same scenario arguments."""
+the recorder, the world and the agents, every one given the same scenario arguments. Pure data: nothing starts here."""
 
 from __future__ import annotations
 
 import math
 import os
-import sys
-from typing import TYPE_CHECKING
+import shlex
 
+from common.config import Scenario, toml_value
 from common.keys import identity_of, uav_spec
+from prl.mission.options import UpOptions
+from prl.runtime.launch import prl_command
 from prl.runtime.processes import Proc
-
-if TYPE_CHECKING:
-    from prl.mission.supervisor import UpOptions
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "prl.cli", *args]
 
 
 def scenario_argv(opt: UpOptions) -> list[str]:
     """The scenario and its overrides, as every process of the mission is given them."""
     argv = [opt.scenario_spec] if opt.scenario_spec else []
-    for o in opt.cli_overrides:
-        argv += ["--set", o]
+    for field, value in opt.overrides.items():
+        argv += ["--set", f"{field}={toml_value(value)}"]
     return argv
 
 
@@ -43,12 +38,12 @@ def agent_groups(agents: list[int], per_process: int) -> dict[str, list[int]]:
     """The agent processes by name and the UAVs each hosts: `agent-K` for one UAV, `host-A-B` (its first and last
     UAV) for more, in runs of `per_process` consecutive ids of `agents`."""
     groups = [agents[i:i + per_process] for i in range(0, len(agents), per_process)]
-    return {process_of(g): g for g in groups}
+    return {identity_of(g): g for g in groups}
 
 
-def process_of(uavs: list[int]) -> str:
-    """An agent process's name: its secure identity (`agent-K`, `host-A-B`)."""
-    return identity_of(uavs)
+def _split_argv(opt: UpOptions) -> list[str]:
+    return [arg for flag, value in (("--split-size", opt.split_size_mb), ("--split-duration", opt.split_duration_s))
+            if value is not None for arg in (flag, str(value))]
 
 
 def plan(opt: UpOptions, endpoint: str) -> dict[str, Proc]:
@@ -59,15 +54,40 @@ def plan(opt: UpOptions, endpoint: str) -> dict[str, Proc]:
     procs: dict[str, Proc] = {}
     if not opt.connect:
         links = [arg for ep in opt.link for arg in ("--connect", ep)]
-        procs["router"] = Proc("router", _cli("router", "--listen", endpoint, *links, *secure), logs)
+        procs["router"] = Proc("router", prl_command("router", "--listen", endpoint, *links, *secure), logs)
     if opt.record:
         live = ["--foxglove", str(opt.foxglove_port)] if opt.foxglove_port is not None else []
-        procs["recorder"] = Proc("recorder", _cli("record", *common, "--out", str(opt.recordings), "--drain-limit",
-                                                  str(opt.drain_limit_s), *opt.split_args, *live), logs)
+        procs["recorder"] = Proc("recorder", prl_command("record", *common, "--out", str(opt.recordings),
+                                                         "--drain-limit", str(opt.drain_limit_s), *_split_argv(opt),
+                                                         *live), logs)
     if opt.start_world:
-        procs["world"] = Proc("world", _cli("world", *common, "--out", str(out), "--checkpoint",
-                                            str(out / "checkpoints" / "world.ckpt.json")), logs)
+        procs["world"] = Proc("world", prl_command("world", *common, "--out", str(out), "--checkpoint",
+                                                   str(out / "checkpoints" / "world.ckpt.json")), logs)
     for name, uavs in agent_groups(opt.agents, opt.agents_per_process).items():
-        procs[name] = Proc(name, _cli("agent", *common, "--uav", uav_spec(uavs), "--checkpoint-dir",
-                                      str(out / "checkpoints")), logs)
+        procs[name] = Proc(name, prl_command("agent", *common, "--uav", uav_spec(uavs), "--checkpoint-dir",
+                                             str(out / "checkpoints")), logs)
     return procs
+
+
+def endpoint_of(opt: UpOptions, port: int | str) -> str:
+    """The router endpoint every process connects to: the one given, else 127.0.0.1:`port` (tls/ when secure)."""
+    return opt.connect or opt.listen or f"{'tls' if opt.certs is not None else 'tcp'}/127.0.0.1:{port}"
+
+
+def describe_plan(scenario: Scenario, opt: UpOptions) -> str:
+    """`prl up --dry-run`: the processes and their command lines, the endpoints, the output and record folders."""
+    endpoint = endpoint_of(opt, "<a free port>")
+    router = (f"uses the running router {opt.connect}" if opt.connect else
+              f"starts a router on {endpoint}" + (f", linked to {', '.join(opt.link)}" if opt.link else ""))
+    procs = plan(opt, endpoint)
+    lines = ["prl up --dry-run: nothing is started",
+             f"run {opt.run}, scenario {scenario.name} (fingerprint {scenario.fingerprint}), "
+             f"{scenario.world.n_uavs} UAVs, clock {scenario.run.clock}",
+             f"router: {router}",
+             f"output: {opt.out} (logs in {opt.out / 'logs'}, checkpoints in {opt.out / 'checkpoints'})",
+             f"recordings: {opt.recordings if opt.record else 'none (--no-record)'}",
+             f"secure: {opt.certs if opt.certs is not None else 'no'}",
+             f"processes ({len(procs)}):"]
+    for name, proc in procs.items():
+        lines.append(f"  {name}: {shlex.join(proc.argv)}")
+    return "\n".join(lines)

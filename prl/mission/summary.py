@@ -9,7 +9,7 @@ from typing import Any
 
 from common.config import Scenario
 from common.messages import Learning
-from prl.experiments.train import summary_dict
+from common.summary import summary_dict
 from world.attendance import describe
 
 UAVS_SHOWN = 10

@@ -26,10 +26,8 @@ prl/mission/summary.py (summary.json and the closing lines).
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import time
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
@@ -47,9 +45,11 @@ from common.messages import Learning, Limits, NodeStats, Status
 from prl.mission import status as status_view
 from prl.mission import summary as mission_summary
 from prl.mission.folder import recording_pattern
-from prl.mission.plan import agent_groups, plan
+from prl.mission.options import UpOptions
+from prl.mission.plan import agent_groups, endpoint_of, plan
 from prl.recording import loss as recording_check
-from prl.runtime.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, MAX_RESTARTS, stop_on_signals
+from prl.runtime.launch import free_port
+from prl.runtime.lifecycle import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, stop_on_signals
 from prl.runtime.processes import Proc, ProcessManager
 
 READY_TIMEOUT_S = 15.0
@@ -62,38 +62,6 @@ PLAIN_STATUS_INTERVAL_S = 5.0
 def process_name(role: str, ident: str) -> str:
     """The supervisor's name for a node: "world", "recorder", or "agent-K"."""
     return f"{role}-{ident}" if role == "agent" else role
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@dataclass
-class UpOptions:
-    scenario_spec: str | None
-    cli_overrides: list[str]
-    out: Path
-    run: str
-    listen: str | None
-    connect: str | None
-    agents: list[int]
-    start_world: bool
-    agents_per_process: int = 1
-    link: list[str] = field(default_factory=list)
-    max_restarts: int = MAX_RESTARTS
-    record: bool = True
-    foxglove_port: int | None = None
-    certs: Path | None = None
-    drain_limit_s: float = DRAIN_LIMIT_S
-    resumed: bool = False
-    record_to: Path | None = None          # where the recorder writes (default: out)
-    split_args: list[str] = field(default_factory=list)   # --split-size / --split-duration for the recorder
-
-    @property
-    def recordings(self) -> Path:
-        return self.record_to or self.out
 
 
 class Supervisor:
@@ -115,8 +83,7 @@ class Supervisor:
         self.world_state = "starting"
         self.failed: str | None = None
         self.exit_code = 0
-        scheme = "tls" if options.certs is not None else "tcp"
-        self.endpoint = options.connect or options.listen or f"{scheme}/127.0.0.1:{free_port()}"
+        self.endpoint = endpoint_of(options, free_port())
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import IO
 
 from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, EXIT_WORLD_LOST
+from prl.runtime.launch import launch
 from prl.runtime.lifecycle import PARENT_ENV
 
 LOG_TAIL_LINES = 15
@@ -51,8 +52,7 @@ class Proc:
         self.log_path = path
         self._log = open(path, "xb")
         env = {**os.environ, PARENT_ENV: str(os.getpid())}
-        self.popen = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                      start_new_session=True, env=env)
+        self.popen = launch(self.argv, self._log, start_new_session=True, env=env)
         self.starts += 1
         self.state = "running"
 
