@@ -9,22 +9,59 @@ cycle is still open (`idle`); `close` ends the open cycles when the agent stops.
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 from collections import deque
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
+from agent.beacons import BeaconBook
+from common.config import Scenario
 from common.keys import uav_spec
 from common.messages import Sensors
 from common.observation import MOVE
 
-if TYPE_CHECKING:
-    from agent.node import AgentHost, Batch
-
 MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeeping, stop requests)
 ASYNC_BEACON_MAX_AGE = 2        # cycles: an older peer beacon no longer counts towards M_n
 MAX_LISTED = 10                 # peers named in one warning
+
+Batch = list[tuple[int, Sensors]]
+"""Hosted UAVs (by row) ready for the same step, each with its sensor message: what the host decides together."""
+
+
+class HostedUav(Protocol):
+    """What a clock reads of one hosted UAV."""
+
+    k: int                          # its id
+    last_step: int                  # the newest cycle it sensed
+    moved_at: int | None            # the cycle whose move it decided and has not closed yet
+
+
+class ClockedHost(Protocol):
+    """What a clock uses of the agent host it drives: the hosted UAVs, the liveliness and beacons it keeps, and the
+    steps of a cycle (`sense`, `decide_move`, `decide_align`, `finish_cycle`)."""
+
+    scenario: Scenario
+    stop: threading.Event
+    log: logging.Logger
+    n: int                          # the team's size
+    uavs: Sequence[HostedUav]       # by row
+    book: BeaconBook                # peers' beacons: the newest cycle heard of each, per hosted UAV
+    alive: np.ndarray               # (n + 1,) bool: the agents' liveliness, by UAV id
+    alive_version: int              # counts liveliness changes
+    own: np.ndarray                 # (rows, n + 1) bool: each row's own UAV id
+    decision_delay_s: float
+
+    def sense(self, row: int, msg: Sensors) -> None: ...
+
+    def decide_move(self, batch: Batch) -> None: ...
+
+    def decide_align(self, batch: Batch) -> None: ...
+
+    def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None: ...
 
 
 class LockstepClock:
@@ -32,7 +69,7 @@ class LockstepClock:
     beacon from every live peer of the cycle's team (or `run.lockstep_timeout_s`) before the reward closes the
     cycle. Sensor messages that come while it waits are taken in order after."""
 
-    def __init__(self, host: AgentHost):
+    def __init__(self, host: ClockedHost):
         self.h = host
         self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
         self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
@@ -159,7 +196,7 @@ class AsyncClock:
     """Per hosted UAV, act on its newest sensor message only: it closes the previous cycle (align at the new
     location, reward from the beacons heard in the last few cycles) and starts the next one (move)."""
 
-    def __init__(self, host: AgentHost):
+    def __init__(self, host: ClockedHost):
         self.h = host
         self.latest: dict[int, Sensors] = {}
         self.idle = True

@@ -36,7 +36,7 @@ import numpy as np
 
 from agent.beacons import BeaconBook
 from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, previous_path, save_checkpoint
-from agent.clocks import CLOCKS
+from agent.clocks import CLOCKS, Batch
 from agent.labels import load_labels
 from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
@@ -52,9 +52,6 @@ from common.transport import Transport
 STATS_INTERVAL_S = 1.0
 WORLD_INFO_TIMEOUT_S = 0.5
 FOREIGN_STATUS_CHECK_S = 5.0
-
-Batch = list[tuple[int, Sensors]]
-"""Sensor messages of hosted UAVs as (row, message), one per row."""
 
 
 def observation(msg: Sensors, phase: str, k: int) -> Observation:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import platform
 import socket
+import subprocess
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -45,3 +47,21 @@ def machine() -> dict[str, Any]:
     return {"host": socket.gethostname(), "cpu": cpu_model(), "machine": platform.machine(),
             "numpy": np.__version__, "numpy_simd_baseline": simd["baseline"],
             "numpy_simd_dispatched": simd["dispatched"]}
+
+
+def pkg_version(name: str) -> str:
+    """An installed package's version, or "unknown"."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def git_revision() -> str:
+    """The git commit of the checkout the code runs from, or "unknown" (an installed copy has none)."""
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

@@ -4,6 +4,7 @@ only at the edge (common/bus.py) and by the benchmarks that measure it raw."""
 from __future__ import annotations
 
 import ast
+import importlib
 import subprocess
 import sys
 from pathlib import Path
@@ -44,3 +45,129 @@ def test_the_world_and_the_agent_never_import_each_other_and_common_imports_neit
                                            ("common", {"world", "agent", "prl"}))
                 for p in (ROOT / package).rglob("*.py") if _imports(p) & forbidden}
     assert crossing == {}, crossing
+
+
+PACKAGES = ("cli", "mission", "recording", "experiments", "runtime", "bench")
+MAY_USE = {          # the prl packages each may import (besides itself, common, world and agent)
+    "env": set(),
+    "cli": {"env", "mission", "recording", "experiments", "runtime", "bench"},
+    "mission": {"runtime", "recording"},
+    "recording": {"runtime", "experiments"},     # `prl plot` draws with experiments.plots
+    "experiments": {"env", "runtime"},
+    "runtime": set(),
+    "bench": {"mission", "recording", "experiments", "runtime"},
+}
+MAY_USE_IN_EXPERIMENTS = {"recording": {"experiments.plots"}}   # and of experiments, only that module
+LAUNCHER = "prl/runtime/launch.py"     # names prl.cli to run it as a process (`python -m prl.cli`), not to import it
+
+
+def _prl_modules() -> set[str]:
+    """Every module and package of prl, dotted."""
+    found = set()
+    for p in (ROOT / "prl").rglob("*.py"):
+        parts = p.relative_to(ROOT).with_suffix("").parts
+        found.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return found
+
+
+def _dependencies(path: Path, modules: set[str]) -> set[str]:
+    """The prl modules `path` imports (`from prl.x import y` counts as prl.x.y when that is a module) or names in a
+    string (a resource package, a module run with -m)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            subs = {f"{node.module}.{a.name}" for a in node.names} & modules
+            found |= subs or {node.module}
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and "." in node.value \
+                and node.value in modules:
+            found.add(node.value)
+    return {m for m in found if m == "prl" or m.startswith("prl.")}
+
+
+def _package_of(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+def test_feature_packages_import_only_the_packages_they_may_and_only_their_public_modules():
+    modules = _prl_modules()
+    public = {pkg: set(getattr(importlib.import_module(f"prl.{pkg}"), "PUBLIC", ())) for pkg in PACKAGES}
+    wrong = {}
+    for path in (ROOT / "prl").rglob("*.py"):
+        parts = path.relative_to(ROOT).parts
+        own = parts[1].removesuffix(".py") if len(parts) > 1 else None
+        for dep in _dependencies(path, modules) - ({"prl.cli"} if path == ROOT / LAUNCHER else set()):
+            pkg = _package_of(dep)
+            if pkg in (None, own) or (own == "cli" and dep == "prl.env"):
+                continue
+            why = None
+            if pkg not in MAY_USE.get(own, set()):
+                why = f"prl.{own} may not use prl.{pkg}"
+            elif pkg in PACKAGES and len(dep.split(".")) > 2 and dep.split(".")[2] not in public[pkg]:
+                why = f"{dep} is not in prl.{pkg}.PUBLIC"
+            elif pkg == "experiments" and own in MAY_USE_IN_EXPERIMENTS and \
+                    dep.removeprefix("prl.") not in MAY_USE_IN_EXPERIMENTS[own]:
+                why = f"prl.{own} may use only {MAY_USE_IN_EXPERIMENTS[own]} of prl.experiments"
+            if why:
+                wrong.setdefault(str(path.relative_to(ROOT)), []).append(f"{dep}: {why}")
+    assert wrong == {}, wrong
+
+
+def test_nothing_imports_the_cli_and_the_model_names_no_prl_module_even_in_a_string():
+    modules = _prl_modules()
+    offenders = {str(p.relative_to(ROOT)): sorted(deps) for package in ("common", "world", "agent", "prl")
+                 for p in (ROOT / package).rglob("*.py")
+                 if "cli" not in p.relative_to(ROOT).parts and p != ROOT / LAUNCHER
+                 and (deps := {d for d in _dependencies(p, modules)
+                               if d.startswith("prl.cli") or package != "prl"})}
+    assert offenders == {}, offenders
+
+
+def test_the_public_env_imports_only_common_and_world():
+    assert _imports(ROOT / "prl" / "env.py") <= {"__future__", "typing", "common", "world"}
+
+
+def _members(protocol: type) -> set[str]:
+    return set(protocol.__annotations__) | {n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")}
+
+
+def _used_of(path: Path, holder: str, aliases: tuple[str, ...]) -> set[str]:
+    """The attributes a clock module reads of `self.<holder>` or of a local alias of it."""
+    used = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute):
+            base = node.value
+            if isinstance(base, ast.Name) and base.id in aliases:
+                used.add(node.attr)
+            elif isinstance(base, ast.Attribute) and base.attr == holder and isinstance(base.value, ast.Name) \
+                    and base.value.id == "self":
+                used.add(node.attr)
+    return used
+
+
+def _made_in_init(path: Path, cls: str) -> set[str]:
+    """What class `cls` in `path` sets on self in its __init__ and defines as methods."""
+    made = set()
+    node = next(n for n in ast.parse(path.read_text()).body if isinstance(n, ast.ClassDef) and n.name == cls)
+    for item in node.body:
+        if isinstance(item, ast.FunctionDef):
+            made.add(item.name)
+            if item.name == "__init__":
+                made |= {a.attr for a in ast.walk(item) if isinstance(a, ast.Attribute) and isinstance(a.ctx, ast.Store)
+                         and isinstance(a.value, ast.Name) and a.value.id == "self"}
+    return made
+
+
+def test_the_clocks_use_only_what_their_node_protocol_declares_and_the_nodes_make_all_of_it_in_init():
+    from agent import clocks as agent_clocks
+    from world import clocks as world_clocks
+
+    for clocks, protocol, holder, node, cls in (
+            ("world", world_clocks.ClockedWorld, "w", "world", "WorldNode"),
+            ("agent", agent_clocks.ClockedHost, "h", "agent", "AgentHost")):
+        used = _used_of(ROOT / clocks / "clocks.py", holder, (holder,))
+        assert used and used <= _members(protocol), used - _members(protocol)
+        assert _members(protocol) <= _made_in_init(ROOT / node / "node.py", cls), \
+            _members(protocol) - _made_in_init(ROOT / node / "node.py", cls)

@@ -20,8 +20,8 @@ from cluster import client_session, cluster, free_endpoint
 from mcap.reader import make_reader
 
 from common import keys
+from prl.recording.channels import message_type
 from prl.recording.reading import read_mcap
-from prl.recording.recorder import message_type
 from prl.runtime.launch import prl_command
 
 PRL = prl_command()

@@ -8,20 +8,44 @@ every step_s / time_scale wall seconds and applies the latest command of each UA
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from common.config import Scenario
 from common.messages import Command
 from common.observation import ALIGN, MOVE
-
-if TYPE_CHECKING:
-    from world.node import WorldNode
+from world.attendance import Attendance
+from world.dynamics import World
 
 MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeeping, stop requests)
 LATENCY_WINDOW = 50             # cycles a sensor publish time is kept to match commands against
 MAX_LATENCY_SAMPLES = 100_000
+
+
+class ClockedWorld(Protocol):
+    """What a clock uses of the world node it drives: the model, who is alive, the aims it applies, attendance,
+    and the two publications of a cycle (`publish_sensors`, `publish_state`)."""
+
+    scenario: Scenario
+    stop: threading.Event
+    log: logging.Logger
+    world: World
+    n: int                          # the team's size
+    step: int                       # the cycle running
+    first_step: int                 # the mission's first cycle here (a resumed world's is later than 0)
+    mission_start: float            # time.monotonic() when the mission's first cycle began
+    live: set[int]                  # the agents alive, by UAV id
+    live_version: int               # counts liveliness changes
+    aims: np.ndarray                # (n,) the target each camera aims at, -1 for none
+    attendance: Attendance
+
+    def publish_sensors(self, t: int, phase: str, team: set[int]) -> None: ...
+
+    def publish_state(self, t: int) -> None: ...
 
 
 class LockstepClock:
@@ -29,7 +53,7 @@ class LockstepClock:
     are held still (move) or aim at nothing (align) after `run.lockstep_timeout_s`. Deterministic: equal to the
     in-process runner. A stop request does not cut a cycle short, so a stopped mission ends at a cycle boundary."""
 
-    def __init__(self, world: WorldNode):
+    def __init__(self, world: ClockedWorld):
         self.w = world
         self.times = PhaseTimes()
         self.t = 0
@@ -110,7 +134,7 @@ class AsyncClock:
     latest ones. Commands decided before a re-placement of the world are stale and ignored. A stop request ends
     the tick at once."""
 
-    def __init__(self, world: WorldNode):
+    def __init__(self, world: ClockedWorld):
         self.w = world
         self.period = world.scenario.world.step_s / world.scenario.run.time_scale
         self.next_tick: float | None = None

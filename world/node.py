@@ -66,6 +66,7 @@ class WorldNode:
         self._stats_window = (time.monotonic(), 0)
         self.step = 0
         self.start_time = time.time()
+        self.mission_start = time.monotonic()      # set again when the mission's first cycle begins
         if resume is not None:
             self._resume(resume)
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)

@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common import provenance
-from prl.recording.recorder import git_revision, pkg_version
+from common.provenance import git_revision, pkg_version
 
 BENCH_DIR = Path("logs/bench")
 

@@ -22,16 +22,13 @@ from common.config import Scenario
 from prl.env import UavParallelEnv
 from prl.experiments import plots
 from prl.experiments.intervals import mean_ci, ratio_ci
-from prl.experiments.metrics import METRICS, team_metrics
+from prl.experiments.metrics import METRIC_DOCS, METRICS, team_metrics
 from prl.experiments.pool import call, report, run_pool, seed_chunks
 from prl.experiments.runner import RunBatch, greedy_team
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.experiments.teams import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
 
 HEURISTICS: dict[str, Callable[[], Team]] = {"random": RandomTeam, "greedy": GreedyTeam, "oracle": OracleTeam}
-METRIC_DOCS = {"reward": "team reward per UAV-cycle", "coverage": "share of targets tracked",
-               "redundancy": "share of tracked targets held by 2+ UAVs", "tracked_per_uav": "targets per UAV"}
-
 
 def policy_names() -> list[str]:
     return [*HEURISTICS, *(f"learned λ={column_key(lam)}" for lam in LAMBDAS)]

@@ -13,6 +13,8 @@ import numpy as np
 from common.exact_sum import exact_mean
 
 METRICS = ("reward", "coverage", "redundancy", "tracked_per_uav")
+METRIC_DOCS = {"reward": "team reward per UAV-cycle", "coverage": "share of targets tracked",
+               "redundancy": "share of tracked targets held by 2+ UAVs", "tracked_per_uav": "targets per UAV"}
 
 
 def team_metrics(rewards: np.ndarray, tracked: np.ndarray) -> dict[str, np.ndarray]:

@@ -70,7 +70,7 @@ def _save(fig: plt.Figure, path: Path) -> None:
 
 def plot_baselines(rows: list[dict], path: Path, title: str) -> None:
     """One bar chart per metric of the baselines experiment, each bar with its 95% CI."""
-    from prl.experiments.baselines import METRIC_DOCS
+    from prl.experiments.metrics import METRIC_DOCS
     fig, axes = plt.subplots(1, len(METRIC_DOCS), figsize=(4 * len(METRIC_DOCS), 4))
     names = [r["policy"] for r in rows]
     colours = [UAV_COLOURS(i % 10) for i in range(len(rows))]

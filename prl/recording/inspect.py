@@ -17,8 +17,8 @@ from common.config import Scenario, load_scenario, load_scenario_text
 from common.errors import ScenarioError
 from common.messages import NodeStats, tracked_sets, upgrade
 from prl.experiments import plots
+from prl.recording.channels import message_type
 from prl.recording.reading import McapContents
-from prl.recording.recorder import message_type
 
 
 def recorded_scenario(contents: McapContents) -> Scenario:

@@ -22,23 +22,18 @@ metadata.
 from __future__ import annotations
 
 import base64
-import functools
 import json
 import logging
 import os
 import platform
 import socket
-import subprocess
 import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import msgspec
 
 from agent.labels import calibration_path
 from common import keys
@@ -46,18 +41,17 @@ from common.bus import Node, load_config, open_session
 from common.config import Scenario, check_world_info
 from common.errors import PrlError
 from common.messages import (
-    MESSAGE_TYPES,
     Limits,
-    Message,
     MessageError,
     NodeStats,
     Status,
     sent_counting_itself,
 )
-from common.provenance import cpu_model, numpy_simd
-from prl.recording.derived import derived_from, derived_schema
+from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version
+from prl.recording.channels import TO_JSON, message_type, schema_bytes
+from prl.recording.derived import derived_from
 from prl.recording.intake import ALIVE_EVENT, Intake
-from prl.recording.writer import McapSequence, Split, pkg_version
+from prl.recording.writer import McapSequence, Split
 from prl.runtime.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
 
 FLUSH_INTERVAL_S = 0.5
@@ -70,38 +64,6 @@ INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
 WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
-ALIVE_SCHEMA = {"type": "object", "title": "prl.Liveliness", "required": ["key", "role", "id", "alive"],
-                "properties": {"key": {"type": "string"}, "role": {"type": "string"}, "id": {"type": "string"},
-                               "alive": {"type": "boolean"}}}
-INVALID_SCHEMA = {"type": "object", "title": "prl.Invalid", "required": ["key", "reason", "size", "payload_b64"],
-                  "properties": {"key": {"type": "string"}, "reason": {"type": "string"},
-                                 "size": {"type": "integer"}, "payload_b64": {"type": "string"}}}
-BY_TYPE_NAME = {cls.TYPE: cls for cls in MESSAGE_TYPES}
-
-
-@functools.lru_cache(maxsize=1 << 16)
-def message_type(key: str) -> type[Message] | None:
-    """The message type published on `key` (from the topic table, common.keys), or None for keys that are not
-    ours or carry no messages."""
-    return BY_TYPE_NAME.get(keys.message_type_name(key))
-
-
-TO_JSON = msgspec.json.Encoder().encode
-"""A checked message's JSON, in C from its decoded struct: its fields in declared order, as the schema says (an
-integer sent for a float field is written as that float)."""
-
-
-@functools.cache
-def schema_bytes(name: str) -> bytes:
-    """The JSON schema of a channel's message type, by schema name (computed once per process)."""
-    if name.startswith("foxglove."):
-        return resources.files("prl.recording.foxglove_schemas").joinpath(f"{name.split('.', 1)[1]}.json").read_bytes()
-    own = {"prl.Liveliness": ALIVE_SCHEMA, "prl.Invalid": INVALID_SCHEMA}.get(name) or derived_schema(name)
-    if own is not None:
-        return json.dumps(own).encode()
-    return json.dumps(BY_TYPE_NAME[name.removeprefix("prl.")].json_schema()).encode()
-
-
 @dataclass
 class ChannelTally:
     """What arrived on one key: count, sequence gaps and repeats, and when it last arrived."""
@@ -126,15 +88,6 @@ class ChannelTally:
             elif seq < self.next_seq:
                 self.repeats += 1
         self.next_seq = seq + 1
-
-
-def git_revision() -> str:
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 class Recorder:

@@ -15,12 +15,13 @@ import errno
 import logging
 from collections import defaultdict
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import orjson
 from mcap.writer import CompressionType, Writer
+
+from common.provenance import pkg_version
 
 CHUNK_SIZE = 256 * 1024
 SPLIT_METADATA = "prl.split"
@@ -35,14 +36,6 @@ class Split:
 
     max_bytes: int | None = None
     max_log_ns: int | None = None
-
-
-def pkg_version(name: str) -> str:
-    """An installed package's version, or "unknown"."""
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 class McapLog:
