@@ -1,11 +1,10 @@
 """The supervisor's status view: one row per process (its state, the node's own state from its stats, pid,
 restarts, liveliness, cycle, rate, reward, messages, drops; an agent host's row sums its UAVs), then a team line
-(the world's cycle and rate, the mean reward, all messages and drops, UAVs lost or late), as a rich table or as
-plain lines."""
+(the world's cycle and rate, the mean reward, all messages and drops, UAVs lost or late), as a rich table or, for a
+log, as short lines that name only what changed."""
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime
@@ -18,6 +17,7 @@ from prl.runtime.processes import Proc
 HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out",
           "dropped"]
 LATE_CYCLES = 2          # a UAV this many cycles behind the world counts as late
+FULL_TABLE_EVERY_S = 60.0
 
 
 @dataclass
@@ -86,11 +86,44 @@ def table(title: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive
     return t
 
 
-def plain_line(mission_state: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
-               members: Members | None = None, uavs: list[int] | None = None) -> None:
-    """One status line on stderr (when the output is not a terminal)."""
-    parts = [f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} alive={r[5]} step={r[6]} rate={r[7]}/s "
-             f"reward={r[8]} msgs={r[9]} dropped={r[10]}" for r in rows(procs, stats, alive, members)]
-    team = f"; {team_line(stats, alive, uavs)}" if uavs else ""
-    print(f"[{datetime.now().strftime('%H:%M:%S')}] mission {mission_state}: " + "; ".join(parts) + team,
-          file=sys.stderr, flush=True)
+def _process_text(r: list[str], full: bool) -> str:
+    text = f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} alive={r[5]}"
+    return text + (f" step={r[6]} rate={r[7]}/s reward={r[8]} msgs={r[9]} dropped={r[10]}" if full else "")
+
+
+def short_team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
+    """The team's cycle, rate and mean reward, and how many UAVs are lost or late."""
+    world = stats.get("world")
+    agents = [stats[f"agent-{k}"] for k in uavs if f"agent-{k}" in stats]
+    lost = sum(f"agent-{k}" not in alive for k in uavs)
+    late = sum(world is not None and f"agent-{k}" in stats and stats[f"agent-{k}"].step < world.step - LATE_CYCLES
+               for k in uavs)
+    reward = f"{sum(s.reward for s in agents) / len(agents):.3f}" if agents else "-"
+    return (f"team: cycle {world.step if world else '-'}, {world.steps_per_s if world else 0:.1f} cycles/s, "
+            f"mean reward {reward}, UAVs lost {lost}, late {late}")
+
+
+class PlainStatus:
+    """The status for a log, when the output is not a terminal: each `update` one short line (the team's cycle, rate
+    and reward, then only the processes whose state, restarts or liveliness changed since the line before), and
+    every `full_every_s` the whole table, one line per process, then the full team line."""
+
+    def __init__(self, full_every_s: float = FULL_TABLE_EVERY_S):
+        self.full_every_s = full_every_s
+        self.shown: dict[str, tuple[str, ...]] = {}
+        self.last_full: float | None = None
+
+    def update(self, now: float, mission_state: str, procs: dict[str, Proc], stats: dict[str, NodeStats],
+               alive: set[str], members: Members | None = None, uavs: list[int] | None = None) -> list[str]:
+        """The lines to print now (`now`: time.monotonic())."""
+        stamp = f"[{datetime.now().strftime('%H:%M:%S')}] mission {mission_state}"
+        table = rows(procs, stats, alive, members)
+        changed = [r for r in table if self.shown.get(r[0]) != (r[1], r[2], r[4], r[5])]
+        self.shown = {r[0]: (r[1], r[2], r[4], r[5]) for r in table}
+        team = short_team_line(stats, alive, uavs) if uavs else f"{len(procs)} processes"
+        lines = [f"{stamp}: {team}" + "".join(f"; {_process_text(r, False)}" for r in changed)]
+        if self.last_full is None or now - self.last_full >= self.full_every_s:
+            self.last_full = now
+            lines += [f"  {_process_text(r, True)}" for r in table]
+            lines += [f"  {team_line(stats, alive, uavs)}"] if uavs else []
+        return lines

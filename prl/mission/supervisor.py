@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
 from datetime import datetime, timezone
 from importlib import resources
@@ -42,12 +43,11 @@ from common.config import Scenario
 from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, PrlError, RuntimeFailure
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
-from prl.mission import status as status_view
-from prl.mission import summary as mission_summary
+from prl.mission import status, summary
 from prl.mission.folder import recording_pattern
 from prl.mission.options import UpOptions
 from prl.mission.plan import agent_groups, endpoint_of, plan
-from prl.recording import loss as recording_check
+from prl.recording import loss
 from prl.runtime.launch import free_port
 from prl.runtime.lifecycle import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, stop_on_signals
 from prl.runtime.processes import Proc, ProcessManager
@@ -71,10 +71,10 @@ class Supervisor:
         self.stop_event = stop_on_signals()       # Ctrl-C / SIGTERM stop the mission in order
         self.procs: dict[str, Proc] = {}
         self.manager = ProcessManager(self.procs, options.max_restarts, self.console.print)
-        self.members = status_view.Members({})
+        self.members = status.Members({})
         self.stats: dict[str, NodeStats] = {}
         self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
-        self.heard: dict[str, list[recording_check.Report]] = {}   # per sender: its last report of each start
+        self.heard: dict[str, list[loss.Report]] = {}   # per sender: its last report of each start
         self.recording_lost: dict[str, int] | None = None          # counted once a recorder failed
         self.recording_unwritable = False                          # its disk was full: nothing to count on it
         self.started_at = time.time()
@@ -91,7 +91,7 @@ class Supervisor:
             self._make_certs()
         self.procs = plan(self.opt, self.endpoint)
         groups = agent_groups(self.opt.agents, self.opt.agents_per_process)
-        self.members = status_view.Members({name: [f"agent-{k}" for k in uavs] for name, uavs in groups.items()})
+        self.members = status.Members({name: [f"agent-{k}" for k in uavs] for name, uavs in groups.items()})
         self.manager = ProcessManager(self.procs, self.opt.max_restarts, self.console.print)
         how = "resuming" if self.opt.resumed else "fresh"
         per = self.opt.agents_per_process
@@ -120,7 +120,7 @@ class Supervisor:
         finally:
             self._shutdown(node)
         if self.summary is not None and "recorder" in self.procs:
-            mission_summary.add_recording(self.summary, self._recording_loss(), self.opt.out)
+            summary.add_recording(self.summary, self._recording_loss(), self.opt.out)
         if self.summary is not None and not self.summary["complete"]:
             self.exit_code = self.exit_code or EXIT_INCOMPLETE
         return self._report()
@@ -197,7 +197,7 @@ class Supervisor:
     def _watch(self, node: Node) -> None:
         live = Live(self._table(), console=self.console, refresh_per_second=2, transient=False) \
             if self.console.is_terminal else None
-        last_plain = 0.0
+        plain, last_plain = status.PlainStatus(), -PLAIN_STATUS_INTERVAL_S
         if live:
             live.start()
         try:
@@ -212,8 +212,9 @@ class Supervisor:
                     live.update(self._table())
                 elif time.monotonic() - last_plain >= PLAIN_STATUS_INTERVAL_S:
                     last_plain = time.monotonic()
-                    status_view.plain_line(self.world_state, self.procs, self.stats, self.alive, self.members,
-                                           self._summary_uavs())
+                    for line in plain.update(last_plain, self.world_state, self.procs, self.stats, self.alive,
+                                             self.members, self._summary_uavs()):
+                        print(line, file=sys.stderr, flush=True)
                 self.stop_event.wait(0.2)
         finally:
             if live:
@@ -221,7 +222,7 @@ class Supervisor:
                 live.stop()
 
     def _table(self) -> Table:
-        return status_view.table(f"run {self.opt.run}: mission {self.world_state}", self.procs, self.stats, self.alive,
+        return status.table(f"run {self.opt.run}: mission {self.world_state}", self.procs, self.stats, self.alive,
                                  self.members, self._summary_uavs())
 
     def _drain(self, node: Node) -> None:
@@ -329,7 +330,7 @@ class Supervisor:
 
     def _note_report(self, key: str, msg: NodeStats) -> None:
         """Keep each sender's last report of each of its starts (a start begins where its seq goes back)."""
-        report = recording_check.report_of(key, msg.seq, msg.wall_time, msg.sent)
+        report = loss.report_of(key, msg.seq, msg.wall_time, msg.sent)
         starts = self.heard.setdefault(msg.sender, [])
         if starts and msg.seq > starts[-1][1]:
             starts[-1] = report
@@ -346,15 +347,15 @@ class Supervisor:
         if self.recording_lost is not None:
             return self.recording_lost
         if not any(p.starts > 1 for p in self.procs.values()):
-            missing = recording_check.channel_gaps(self.mcap_files(since=self.started_at))
+            missing = loss.channel_gaps(self.mcap_files(since=self.started_at))
             if missing is not None:
                 return missing
         return self._exact_loss()
 
     def _exact_loss(self) -> dict[str, int]:
-        readable = recording_check.recover_damaged(self.mcap_files(since=self.started_at), self.console)
-        lost = recording_check.exact_loss(readable, self.opt.run, self.heard)
-        recording_check.print_loss(lost, self.console)
+        readable = loss.recover_damaged(self.mcap_files(since=self.started_at), self.console)
+        lost = loss.exact_loss(readable, self.opt.run, self.heard)
+        loss.print_loss(lost, self.console)
         return lost
 
     # -- the outcome --------------------------------------------------------------------------------
@@ -386,11 +387,11 @@ class Supervisor:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
             incomplete = [*incomplete, f"no final q-values from UAVs {uav_spec(missing)}"]
         finals = {k: self.learning[k] for k in uavs if k not in missing}
-        self.summary = mission_summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
-                                             incomplete)
+        self.summary = summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
+                                     incomplete)
 
     def _print_summary(self) -> None:
-        mission_summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())
+        summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())
 
 
 def default_run_id(scenario: Scenario) -> str:
