@@ -3,6 +3,7 @@ files record, determinism, the tie statistic, the built-in files, and the paper-
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 import numpy as np
@@ -90,10 +91,12 @@ def test_every_built_in_calibration_file_records_how_it_was_made_and_fits_its_sc
 def test_a_tiny_calibration_study_writes_its_table_and_its_paper_arm_is_table1s_learned_team(tmp_path):
     from prl.experiments.baselines import run_learned
     from prl.experiments.calibration import Arm, arm_scenario, run_calibration_study
+    from prl.experiments.workers import LocalBackend
 
     s = load_scenario("paper", {"run.train_steps": 60, "run.test_steps": 30})      # the paper's calibration
     arms = [Arm(10.0, 90.0, 0, "replacing"), Arm(5.0, 99.0, 1, "replacing")]
-    data = run_calibration_study(s, 2, 2, tmp_path, arms)
+    with contextlib.closing(LocalBackend(2)) as backend:
+        data = run_calibration_study(s, 2, backend, tmp_path, arms)
     assert [a["arm"] for a in data["arms"]] == ["10/90, random, replacing", "5/99, 1 rounds, replacing"]
     assert set(data["baselines"]) == {"random", "greedy", "oracle"}
     shipped = json.loads(s.calibration_path().read_text())["labels"]

@@ -16,7 +16,7 @@ import pytest
 
 from common.config import load_scenario
 from common.errors import ScenarioError
-from prl.experiments import sweep
+from prl.experiments import sweep, workers
 from prl.runtime.launch import prl_command
 
 TINY = {"run.train_steps": 60, "run.test_steps": 30}
@@ -55,15 +55,15 @@ def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field()
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "cell learning.traces=bogus" in bad.stderr and "learning.traces" in bad.stderr
     with pytest.raises(ScenarioError, match="expected tcp://HOST:PORT"):
-        sweep.DaskBackend("foo")
+        workers.DaskBackend("foo")
 
 
 def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batch_and_on_dask(tmp_path, cluster):
     cells, spec = tiny_sweep()
-    one = sweep.run_sweep(cells, spec, tmp_path / "one", sweep.LocalBackend(1), say=lambda _: None)
+    one = sweep.run_sweep(cells, spec, tmp_path / "one", workers.LocalBackend(1), say=lambda _: None)
     cells, other = tiny_sweep(batch=3)
-    two = sweep.run_sweep(cells, other, tmp_path / "two", sweep.LocalBackend(2), say=lambda _: None)
-    on_dask = sweep.run_sweep(cells, spec, tmp_path / "dask", sweep.DaskBackend(cluster.scheduler_address),
+    two = sweep.run_sweep(cells, other, tmp_path / "two", workers.LocalBackend(2), say=lambda _: None)
+    on_dask = sweep.run_sweep(cells, spec, tmp_path / "dask", workers.DaskBackend(cluster.scheduler_address),
                               say=lambda _: None)
     assert results(one) == results(two) == results(on_dask)
     assert len(one[0]["results"]["before"]) == 4 and set(one[0]["results"]) == {"before", "0", "0.9"}
@@ -72,10 +72,10 @@ def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batc
 def test_a_rerun_skips_finished_cells_and_a_changed_scenario_in_the_same_folder_is_refused(tmp_path):
     cells, spec = tiny_sweep()
     said = []
-    first = sweep.run_sweep(cells, spec, tmp_path, sweep.LocalBackend(2), say=said.append)
+    first = sweep.run_sweep(cells, spec, tmp_path, workers.LocalBackend(2), say=said.append)
     stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
     cells, spec = tiny_sweep(values=(0.2, 0.3, 0.4))
-    again = sweep.run_sweep(cells, spec, tmp_path, sweep.LocalBackend(2), say=said.append)
+    again = sweep.run_sweep(cells, spec, tmp_path, workers.LocalBackend(2), say=said.append)
     assert "2 of 3 cells already done" in said[2] and results(again)[:2] == results(first)
     assert all((tmp_path / "cells" / name).stat().st_mtime_ns == t for name, t in stamps.items())
     changed = subprocess.run([*CLI, "sweep", "--grid", "world.flee_distance=0.2", "--runs", "4", "--lambda", "0,0.9",
@@ -114,12 +114,12 @@ def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_th
     base = load_scenario("paper", {"run.train_steps": 200, "run.test_steps": 30})
     grid = sweep.parse_grid(["world.flee_distance=0.2,0.3,0.4,0.5"])
     cells, spec = sweep.plan_cells(base, grid), sweep.SweepSpec(grid, [0.0, 0.9], 4, 1)
-    reference = sweep.run_sweep(cells, spec, tmp_path / "local", sweep.LocalBackend(2), say=lambda _: None)
+    reference = sweep.run_sweep(cells, spec, tmp_path / "local", workers.LocalBackend(2), say=lambda _: None)
     with Client(cluster.scheduler_address) as client:
         before = set(client.run(os.getpid).values())
     done: list = []
     worker = threading.Thread(target=lambda: done.append(sweep.run_sweep(
-        cells, spec, tmp_path / "dask", sweep.DaskBackend(cluster.scheduler_address), say=lambda _: None)))
+        cells, spec, tmp_path / "dask", workers.DaskBackend(cluster.scheduler_address), say=lambda _: None)))
     worker.start()
     cells_dir = tmp_path / "dask" / "cells"
     deadline = time.monotonic() + 120
@@ -143,3 +143,24 @@ def test_two_grid_fields_make_a_heatmap(tmp_path):
     assert (out / "sweep_heatmap.png").stat().st_size > 1000
     rows = (out / "sweep.csv").read_text().splitlines()
     assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
+
+
+def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
+        tmp_path, cluster):
+    tiny = ["paper", "--runs", "3", "--steps", "40", "--set", "run.test_steps=20"]
+    for experiment, result in (("table1", "table1.json"), ("baselines", "baselines.json")):
+        runs = {}
+        for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
+            done = subprocess.run([*CLI, "experiment", experiment, *tiny, *flags, "--out", str(tmp_path / where)],
+                                  capture_output=True, text=True, timeout=300)
+            assert done.returncode == 0, done.stderr[-2000:]
+            runs[where] = json.loads((tmp_path / where / result).read_text())
+        assert "Dask cluster" in done.stdout
+        if experiment == "table1":
+            assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
+            assert len(runs["dask"]["before"]) == 3 and "Dask cluster" in runs["dask"]["workers"]
+        else:
+            assert runs["dask"]["policies"] == runs["local"]["policies"]
+    refused = subprocess.run([*CLI, "experiment", "calibration", *tiny, "--scheduler", cluster.scheduler_address],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "cannot run on Dask" in refused.stderr

@@ -10,6 +10,7 @@ from pathlib import Path
 from common.config import load_scenario
 from prl.bench.report import report
 from prl.experiments import sweep
+from prl.experiments.workers import DaskBackend, LocalBackend
 
 
 def bench_sweep(cells_per_field: int = 2, runs: int = 8, workers: int = 2, steps: int | None = None
@@ -25,12 +26,12 @@ def bench_sweep(cells_per_field: int = 2, runs: int = 8, workers: int = 2, steps
     times = {}
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        local = sweep.run_sweep(cells, spec, Path(tmp) / "local", sweep.LocalBackend(workers), say=lambda _: None)
+        local = sweep.run_sweep(cells, spec, Path(tmp) / "local", LocalBackend(workers), say=lambda _: None)
         times["local"] = time.perf_counter() - start
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                           scheduler_port=0, dashboard_address="127.0.0.1:0") as cluster:
             start = time.perf_counter()
-            dask = sweep.run_sweep(cells, spec, Path(tmp) / "dask", sweep.DaskBackend(cluster.scheduler_address),
+            dask = sweep.run_sweep(cells, spec, Path(tmp) / "dask", DaskBackend(cluster.scheduler_address),
                                    say=lambda _: None)
             times["dask"] = time.perf_counter() - start
     same = [r["results"] for r in local] == [r["results"] for r in dask]

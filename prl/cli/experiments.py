@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -88,22 +87,37 @@ def add_experiment(sub: Any) -> None:
         e.add_argument("--runs", type=at_least_one, default=30, help=f"runs per {unit} (default 30)")
         shortcut_args(e, "seed", "steps", seed="alias of --set run.seed=N: the first run's seed",
                       steps="alias of --set run.train_steps=N: training cycles per run")
-        e.add_argument("--jobs", type=at_least_one, help="worker processes (default: all cores)")
+        e.add_argument("--jobs", type=at_least_one, help="local worker processes (default: all cores)")
+        e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask cluster instead of locally"
+                       + (" (not for this study: its workers read the calibration files it writes here)"
+                          if name == "calibration" else ""))
         e.add_argument("--out", help=f"output folder (default logs/{name}/SCENARIO)")
         e.set_defaults(fn=fn)
+
+
+@contextlib.contextmanager
+def _on_workers(args: argparse.Namespace, total: Callable[[int], int], description: str
+                ) -> Iterator[tuple[Any, Callable[[int, int], None]]]:
+    """The workers of --scheduler or --jobs (closed at the end) and a progress bar of total(workers) run-cycles."""
+    from prl.experiments.workers import backend_of
+
+    with contextlib.closing(backend_of(args.scheduler, args.jobs)) as backend, \
+            _pool_progress(total(backend.workers), description) as on_progress:
+        yield backend, on_progress
 
 
 def cmd_table1(args: argparse.Namespace) -> int:
     from prl.experiments.table1 import timed_table1, total_work
 
     scenario = load(args, Runner.TABLE1)
-    jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/table1/{scenario.name}")
     steps = scenario.run.train_steps
-    with _pool_progress(total_work(scenario, args.runs, steps, jobs), "table1 (run-cycles)") as on_progress:
-        _, elapsed = timed_table1(scenario, args.runs, steps, jobs, out, on_progress)
+    with _on_workers(args, lambda jobs: total_work(scenario, args.runs, steps, jobs), "table1 (run-cycles)") as (
+            backend, on_progress):
+        _, elapsed = timed_table1(scenario, args.runs, steps, backend, out, on_progress)
+        where = backend.describe()
     print((out / "table1.md").read_text())
-    print(f"{args.runs} runs x 4 columns in {elapsed:.1f} s on {jobs} processes; wrote {out}/")
+    print(f"{args.runs} runs x 4 columns in {elapsed:.1f} s on {where}; wrote {out}/")
     return 0
 
 
@@ -111,13 +125,13 @@ def cmd_baselines(args: argparse.Namespace) -> int:
     from prl.experiments.baselines import run_baselines, total_work
 
     scenario = load(args, Runner.BASELINES)
-    jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out or f"logs/baselines/{scenario.name}")
-    with _pool_progress(total_work(scenario, args.runs), "baselines (run-cycles)") as on_progress:
-        data = run_baselines(scenario, args.runs, jobs, out, on_progress)
+    with _on_workers(args, lambda _: total_work(scenario, args.runs), "baselines (run-cycles)") as (
+            backend, on_progress):
+        data = run_baselines(scenario, args.runs, backend, out, on_progress)
+        where = backend.describe()
     print((out / "baselines.md").read_text())
-    print(f"{args.runs} runs x {len(data['policies'])} policies in {data['elapsed_s']:.1f} s on {jobs} processes; "
-          f"wrote {out}/")
+    print(f"{args.runs} runs x {len(data['policies'])} policies in {data['elapsed_s']:.1f} s on {where}; wrote {out}/")
     return 0
 
 
@@ -125,12 +139,16 @@ def cmd_calibration_study(args: argparse.Namespace) -> int:
     from prl.experiments.calibration import default_arms, run_calibration_study, total_work
 
     scenario = load(args, Runner.CALIBRATION_STUDY)
-    jobs = args.jobs or os.cpu_count() or 1
+    if args.scheduler:
+        raise ScenarioError("--scheduler: `prl experiment calibration` cannot run on Dask: its workers read the "
+                            "calibration files it writes on this machine; run it locally (--jobs)")
     out = Path(args.out or f"logs/calibration/{scenario.name}")
-    with _pool_progress(total_work(scenario, args.runs, default_arms()), "calibration study (run-cycles)") as on_progress:
-        data = run_calibration_study(scenario, args.runs, jobs, out, on_progress=on_progress)
+    with _on_workers(args, lambda _: total_work(scenario, args.runs, default_arms()),
+                     "calibration study (run-cycles)") as (backend, on_progress):
+        data = run_calibration_study(scenario, args.runs, backend, out, on_progress=on_progress)
+        where = backend.describe()
     print((out / "calibration.md").read_text())
-    print(f"{len(data['arms'])} arms x {args.runs} runs in {data['elapsed_s']:.0f} s on {jobs} processes; wrote {out}/")
+    print(f"{len(data['arms'])} arms x {args.runs} runs in {data['elapsed_s']:.0f} s on {where}; wrote {out}/")
     return 0
 
 
@@ -165,6 +183,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
     from prl.experiments import sweep
+    from prl.experiments.workers import backend_of
     from prl.runtime.console import progress_bar, stderr
 
     base = load(args, Runner.SWEEP)
@@ -172,8 +191,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     Runner.SWEEP.refuse_ignored({field: None for field, _ in grid})
     lambdas = _lambdas(args.lambdas)
     cells = sweep.plan_cells(base, grid)          # every value checked before anything runs
-    backend = sweep.DaskBackend(args.scheduler) if args.scheduler else sweep.LocalBackend(
-        args.workers or sweep.default_workers())
+    backend = backend_of(args.scheduler, args.workers)
     out = Path(args.out or f"logs/sweeps/{base.name}")
     spec = sweep.SweepSpec(grid, lambdas, args.runs, args.batch or sweep.BATCH_RUNS)
     where = backend.describe()

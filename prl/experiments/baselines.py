@@ -23,10 +23,10 @@ from prl.env import UavParallelEnv
 from prl.experiments import plots
 from prl.experiments.intervals import mean_ci, ratio_ci
 from prl.experiments.metrics import METRIC_DOCS, METRICS, team_metrics
-from prl.experiments.pool import call, report, run_pool, seed_chunks
 from prl.experiments.runner import RunBatch, greedy_team
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.experiments.teams import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
+from prl.experiments.workers import Backend, call, report, run_pool, seed_chunks
 
 HEURISTICS: dict[str, Callable[[], Team]] = {"random": RandomTeam, "greedy": GreedyTeam, "oracle": OracleTeam}
 
@@ -85,12 +85,12 @@ def total_work(scenario: Scenario, runs: int) -> int:
     return runs * (len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
 
 
-def run_baselines(scenario: Scenario, runs: int, jobs: int, out: Path,
+def run_baselines(scenario: Scenario, runs: int, backend: Backend, out: Path,
                   on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run every policy on the same seeds, write baselines.{json,csv,md,png}; returns the json content."""
     start = time.perf_counter()
-    tasks = plan(scenario, runs, jobs)
-    results = run_pool(call, tasks, jobs, total_work(scenario, runs), on_progress)
+    tasks = plan(scenario, runs, backend.workers)
+    results = run_pool(call, tasks, backend, total_work(scenario, runs), on_progress)
     policies: dict[str, dict[str, list[float]]] = {}
     for (_, _, which, _), result in zip(tasks, results):
         name = which if isinstance(which, str) else f"learned λ={column_key(which)}"
@@ -98,7 +98,7 @@ def run_baselines(scenario: Scenario, runs: int, jobs: int, out: Path,
             policies.setdefault(name, {}).setdefault(metric, []).extend(result[metric].tolist())
     policies = {name: policies[name] for name in policy_names()}
     data = {"runs": runs, "scenario": scenario.name, "seed": scenario.run.seed,
-            "train_steps": scenario.run.train_steps, "test_steps": scenario.run.test_steps, "jobs": jobs,
+            "train_steps": scenario.run.train_steps, "test_steps": scenario.run.test_steps, "jobs": backend.workers,
             "elapsed_s": time.perf_counter() - start, "policies": policies}
     out.mkdir(parents=True, exist_ok=True)
     (out / "baselines.json").write_text(json.dumps(data, indent=2) + "\n")

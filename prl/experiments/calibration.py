@@ -25,8 +25,8 @@ from prl.experiments import plots
 from prl.experiments.baselines import HEURISTICS, heuristic_tasks, learned_tasks
 from prl.experiments.calibrate import calibrate, save_calibration
 from prl.experiments.intervals import Estimate, mean_ci, ratio_ci
-from prl.experiments.pool import call, run_pool, seed_chunks
 from prl.experiments.table1 import LAMBDAS, column_key
+from prl.experiments.workers import Backend, call, run_pool, seed_chunks
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def total_work(scenario: Scenario, runs: int, arms: list[Arm]) -> int:
     return runs * (len(arms) * len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
 
 
-def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, arms: list[Arm] | None = None,
+def run_calibration_study(scenario: Scenario, runs: int, backend: Backend, out: Path, arms: list[Arm] | None = None,
                           on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Calibrate every arm, train and test its learned teams and the heuristic teams on the same seeds; write
     calibration.{json,csv,md,png}; returns the json content."""
@@ -88,8 +88,8 @@ def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, a
     start = time.perf_counter()
     folder = out / "arms"
     folder.mkdir(parents=True, exist_ok=True)
-    calibrations = run_pool(calibrate_arm, [(scenario, arm, folder) for arm in arms], jobs, 0)
-    chunks = seed_chunks(scenario.run.seed, runs, jobs)
+    calibrations = run_pool(calibrate_arm, [(scenario, arm, folder) for arm in arms], backend, 0)
+    chunks = seed_chunks(scenario.run.seed, runs, backend.workers)
     tasks, keys = [], []          # keys: (arm name, lambda column) of a learned task, (policy, "") of a heuristic
     for arm in arms:
         arm_tasks = learned_tasks(arm_scenario(scenario, arm, folder), chunks)
@@ -99,13 +99,13 @@ def run_calibration_study(scenario: Scenario, runs: int, jobs: int, out: Path, a
     tasks += baseline_tasks
     keys += [(name, "") for _, _, name, _ in baseline_tasks]
     r = scenario.run
-    results = run_pool(call, tasks, jobs, total_work(scenario, runs, arms), on_progress)
+    results = run_pool(call, tasks, backend, total_work(scenario, runs, arms), on_progress)
     per_task: dict[tuple[str, str], dict[str, list[float]]] = {}
     for key, result in zip(keys, results):
         for metric, values in result.items():
             per_task.setdefault(key, {}).setdefault(metric, []).extend(np.asarray(values).tolist())
     data = {"runs": runs, "scenario": scenario.name, "seed": scenario.run.seed, "train_steps": r.train_steps,
-            "test_steps": r.test_steps, "jobs": jobs, "elapsed_s": time.perf_counter() - start,
+            "test_steps": r.test_steps, "jobs": backend.workers, "elapsed_s": time.perf_counter() - start,
             "baselines": {name: per_task[(name, "")] for name in HEURISTICS},
             "arms": [{"arm": arm.name, **arm.overrides(), "calibration": cal,
                       "lambda": {column_key(lam): per_task[(arm.name, column_key(lam))] for lam in LAMBDAS}}

@@ -16,11 +16,8 @@ import itertools
 import json
 import math
 import os
-import re
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures import as_completed as futures_completed
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,11 +25,11 @@ from typing import Any
 import numpy as np
 
 from common.config import Scenario, apply_overrides, parse_override, resolve_field, scenario_differences
-from common.errors import PrlError, RuntimeFailure, ScenarioError
+from common.errors import PrlError, ScenarioError
 from prl.experiments.table1 import Task, column_key, run_task, table_rows
+from prl.experiments.workers import Backend, run_pool
 
 BATCH_RUNS = 15             # runs per unit of work (the model batches them)
-SCHEDULER_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}$")
 
 
 class SweepMismatchError(PrlError):
@@ -106,63 +103,6 @@ def compute_unit(scenario: Scenario, unit: Unit) -> np.ndarray:
     return run_task(scenario, Task(unit.lam, list(unit.seeds), r.train_steps, r.test_steps, False)).test_reward
 
 
-# -- backends ---------------------------------------------------------------------------------------
-class LocalBackend:
-    """Worker processes of this machine (spawned; no network)."""
-
-    def __init__(self, workers: int):
-        import multiprocessing as mp
-        self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-
-    def describe(self) -> str:
-        return f"{self.workers} local worker processes"
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return self.pool.submit(fn, *args)
-
-    def completed(self, futures: list[Any]) -> Iterator[Any]:
-        return futures_completed(futures)
-
-    def cancel(self, futures: list[Any]) -> None:
-        for future in futures:
-            future.cancel()
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-class DaskBackend:
-    """A Dask distributed cluster: its scheduler's address (workers retry a lost worker's tasks)."""
-
-    def __init__(self, address: str, timeout_s: float = 30.0):
-        from distributed import Client
-        if not SCHEDULER_ADDRESS.match(address):
-            raise ScenarioError(f"--scheduler {address}: expected tcp://HOST:PORT (or tls://HOST:PORT)")
-        try:
-            self.client = Client(address, timeout=timeout_s)
-        except OSError as exc:
-            raise RuntimeFailure(f"--scheduler {address}: cannot reach the Dask scheduler ({exc})") from None
-
-    def describe(self) -> str:
-        workers = self.client.scheduler_info().get("workers", {})
-        threads = sum(w.get("nthreads", 0) for w in workers.values())
-        return f"Dask cluster {self.client.scheduler.address}: {len(workers)} workers, {threads} threads"
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return self.client.submit(fn, *args, pure=False)
-
-    def completed(self, futures: list[Any]) -> Iterator[Any]:
-        from distributed import as_completed
-        return iter(as_completed(futures))
-
-    def cancel(self, futures: list[Any]) -> None:
-        self.client.cancel(futures)
-
-    def close(self) -> None:
-        self.client.close()
-
-
 # -- the sweep --------------------------------------------------------------------------------------
 @dataclass
 class SweepSpec:
@@ -213,11 +153,12 @@ def _write_atomic(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Any,
+def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Backend,
               on_runs: Callable[[int], None] | None = None, say: Callable[[str], None] = print,
               on_cell: Callable[[int, int, str], None] | None = None) -> list[dict[str, Any]]:
     """Compute every cell not yet in `out/cells`, writing each as soon as it is complete; the records of all
-    cells in grid order. on_cell(done, total, label) follows the cells as they finish."""
+    cells in grid order. on_cell(done, total, label) follows the cells as they finish; `backend` is closed at the
+    end."""
     folder = out / "cells"
     folder.mkdir(parents=True, exist_ok=True)
     records = check_folder(cells, spec, folder)
@@ -227,37 +168,29 @@ def run_sweep(cells: list[Cell], spec: SweepSpec, out: Path, backend: Any,
     pending = {i: sum(1 for u in todo if u.cell == i) for i in range(len(cells)) if i not in records}
     partial: dict[int, dict[str, dict[int, float]]] = {i: {} for i in pending}
     started = {i: time.monotonic() for i in pending}
-    futures = {}
+
+    def on_result(i: int, rewards: np.ndarray) -> None:
+        unit = todo[i]
+        column = "before" if unit.lam is None else column_key(unit.lam)
+        partial[unit.cell].setdefault(column, {}).update(zip(unit.seeds, rewards.tolist()))
+        pending[unit.cell] -= 1
+        if pending[unit.cell] == 0:
+            cell = cells[unit.cell]
+            results = {c: [by_seed[s] for s in sorted(by_seed)] for c, by_seed in partial[unit.cell].items()}
+            record = cell_record(cell, spec, results, time.monotonic() - started[unit.cell])
+            _write_atomic(folder / f"{cell.key}.json", record)    # a finished cell is on disk at once
+            records[unit.cell] = record
+            say(f"sweep: cell {len(records)}/{len(cells)} done: {cell.label} ({record['wall_s']:.1f} s)")
+            if on_cell:
+                on_cell(len(records), len(cells), cell.label)
+        if on_runs:
+            on_runs(len(unit.seeds))
+
     try:
-        for unit in todo:
-            futures[backend.submit(compute_unit, cells[unit.cell].scenario, unit)] = unit
-        for future in backend.completed(list(futures)):
-            unit = futures[future]
-            rewards = future.result()
-            column = "before" if unit.lam is None else column_key(unit.lam)
-            partial[unit.cell].setdefault(column, {}).update(zip(unit.seeds, rewards.tolist()))
-            pending[unit.cell] -= 1
-            if pending[unit.cell] == 0:
-                cell = cells[unit.cell]
-                results = {c: [by_seed[s] for s in sorted(by_seed)] for c, by_seed in partial[unit.cell].items()}
-                record = cell_record(cell, spec, results, time.monotonic() - started[unit.cell])
-                _write_atomic(folder / f"{cell.key}.json", record)
-                records[unit.cell] = record
-                say(f"sweep: cell {len(records)}/{len(cells)} done: {cell.label} ({record['wall_s']:.1f} s)")
-                if on_cell:
-                    on_cell(len(records), len(cells), cell.label)
-            if on_runs:
-                on_runs(len(unit.seeds))
-    except BaseException:              # Ctrl-C or a failed unit: the finished cells are on disk already
-        backend.cancel(list(futures))
-        raise
+        run_pool(compute_unit, [(cells[u.cell].scenario, u) for u in todo], backend, 0, on_result=on_result)
     finally:
         backend.close()
     return [records[i] for i in range(len(cells))]
-
-
-def default_workers() -> int:
-    return os.cpu_count() or 1
 
 
 def default_batch(runs: int, units_wanted: int) -> int:

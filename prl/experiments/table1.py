@@ -22,8 +22,8 @@ from common.config import Scenario
 from prl.experiments import plots
 from prl.experiments.intervals import Estimate, mean_ci, ratio_ci
 from prl.experiments.metrics import run_means
-from prl.experiments.pool import report, run_pool, seed_chunks
 from prl.experiments.runner import Snapshot, evaluate, train_and_test
+from prl.experiments.workers import Backend, report, run_pool, seed_chunks
 
 LAMBDAS = (0.0, 0.5, 0.9)
 PAPER = {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
@@ -83,23 +83,25 @@ def total_work(scenario: Scenario, runs: int, train_steps: int, jobs: int) -> in
     return sum(len(t.seeds) * (t.train_steps + t.test_steps) for t in tasks)
 
 
-def run_table1(scenario: Scenario, runs: int, train_steps: int, jobs: int,
+def run_table1(scenario: Scenario, runs: int, train_steps: int, backend: Backend,
                on_progress: Callable[[int, int], None] | None = None) -> list[TaskResult]:
-    """Run every task on `jobs` processes; on_progress(done, total) is called as run-cycles complete."""
-    tasks = plan(runs, train_steps, scenario.run.test_steps, scenario.run.seed, jobs)
-    return run_pool(run_task, [(scenario, t) for t in tasks], jobs, total_work(scenario, runs, train_steps, jobs),
-                    on_progress)
+    """Run every task on `backend`; on_progress(done, total) is called as run-cycles complete."""
+    tasks = plan(runs, train_steps, scenario.run.test_steps, scenario.run.seed, backend.workers)
+    return run_pool(run_task, [(scenario, t) for t in tasks], backend,
+                    total_work(scenario, runs, train_steps, backend.workers), on_progress,
+                    [len(t.seeds) * (t.train_steps + t.test_steps) for t in tasks])
 
 
 def write_outputs(scenario: Scenario, results: list[TaskResult], runs: int, train_steps: int, out: Path,
-                  elapsed_s: float, jobs: int) -> dict[str, Any]:
+                  elapsed_s: float, backend: Backend) -> dict[str, Any]:
     """Write table1.json/.csv/.md and the figures; returns the table1.json content."""
     out.mkdir(parents=True, exist_ok=True)
     before = np.concatenate([r.test_reward for r in results if r.lam is None])
     after = {column_key(lam): np.concatenate([r.test_reward for r in results if r.lam == lam]) for lam in LAMBDAS}
     table = {"runs": runs, "steps": train_steps, "test_steps": scenario.run.test_steps,
              "before": before.tolist(), "after": {k: v.tolist() for k, v in after.items()}, "paper": PAPER,
-             "scenario": scenario.name, "seed": scenario.run.seed, "elapsed_s": elapsed_s, "jobs": jobs}
+             "scenario": scenario.name, "seed": scenario.run.seed, "elapsed_s": elapsed_s, "jobs": backend.workers,
+             "workers": backend.describe()}
     (out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     rows = table_rows(before, after)
     _write_csv(rows, out / "table1.csv")
@@ -165,9 +167,9 @@ def _write_figures(scenario: Scenario, results: list[TaskResult], out: Path) -> 
                      out / "fig2_arena.png", f"Figure 2: arena after {snap.step} training cycles (λ = {first.lam:g})")
 
 
-def timed_table1(scenario: Scenario, runs: int, train_steps: int, jobs: int, out: Path,
+def timed_table1(scenario: Scenario, runs: int, train_steps: int, backend: Backend, out: Path,
                  on_progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, Any], float]:
     start = time.perf_counter()
-    results = run_table1(scenario, runs, train_steps, jobs, on_progress)
+    results = run_table1(scenario, runs, train_steps, backend, on_progress)
     elapsed = time.perf_counter() - start
-    return write_outputs(scenario, results, runs, train_steps, out, elapsed, jobs), elapsed
+    return write_outputs(scenario, results, runs, train_steps, out, elapsed, backend), elapsed
