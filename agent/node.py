@@ -178,9 +178,9 @@ class AgentHost:
         self.log.info("UAV %d: %s phase%s", h.k, mode, ": learning off, greedy" if mode == "test" else "")
 
     def _on_alive(self, key: str, alive: bool) -> None:
-        parsed = keys.parse_alive(key)
-        if parsed and parsed[2].isdigit() and 1 <= int(parsed[2]) <= self.n:
-            self.alive[int(parsed[2])] = alive
+        k = keys.alive_uav(key, self.n)
+        if k is not None:
+            self.alive[k] = alive
             self.alive_version += 1
 
     # -- the loop -----------------------------------------------------------------------------------

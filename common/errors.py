@@ -15,6 +15,12 @@ EXIT_INCOMPLETE = 3
 """The exit status of a mission that ran to its end with part of its result missing: a UAV lost or silent for
 some cycles, or a recording that lacks messages. Its summary says what is missing."""
 
+EXIT_RECORDING_INCOMPLETE = 3
+"""`prl record`: stopped at its drain limit before writing everything."""
+
+EXIT_WRITE_FAILED = 4
+"""`prl record`: a write error (disk full, I/O error) stopped the recording."""
+
 EXIT_WORLD_LOST = 5
 """The exit status of an agent that heard nothing from its world for `run.world_silence_s` (the supervisor does
 not restart it: its world is gone or unreachable, and the mission on its machine ends incomplete)."""

@@ -185,6 +185,14 @@ def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     return (p.run, p.role, p.ident) if p is not None and p.topic == "alive" else None
 
 
+def alive_uav(key_str: str, n: int) -> int | None:
+    """The UAV id (1..n) an agent's liveliness key names, or None for any other key."""
+    parsed = parse_alive(key_str)
+    if parsed is None or parsed[1] != "agent" or not parsed[2].isdigit() or not 1 <= int(parsed[2]) <= n:
+        return None
+    return int(parsed[2])
+
+
 def sender_of(key_str: str) -> str | None:
     """The only sender allowed to publish on `key_str`: "world", "agent-K", or the node a stats key names
     ("world" for the world, else "ROLE-ID"); None for keys that are not ours or carry no messages."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import platform
 import socket
 import subprocess
+from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -65,3 +66,8 @@ def git_revision() -> str:
         return out.stdout.strip() if out.returncode == 0 else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def utc_stamp() -> str:
+    """Now in UTC as run ids and file names carry it: 20261218T072525Z."""
+    return datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")

@@ -193,6 +193,10 @@ def test_keys_are_built_parsed_and_owned():
     assert keys.sender_of(keys.cmd("r1", 3)) == "agent-3"
     assert keys.sender_of(keys.stats("r1", "agent", 3)) == "agent-3"
     assert keys.everything("r1") == "prl/r1/**"
+    assert keys.alive_uav(keys.alive("r1", "agent", 3), 3) == 3
+    assert [keys.alive_uav(k, 3) for k in (keys.alive("r1", "agent", 4), keys.alive("r1", "agent", 0),
+                                           keys.alive("r1", "recorder", 0), keys.alive("r1", "agent", "x"),
+                                           keys.cmd("r1", 3))] == [None] * 5
     with pytest.raises(keys.KeyExpressionError):
         keys.check_run("bad/run*")
 

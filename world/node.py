@@ -125,10 +125,9 @@ class WorldNode:
                            "pid": os.getpid(), **provenance.machine()}).encode()
 
     def _on_alive(self, key: str, alive: bool) -> None:
-        parsed = keys.parse_alive(key)
-        if not parsed or not parsed[2].isdigit() or not 1 <= int(parsed[2]) <= self.n:
+        k = keys.alive_uav(key, self.n)
+        if k is None:
             return
-        k = int(parsed[2])
         if alive and k not in self.live:
             self.log.info("agent %d is alive", k)
             self.live.add(k)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common import provenance
-from common.provenance import git_revision, pkg_version
+from common.provenance import git_revision, pkg_version, utc_stamp
 
 BENCH_DIR = Path("logs/bench")
 
@@ -35,7 +34,7 @@ def report(name: str, title: str, figures: dict[str, float], params: dict[str, A
         table.add_row(key, f"{value:,.3g}" if abs(value) < 100 else f"{value:,.0f}")
     Console().print(table)
     out.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = utc_stamp()
     path = out / f"{name}-{stamp}.json"
     path.write_text(json.dumps({"benchmark": name, "measured_at": stamp, "machine": machine(),
                                 "params": params or {}, "figures": figures}, indent=2) + "\n")

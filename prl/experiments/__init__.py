@@ -4,10 +4,10 @@
   from rollouts; `teams`: the random, greedy, oracle and fuzzy teams through `prl.env`; `metrics` and `intervals`:
   what a team achieves and bootstrap intervals; `plots`: every figure.
 - `table1`, `baselines`, `calibration`: the paper's Table 1 and our comparisons; `sweep`: Table 1 over a grid;
-  `pool`: the worker processes they run on.
+  `workers`: where they run (local worker processes or a Dask cluster).
 
 It imports neither `prl.mission` nor `prl.recording`.
 """
 
 PUBLIC = ("runner", "train", "calibrate", "teams", "metrics", "intervals", "plots", "table1", "baselines",
-          "calibration", "sweep", "pool")
+          "calibration", "sweep", "workers")

@@ -29,7 +29,6 @@ import os
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
 
@@ -40,16 +39,24 @@ from rich.table import Table
 from common import keys
 from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
-from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, PrlError, RuntimeFailure
+from common.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_INCOMPLETE,
+    EXIT_RECORDING_INCOMPLETE,
+    EXIT_WRITE_FAILED,
+    PrlError,
+    RuntimeFailure,
+)
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
+from common.provenance import utc_stamp
 from prl.mission import status, summary
 from prl.mission.folder import recording_pattern
 from prl.mission.options import UpOptions
 from prl.mission.plan import agent_groups, endpoint_of, plan
 from prl.recording import loss
 from prl.runtime.launch import free_port
-from prl.runtime.lifecycle import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, stop_on_signals
+from prl.runtime.lifecycle import stop_on_signals
 from prl.runtime.processes import Proc, ProcessManager
 
 READY_TIMEOUT_S = 15.0
@@ -395,4 +402,4 @@ class Supervisor:
 
 
 def default_run_id(scenario: Scenario) -> str:
-    return f"{scenario.name}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
+    return f"{scenario.name}-{utc_stamp()}"

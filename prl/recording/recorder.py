@@ -31,7 +31,6 @@ import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +38,7 @@ from agent.labels import calibration_path
 from common import keys
 from common.bus import Node, load_config, open_session
 from common.config import Scenario, check_world_info
-from common.errors import PrlError
+from common.errors import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, PrlError
 from common.messages import (
     Limits,
     MessageError,
@@ -47,12 +46,12 @@ from common.messages import (
     Status,
     sent_counting_itself,
 )
-from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version
+from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version, utc_stamp
 from prl.recording.channels import TO_JSON, message_type, schema_bytes
 from prl.recording.derived import derived_from
 from prl.recording.intake import ALIVE_EVENT, Intake
 from prl.recording.writer import McapSequence, Split
-from prl.runtime.lifecycle import DRAIN_LIMIT_S, EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, lower_thread_priority
+from prl.runtime.lifecycle import DRAIN_LIMIT_S, lower_thread_priority
 
 FLUSH_INTERVAL_S = 0.5
 POLL_S = 0.01            # the recorder's main loop looks for new samples this often when idle
@@ -339,7 +338,7 @@ def print_comparison(comparison: dict[str, dict[str, Any]], console: Any) -> boo
 
 def default_path(out: Path, run: str) -> Path:
     """out/{run}-{UTC time}.mcap, never an existing file (a recorder restarted within the second gets -2...)."""
-    stem = f"{run}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
+    stem = f"{run}-{utc_stamp()}"
     path, n = out / f"{stem}.mcap", 1
     while path.exists():
         n += 1

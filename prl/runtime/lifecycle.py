@@ -1,4 +1,5 @@
-"""What every node process does the same way: logging to stderr and a stop event set by SIGINT/SIGTERM."""
+"""What every node process does the same way: logging to stderr, a stop event set by SIGINT/SIGTERM, dying with
+the supervisor, a lower thread priority, and the limits of supervised processes (restarts, the recorder's drain)."""
 
 from __future__ import annotations
 
@@ -47,8 +48,6 @@ def lower_thread_priority(priority: str) -> None:
 
 MAX_RESTARTS = 5            # restarts of a crashed process before the supervisor gives up
 DRAIN_LIMIT_S = 300.0       # how long a stopping recorder may take to write what it still holds
-EXIT_RECORDING_INCOMPLETE = 3   # `prl record`: stopped at its drain limit before writing everything
-EXIT_WRITE_FAILED = 4       # `prl record`: a write error (disk full, I/O error) stopped the recording
 
 PARENT_ENV = "PRL_SUPERVISOR_PID"
 PR_SET_PDEATHSIG = 1
