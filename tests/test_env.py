@@ -7,12 +7,12 @@ import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from agent.labels import load_labels
 from common.config import load_scenario
-from common.errors import ScenarioError
+from common.errors import PrlError, ScenarioError
 from prl.env import InvalidActionError, parallel_env
 from prl.experiments.runner import evaluate, train_and_test
 from prl.experiments.teams import FuzzyTeam, GreedyTeam, OracleTeam, RandomTeam, run_episode
@@ -49,7 +49,7 @@ def test_our_fuzzy_team_through_the_env_is_prl_train_bit_for_bit(name):
     assert np.array_equal(team.pair.motion.q, outcome.q_motion)
     assert np.array_equal(team.pair.sensor.q, outcome.q_sensor)
 
-    test_env = parallel_env(scenario, max_cycles=test_steps)
+    test_env = parallel_env(scenario, cycles=test_steps)
     greedy = FuzzyTeam(labels, 0.0, test=True, q=(outcome.q_motion, outcome.q_sensor))
     test_rewards, _ = run_episode(test_env, greedy, seed, placement="test")
     assert np.array_equal(test_rewards, outcome.test_reward[:, 0])
@@ -59,7 +59,7 @@ def test_the_random_team_equals_table1s_before_learning_column():
     scenario = load_scenario("paper", {"run.test_steps": 80})
     seeds = [0, 1, 2]
     before = evaluate(scenario, load_labels(scenario), seeds, None, None, 80)     # (steps, B, N)
-    env = parallel_env(scenario, max_cycles=80)
+    env = parallel_env(scenario, cycles=80)
     for b, seed in enumerate(seeds):
         rewards, _ = run_episode(env, RandomTeam(), seed, placement="test")
         assert np.array_equal(rewards, before[:, b])
@@ -84,8 +84,34 @@ def test_an_action_outside_the_mask_holds_still_or_aims_at_nothing_and_strict_re
         strict.step({"uav_1": 0, "uav_2": 11, "uav_3": 0})
 
 
+def test_max_cycles_counts_steps_as_pettingzoo_means_and_cycles_counts_paper_cycles():
+    import prl.env
+
+    max_cycles_test(prl.env)            # PettingZoo's own test of the convention, parallel and AEC
+    for kwargs, steps in (({"max_cycles": 5}, 5), ({"cycles": 5}, 10), ({}, 2 * 1500)):
+        env = parallel_env("paper", **kwargs)
+        env.reset(seed=0)
+        taken = 0
+        while env.agents:
+            env.step({a: 0 if env.phase == "move" else 8 for a in env.agents})
+            taken += 1
+        assert taken == steps, kwargs
+    with pytest.raises(PrlError, match="give one"):
+        parallel_env("paper", max_cycles=4, cycles=2)
+
+
+def test_move_action_i_flies_to_angle_2_pi_i_over_8_on_the_move_step_circle_clamped_into_the_arena():
+    env = parallel_env("paper", cycles=2)
+    env.reset(seed=0)
+    step, side = env.scenario.model.move_step, env.scenario.world.arena_side
+    own = env.arena()[0]
+    angles = 2 * np.pi * np.arange(8) / 8
+    expected = np.clip(own[:, None] + step * np.stack([np.cos(angles), np.sin(angles)], axis=-1), 0.0, side)
+    assert np.allclose(env.candidates(), expected, rtol=0, atol=1e-12)
+
+
 def test_episodes_truncate_after_max_cycles_and_flag_rerandomisation():
-    env = parallel_env("paper", max_cycles=60)     # the paper re-places everything every 50 cycles
+    env = parallel_env("paper", cycles=60)     # the paper re-places everything every 50 cycles
     env.reset(seed=0)
     flagged, steps = [], 0
     while env.agents:
@@ -119,7 +145,7 @@ def test_a_broken_scenario_or_override_raises_our_clear_error(tmp_path):
 
 @pytest.mark.parametrize("team", [GreedyTeam(), OracleTeam()], ids=lambda t: t.name)
 def test_the_heuristic_baselines_beat_a_random_team(team):
-    env = parallel_env("paper", max_cycles=150)
+    env = parallel_env("paper", cycles=150)
     random_rewards = [run_episode(env, RandomTeam(), s, "test")[0].mean() for s in range(3)]
     team_rewards = [run_episode(env, team, s, "test")[0].mean() for s in range(3)]
     assert np.mean(team_rewards) > 1.5 * np.mean(random_rewards)

@@ -126,7 +126,7 @@ def test_nothing_imports_the_cli_and_the_model_names_no_prl_module_even_in_a_str
 
 
 def test_the_public_env_imports_only_common_and_world():
-    assert _imports(ROOT / "prl" / "env.py") <= {"__future__", "typing", "common", "world"}
+    assert _imports(ROOT / "prl" / "env.py") <= {"__future__", "typing", "pettingzoo", "common", "world"}
 
 
 def _members(protocol: type) -> set[str]:

@@ -4,10 +4,15 @@ One `step` is one phase of a cycle (MODEL.md): first every UAV picks one of the 
 new location and with the new sensing, one of its K target slots to align its camera with. The reward, the
 paper's common reward of each UAV (the world's ground truth: true M_n), comes on the align step; the move step
 gives 0. The world re-places everything every `world.rerandomize_s` inside an episode (`infos[a]["rerandomized"]`);
-an episode ends by truncation after `max_cycles` cycles, for every agent at once.
+an episode ends by truncation, for every agent at once, after `max_cycles` steps (PettingZoo's meaning: one unit
+per step of every agent, so a paper cycle is 2) or, given instead, after `cycles` paper cycles (default
+`run.train_steps` cycles).
 
-Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. An action outside the phase's mask (or none
-given for a live agent) holds the UAV still (move phase) or aims at nothing (align phase) and sets
+Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. Move action i (0..7) flies to the point at angle
+2 pi i / 8 from +x (0: +x, 2: +y, 4: -x, 6: -y) on the circle of radius `model.move_step` around the UAV, clamped
+into the arena; `candidates()` gives every UAV's 8 destinations. Align action 8 + j aims the camera at the target
+in slot j (the j-th sensed target by ascending index); the action mask marks the actions valid in the phase. An
+action outside the phase's mask (or none given for a live agent) holds the UAV still (move phase) or aims at nothing (align phase) and sets
 `infos[a]["invalid_action"]`; with `strict=True` it raises InvalidActionError instead.
 
 Observation of one UAV (`"observation"`, float32): own x, y; the phase (0 move, 1 align); per target slot
@@ -25,8 +30,9 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from common.config import Scenario, apply_overrides, load_scenario
+from common.decision import Decision, action_masks, flat_observations
 from common.errors import PrlError
-from common.geometry import N_MOVES, candidate_points
+from common.geometry import N_MOVES, candidate_points, distances
 from common.observation import ALIGN, EMPTY, MOVE, Observation
 from common.rng import make_rng
 from world.dynamics import World
@@ -51,14 +57,17 @@ class UavParallelEnv(ParallelEnv):
     metadata = {"name": "prl_uav_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 4}
 
     def __init__(self, scenario: Scenario, max_cycles: int | None = None, render_mode: str | None = None,
-                 strict: bool = False):
+                 strict: bool = False, cycles: int | None = None):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise PrlError(f"render_mode {render_mode!r}: expected one of {self.metadata['render_modes']} or None")
         w = scenario.world
         self.scenario, self.render_mode, self.strict = scenario, render_mode, strict
-        self.max_cycles = scenario.run.train_steps if max_cycles is None else int(max_cycles)
+        if max_cycles is not None and cycles is not None:
+            raise PrlError(f"max_cycles {max_cycles} and cycles {cycles}: give one (steps, or paper cycles of 2 steps)")
+        self.max_cycles = int(max_cycles) if max_cycles is not None else 2 * int(
+            scenario.run.train_steps if cycles is None else cycles)
         if self.max_cycles < 1:
-            raise PrlError(f"max_cycles {max_cycles}: must be at least 1")
+            raise PrlError(f"max_cycles {self.max_cycles}: must be at least 1 step")
         self.n, self.k_slots, self.m_slots = w.n_uavs, w.n_targets, w.n_uavs - 1
         self.possible_agents = [agent_name(k) for k in range(1, self.n + 1)]
         self.agents: list[str] = []
@@ -69,10 +78,12 @@ class UavParallelEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
-        self.phase, self.cycle = MOVE, 0
+        self.phase, self.cycle, self.steps = MOVE, 0, 0
         self.aims = np.full(self.n, EMPTY, dtype=np.int64)
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
+        self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
         self._sensed: Observation | None = None
+        self._masks = np.zeros((self.n, N_MOVES + self.k_slots), dtype=np.int8)
 
     # -- spaces --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
@@ -113,9 +124,10 @@ class UavParallelEnv(ParallelEnv):
         w = self.scenario.world
         self.world = World(w, self.scenario.model.move_step, [make_rng(seed, PLACEMENTS[placement])])
         self.agents = list(self.possible_agents)
-        self.cycle, self.phase = 0, MOVE
+        self.cycle, self.phase, self.steps = 0, MOVE, 0
         self.aims[:] = EMPTY
         self.tracked[:] = False
+        self.beacon_pos = None
         self.world.begin_cycle()
         self._sense()
         return self._observations(), self._infos(rerandomized=False, invalid=set())
@@ -130,7 +142,9 @@ class UavParallelEnv(ParallelEnv):
             raise InvalidActionError(f"{agent_name(k)}: action {chosen[k]} is not valid in the {self.phase} phase "
                                      f"(valid: {np.flatnonzero(self._mask(k - 1)).tolist()})")
         rewards = dict.fromkeys(self.agents, 0.0)
-        rerandomized, truncated = False, False
+        rerandomized = False
+        self.steps += 1
+        truncated = self.steps >= self.max_cycles
         if self.phase == MOVE:
             self._move(chosen, invalid)
             self.phase = ALIGN
@@ -138,7 +152,6 @@ class UavParallelEnv(ParallelEnv):
             for agent, r in zip(self.possible_agents, self._align(chosen, invalid)):
                 rewards[agent] = float(r)
             self.cycle += 1
-            truncated = self.cycle >= self.max_cycles
             if not truncated:
                 rerandomized = self.world.begin_cycle()
             self.phase = MOVE
@@ -187,6 +200,25 @@ class UavParallelEnv(ParallelEnv):
         """(N, T) which targets each camera held at the end of the last cycle (the ground truth)."""
         return self.tracked.copy()
 
+    def announced(self) -> np.ndarray:
+        """(N, K) per sensed target slot of each UAV: how many peers announce that target in their last beacons
+        (the tracked sets and positions of the last cycle's align, heard within `link.comm_range`), as an agent
+        node counts them from the beacons it heard; zeros before the first cycle ends."""
+        obs = self.sensed()
+        if self.beacon_pos is None:
+            return np.zeros(obs.target_ids.shape, dtype=np.int64)
+        heard = distances(obs.own_pos, self.beacon_pos[None]) <= self.scenario.link.comm_range      # (N, N)
+        np.fill_diagonal(heard, False)
+        counts = heard.astype(np.int64) @ self.tracked.astype(np.int64)                             # (N, T)
+        return np.where(obs.target_seen, np.take_along_axis(counts, np.maximum(obs.target_ids, 0), axis=1), 0)
+
+    def decision(self) -> Decision:
+        """The coming decision of every UAV (row k - 1 is UAV k), as the policy interface gives it."""
+        obs = self.sensed()
+        return Decision(np.arange(1, self.n + 1), self.phase, self.cycle,
+                        flat_observations(obs, self.charges, self.k_slots, self.m_slots), self._masks.copy(), obs,
+                        self.candidates(), self.announced())
+
     def candidates(self) -> np.ndarray:
         """(N, 8, 2) the destinations of the 8 move actions of every UAV."""
         s, m = self._require_world(), self.scenario.model
@@ -226,38 +258,19 @@ class UavParallelEnv(ParallelEnv):
         self.aims[:] = [EMPTY if k in invalid else ids[k - 1, a - N_MOVES] for k, a in chosen.items()]
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
         self.tracked = tracked[0]
+        self.beacon_pos = self.world.state.uav_pos[0].copy()
         return rewards[0]
 
     def _sense(self) -> None:
         self._sensed = observe(self.world, self.phase)
+        self._masks = action_masks(self._sensed, self.k_slots)
 
     def _mask(self, row: int) -> np.ndarray:
-        mask = np.zeros(N_MOVES + self.k_slots, dtype=np.int8)
-        if self.phase == MOVE:
-            mask[:N_MOVES] = 1
-        else:
-            seen = self._sensed.target_seen[row]
-            mask[N_MOVES:N_MOVES + len(seen)] = seen
-        return mask
+        return self._masks[row]
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
-        o = self._sensed
-        own = o.own_pos
-        targets = np.zeros((self.n, self.k_slots, 4))
-        width = o.target_ids.shape[1]
-        targets[:, :width, :2] = np.where(o.target_seen[..., None], o.target_pos - own[:, None], 0.0)
-        targets[:, :width, 2] = o.target_values
-        targets[:, :width, 3] = o.target_seen
-        peers = np.zeros((self.n, self.m_slots, 4))
-        width = min(o.uav_ids.shape[1], self.m_slots)
-        seen = o.uav_seen[:, :width]
-        peers[:, :width, :2] = np.where(seen[..., None], o.uav_pos[:, :width] - own[:, None], 0.0)
-        peers[:, :width, 2] = np.where(seen, self.charges[np.maximum(o.uav_ids[:, :width], 0)], 0.0)
-        peers[:, :width, 3] = seen
-        phase = np.full((self.n, 1), float(self.phase == ALIGN))
-        flat = np.concatenate([own, phase, targets.reshape(self.n, -1), peers.reshape(self.n, -1)], axis=1)
-        flat = flat.astype(np.float32)
-        return {agent: {"observation": flat[i], "action_mask": self._mask(i)}
+        flat = flat_observations(self._sensed, self.charges, self.k_slots, self.m_slots)
+        return {agent: {"observation": flat[i], "action_mask": self._masks[i]}
                 for i, agent in enumerate(self.possible_agents) if agent in self.agents}
 
     def _infos(self, rerandomized: bool, invalid: set[int]) -> dict[str, dict[str, Any]]:
@@ -267,12 +280,13 @@ class UavParallelEnv(ParallelEnv):
 
 
 def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
-                 max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False
-                 ) -> UavParallelEnv:
+                 max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False,
+                 cycles: int | None = None) -> UavParallelEnv:
     """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
-    gives them (a broken scenario or override raises ScenarioError naming it)."""
+    gives them (a broken scenario or override raises ScenarioError naming it). An episode is `max_cycles` steps
+    (PettingZoo's meaning) or `cycles` paper cycles (2 steps each); default `run.train_steps` cycles."""
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
     elif overrides:
         scenario = apply_overrides(scenario, overrides)
-    return UavParallelEnv(scenario, max_cycles, render_mode, strict)
+    return UavParallelEnv(scenario, max_cycles, render_mode, strict, cycles)

@@ -36,7 +36,7 @@ def policy_names() -> list[str]:
 
 def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """One heuristic team's test on each seed, through the environment."""
-    env = UavParallelEnv(scenario, max_cycles=scenario.run.test_steps)
+    env = UavParallelEnv(scenario, cycles=scenario.run.test_steps)
     rewards, tracked = [], []
     for seed in seeds:
         r, t = run_episode(env, HEURISTICS[name](), seed, placement="test")

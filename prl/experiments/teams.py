@@ -1,14 +1,12 @@
 """Policies over the environment's decisions (world/env.py), to measure the learned team against.
 
-Each policy is told the env and a seed on `reset` and returns every live agent's action on `act`:
+Each team is told the env and a seed on `reset` and returns every live agent's action on `act`:
 
-- `RandomTeam`: uniform over the valid actions. It draws exactly what an all-zero-q fuzzy team draws (same
-  generators, same tie-breaking code), so on Table 1's test placements it equals the "before learning" column.
-- `GreedyTeam`: decentralised, no learning, on what each UAV senses and its peers' last beacons. Align: the target
-  whose camera cone maximises the UAV's own reward share, sum over the cone of V_n / ((1 + A_n) max(d_n, d_floor)^p)
-  with A_n the peers announcing n in their last beacons. Move: the candidate location where that best aim's
-  share is largest. (Subtracting a multiple of the peer potential x2 there, weights 0.002-0.1, changed
-  nothing beyond noise: paper 16.3-16.7, team10 8.0-8.4 over 10 seeds.)
+- `PolicyTeam`: any policy of the policy interface (common/decision.py), the one agent nodes fly too
+  (`prl up --policy`); `RandomTeam` and `GreedyTeam` are the built-in random and greedy policies
+  (agent/policies.py). Random draws exactly what an all-zero-q fuzzy team draws, so on Table 1's test placements
+  it equals the "before learning" column. (For greedy, subtracting a multiple of the peer potential x2 at the
+  candidate, weights 0.002-0.1, changed nothing beyond noise: paper 16.3-16.7, team10 8.0-8.4 over 10 seeds.)
 - `OracleTeam`: centralised, sees the whole world. It assigns UAVs to distinct targets by an optimal assignment
   on V_n / max(d, d_floor)^p (`scipy.optimize.linear_sum_assignment`; targets are repeated when UAVs outnumber
   them), moves each UAV to the candidate nearest its target and aims at it. A reference, not a proven optimum.
@@ -22,9 +20,11 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agent.policy import NOISE_PER_CYCLE, PolicyLabels, PolicyPair, select
-from common.geometry import N_MOVES, candidate_points, distances, fov_sets, ordered_sum
-from common.observation import ALIGN, EMPTY, MOVE, Observation
+from agent.policies import make_policy
+from agent.policy import PolicyLabels, PolicyPair
+from common.decision import Policy
+from common.geometry import N_MOVES, distances
+from common.observation import EMPTY, MOVE
 from common.rng import make_rng
 from prl.experiments.runner import peer_counts
 from world.env import UavParallelEnv, agent_name
@@ -44,67 +44,40 @@ def _actions(env: UavParallelEnv, slots: np.ndarray) -> dict[str, int]:
     return {agent_name(k): int(slots[k - 1]) + offset for k in range(1, env.n + 1) if agent_name(k) in env.agents}
 
 
-class RandomTeam:
-    name = "random"
+class PolicyTeam:
+    """Any policy of the policy interface (common/decision.py) deciding for the whole team through the env, as
+    agent nodes run it: `reset(uavs, seed, mode)` at the episode's start, `act` on every step's decision, `learn`
+    with each cycle's rewards."""
+
+    def __init__(self, policy: Policy | str, name: str | None = None, mode: str = "test"):
+        self.made_by, self.mode = policy, mode      # a built-in's name is made anew for each episode's scenario
+        self.policy = policy
+        self.name = name or (policy if isinstance(policy, str) else type(policy).__name__)
 
     def reset(self, env: UavParallelEnv, seed: int) -> None:
-        self.rngs = [make_rng(seed, "test-agent", k) for k in range(1, env.n + 1)]
-        self.noise = np.zeros((env.n, NOISE_PER_CYCLE))
+        if isinstance(self.made_by, str):
+            self.policy = make_policy(self.made_by, env.scenario)
+        self.uavs = list(range(1, env.n + 1))
+        if callable(getattr(self.policy, "reset", None)):
+            self.policy.reset(self.uavs, seed, self.mode)
 
     def act(self, env: UavParallelEnv) -> dict[str, int]:
-        obs = env.sensed()
-        if obs.phase == MOVE:
-            self.noise = np.stack([rng.random(NOISE_PER_CYCLE) for rng in self.rngs])
-            valid = np.ones((env.n, N_MOVES), dtype=bool)
-            return _actions(env, select(np.zeros(valid.shape), valid, np.zeros(env.n), self.noise[:, 0:3]))
-        seen = obs.target_seen
-        return _actions(env, select(np.zeros(seen.shape), seen, np.zeros(env.n), self.noise[:, 3:6]))
+        actions = np.asarray(self.policy.act(env.decision()))
+        return {agent_name(k): int(actions[k - 1]) for k in self.uavs if agent_name(k) in env.agents}
+
+    def learn(self, rewards: np.ndarray) -> None:
+        if callable(getattr(self.policy, "learn", None)):
+            self.policy.learn(self.uavs, rewards)
 
 
-def cone_shares(own: np.ndarray, obs: Observation, announced: np.ndarray, d_floor: float, exponent: float,
-                half_fov: float, camera_range: float) -> np.ndarray:
-    """(..., K) the reward share a UAV at `own` (..., 2) would get aiming at each sensed target slot of `obs`'s
-    rows, if peers keep announcing what they did (`announced` (A, K) peer counts); -inf for an empty slot."""
-    seen = obs.target_seen                                                           # (A, K)
-    pts = obs.target_pos                                                             # (A, K, 2)
-    shape = own.shape[:-1]
-    extra = len(shape) - 1                                                           # candidate axes
-    expand = (slice(None),) + (None,) * extra
-    views = fov_sets(own, pts[expand], pts[expand], half_fov, camera_range)          # (..., K aims, K points)
-    d = distances(own, pts[expand])                                                  # (..., K)
-    share = obs.target_values[expand] / ((1.0 + announced[expand]) * np.maximum(d, d_floor) ** exponent)
-    share = np.where(seen[expand], share, 0.0)
-    total = ordered_sum(np.where(views & seen[expand][..., None, :], share[..., None, :], 0.0))
-    return np.where(seen[expand], total, -np.inf)
+def RandomTeam() -> PolicyTeam:
+    """Uniform over the valid actions, on the test generators: Table 1's "before learning" team, draw for draw."""
+    return PolicyTeam("random", "random")
 
 
-class GreedyTeam:
-    name = "greedy"
-
-    def reset(self, env: UavParallelEnv, seed: int) -> None:
-        self.s = env.scenario
-
-    def _announced(self, env: UavParallelEnv, obs: Observation) -> np.ndarray:
-        """(N, K) how many peers announced each sensed target in their last beacons (heard within comm range)."""
-        tracked = env.tracked_by_target()                                            # (N, T) last cycle's
-        heard = distances(obs.own_pos, obs.own_pos[None]) <= self.s.link.comm_range           # (N, N)
-        np.fill_diagonal(heard, False)
-        counts = heard.astype(np.int64) @ tracked.astype(np.int64)                   # (N, T)
-        ids = np.maximum(obs.target_ids, 0)
-        return np.where(obs.target_seen, np.take_along_axis(counts, ids, axis=1), 0)
-
-    def act(self, env: UavParallelEnv) -> dict[str, int]:
-        w, m = self.s.world, self.s.model
-        obs = env.sensed()
-        announced = self._announced(env, obs)
-        args = (m.d_floor, m.reward_exponent, w.half_fov_rad, w.camera_range)
-        if obs.phase == ALIGN:
-            shares = cone_shares(obs.own_pos, obs, announced, *args)
-            return _actions(env, shares.argmax(axis=-1))
-        candidates = candidate_points(obs.own_pos, m.move_step, w.arena_side, N_MOVES)    # (N, 8, 2)
-        best = cone_shares(candidates, obs, announced, *args).max(axis=-1)               # (N, 8)
-        best = np.where(np.isfinite(best), best, 0.0)
-        return _actions(env, best.argmax(axis=-1))
+def GreedyTeam() -> PolicyTeam:
+    """Decentralised, no learning: see agent/policies.py."""
+    return PolicyTeam("greedy", "greedy")
 
 
 class OracleTeam:
@@ -176,4 +149,6 @@ def run_episode(env: UavParallelEnv, team: Team, seed: int, placement: str = "tr
         if env.phase == MOVE:                      # an align step just closed a cycle
             rewards.append([step_rewards.get(a, 0.0) for a in env.possible_agents])
             tracked.append(env.tracked_by_target())
+            if isinstance(team, PolicyTeam):
+                team.learn(np.array(rewards[-1]))
     return np.array(rewards), np.array(tracked)

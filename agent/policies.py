@@ -1,0 +1,124 @@
+"""The built-in policies other than our fuzzy learner, and how a policy is made from its name.
+
+- `RandomPolicy`: uniform over the valid actions, drawing exactly what an all-zero-q fuzzy team draws (per UAV
+  generators `agent` / `test-agent`, the same tie-breaking code).
+- `GreedyPolicy`: decentralised, no learning, on what each UAV senses and its peers' last beacons. Align: the
+  target whose camera cone maximises the UAV's own reward share, sum over the cone of V_n / ((1 + A_n)
+  max(d_n, d_floor)^p), A_n the peers announcing n in their last beacons. Move: the candidate where that best
+  share is largest.
+- `module:Class`: an outside class, made with no arguments and given its saved state (`load`) if there is one.
+
+`fuzzy` is not made here: it is the agent node's own learner (agent.policy.PolicyPair), with its checkpoints and
+its Learning messages. The oracle baseline needs the whole world, which no UAV has, so it is not a policy.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.policy import NOISE_PER_CYCLE, select
+from common.config import Scenario
+from common.decision import Decision, Policy
+from common.errors import PrlError
+from common.geometry import N_MOVES, distances, fov_sets, ordered_sum
+from common.observation import ALIGN, MOVE, Observation
+from common.rng import make_rng
+
+
+class PolicyError(PrlError):
+    """A policy that cannot be made: an unknown name, an outside class that does not import, a state that does
+    not load."""
+
+
+class RandomPolicy:
+    def __init__(self, seed: int = 0) -> None:
+        self.seed, self.rngs, self.noise = seed, {}, {}
+
+    def reset(self, uavs: list[int], seed: int, mode: str) -> None:
+        role = "test-agent" if mode == "test" else "agent"
+        self.seed = seed
+        for k in uavs:
+            self.rngs[k] = make_rng(seed, role, k)
+
+    def act(self, decision: Decision) -> np.ndarray:
+        ks = decision.uavs.tolist()
+        for k in ks:
+            self.rngs.setdefault(k, make_rng(self.seed, "agent", k))
+        if decision.phase == MOVE:
+            self.noise.update({k: self.rngs[k].random(NOISE_PER_CYCLE) for k in ks})
+        noise = np.stack([self.noise.get(k, np.zeros(NOISE_PER_CYCLE)) for k in ks])
+        valid = decision.action_mask.astype(bool)
+        if decision.phase == MOVE:
+            valid = valid[:, :N_MOVES]
+            return select(np.zeros(valid.shape), valid, np.zeros(len(ks)), noise[:, 0:3])
+        valid = valid[:, N_MOVES:]
+        return select(np.zeros(valid.shape), valid, np.zeros(len(ks)), noise[:, 3:6]) + N_MOVES
+
+
+def cone_shares(own: np.ndarray, obs: Observation, announced: np.ndarray, d_floor: float, exponent: float,
+                half_fov: float, camera_range: float) -> np.ndarray:
+    """(..., K) the reward share a UAV at `own` (..., 2) would get aiming at each sensed target slot of `obs`'s
+    rows, if peers keep announcing what they did (`announced` (A, K) peer counts); -inf for an empty slot."""
+    seen = obs.target_seen                                                           # (A, K)
+    pts = obs.target_pos                                                             # (A, K, 2)
+    shape = own.shape[:-1]
+    extra = len(shape) - 1                                                           # candidate axes
+    expand = (slice(None),) + (None,) * extra
+    views = fov_sets(own, pts[expand], pts[expand], half_fov, camera_range)          # (..., K aims, K points)
+    d = distances(own, pts[expand])                                                  # (..., K)
+    share = obs.target_values[expand] / ((1.0 + announced[expand]) * np.maximum(d, d_floor) ** exponent)
+    share = np.where(seen[expand], share, 0.0)
+    total = ordered_sum(np.where(views & seen[expand][..., None, :], share[..., None, :], 0.0))
+    return np.where(seen[expand], total, -np.inf)
+
+
+class GreedyPolicy:
+    def __init__(self, scenario: Scenario):
+        w, m = scenario.world, scenario.model
+        self.args = (m.d_floor, m.reward_exponent, w.half_fov_rad, w.camera_range)
+
+    def act(self, decision: Decision) -> np.ndarray:
+        obs = decision.sensed
+        k = obs.target_ids.shape[1]
+        announced = decision.announced[:, :k]
+        if obs.phase == ALIGN:
+            return cone_shares(obs.own_pos, obs, announced, *self.args).argmax(axis=-1) + N_MOVES
+        best = cone_shares(decision.candidates, obs, announced, *self.args).max(axis=-1)        # (B, 8)
+        return np.where(np.isfinite(best), best, 0.0).argmax(axis=-1)
+
+
+def make_policy(name: str, scenario: Scenario, state_file: Path | None = None) -> Policy:
+    """The policy `name` (random, greedy or module:Class) for `scenario`, with its saved state from `state_file`
+    (an outside class's `load`); PolicyError naming what does not fit."""
+    if name == "random":
+        made: Any = RandomPolicy(scenario.run.seed)
+    elif name == "greedy":
+        made = GreedyPolicy(scenario)
+    elif ":" in name:
+        module, _, cls = name.partition(":")
+        try:
+            made = getattr(importlib.import_module(module), cls)()
+        except (ImportError, AttributeError) as exc:
+            raise PolicyError(f"policy {name}: cannot import it ({exc})") from None
+        if not callable(getattr(made, "act", None)):
+            raise PolicyError(f"policy {name}: has no act(decision) method")
+    else:
+        raise PolicyError(f"policy {name}: not a policy made here (random, greedy or module:Class)")
+    if state_file is not None:
+        if not callable(getattr(made, "load", None)):
+            raise PolicyError(f"--policy-state {state_file}: policy {name} has no load(state) method")
+        try:
+            state = json.loads(Path(state_file).read_text())
+        except (OSError, ValueError) as exc:
+            raise PolicyError(f"--policy-state {state_file}: cannot read it ({exc})") from None
+        try:
+            made.load(state)
+        except Exception as exc:    # an outside class's own failure: bad input to this run, named
+            raise PolicyError(f"--policy-state {state_file}: policy {name} cannot load it "
+                              f"({type(exc).__name__}: {exc})") from None
+    return made
