@@ -85,6 +85,25 @@ class BeaconBook:
                                       minlength=counts.size).reshape(counts.shape)
         return counts
 
+    def announced_in(self, rows: np.ndarray, own: np.ndarray, step: int, own_pos: np.ndarray, comm_range: float,
+                     n_targets: int) -> np.ndarray:
+        """(G, n_targets) how many peers' beacons of cycle `step` each hosted UAV of `rows` (UAV ids `own`) has heard
+        announce each target, within `comm_range` of its location `own_pos` (G, 2): what it knows of its peers'
+        last cycle when it decides."""
+        peers = [(k, by_step[step]) for k, by_step in sorted(self._kept.items()) if step in by_step]
+        counts = np.zeros((len(rows), n_targets), dtype=np.int64)
+        if step < 0 or not peers:
+            return counts
+        ks = np.array([k for k, _ in peers])
+        hears = (self.heard[np.ix_(rows, ks)] >= step) & (ks[None] != own[:, None])
+        if np.isfinite(comm_range):
+            pos = np.array([b.pos for _, b in peers])
+            hears &= np.hypot(pos[None, :, 0] - own_pos[:, None, 0], pos[None, :, 1] - own_pos[:, None, 1]) <= comm_range
+        announces = np.zeros((len(peers), n_targets), dtype=np.int64)
+        for j, (_, b) in enumerate(peers):
+            announces[j, np.asarray(b.tracked, dtype=np.int64)] = 1
+        return hears.astype(np.int64) @ announces
+
     def _announced_alone(self, row: int, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
                          n_targets: int) -> np.ndarray:
         counts = np.zeros((1, n_targets), dtype=np.int64)

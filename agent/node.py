@@ -42,6 +42,7 @@ from agent.policy import PolicyLabels, PolicyPair, slot_counts
 from common import keys
 from common.bus import Inbox, Node, Received, Source, ZenohTransport, close_all, load_config, open_session, put_all
 from common.config import Scenario, check_world_info
+from common.decision import Policy
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
@@ -107,6 +108,7 @@ class AgentHost:
         self.alive_version = 0
         self.own = np.zeros((len(uavs), n + 1), dtype=bool)
         self.own[np.arange(len(uavs)), uavs] = True
+        self.policy_errors = np.zeros(len(uavs), dtype=np.int64)   # per row: decisions its policy failed
         self.done = False
         self.world_heard = time.monotonic()     # the last sensors or status from the world
         self.world_lost: str | None = None      # why the host gave up on its world
@@ -407,7 +409,7 @@ class AgentHost:
             step = max(h.last_step, 0)
             h.node.publish_stats(h.mode, step, step * self.scenario.world.step_s,
                                  (step - steps) / max(now - start, 1e-9), h.reward,
-                                 also=self.shared if i == 0 else None)
+                                 also=self.shared if i == 0 else None, policy_errors=int(self.policy_errors[i]))
             h.stats_window = (now, step)
 
 
@@ -434,27 +436,29 @@ def load_resumes(scenario: Scenario, run: str, checkpoints: dict[int, Path | Non
 
 
 def main(scenario: Scenario, run: str, uavs: list[int], connect: str, checkpoints: dict[int, Path | None],
-         stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0, certs: Path | None = None) -> int:
-    """Run the hosted UAVs until the mission is done or stopped. Exit 2 if a hosted UAV had to be left out (the
-    others ran)."""
+         stop: threading.Event, log: logging.Logger, decision_delay_s: float = 0.0, certs: Path | None = None,
+         policy: Policy | None = None) -> int:
+    """Run the hosted UAVs until the mission is done or stopped: with our fuzzy learner, or with `policy` (any
+    other policy of the policy interface). Exit 2 if a hosted UAV had to be left out (the others ran)."""
     labels = load_labels(scenario)             # bad input fails here, before the router is contacted
-    resumes, refused = load_resumes(scenario, run, checkpoints, log)
+    resumes, refused = load_resumes(scenario, run, checkpoints, log) if policy is None else ({}, {})
     hosted = [k for k in uavs if k not in refused]
     if not hosted:
         raise CheckpointError("no UAV of this process can run: " + "; ".join(refused.values()))
     identity = keys.identity_of(uavs)
     config = load_config("client", connect=[connect], certs=certs, identity=identity)
     session = open_session(config, identity, stop)
-    run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s)
+    run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s,
+             policy)
     return 2 if refused else 0
 
 
 def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int], labels: PolicyLabels,
              checkpoints: dict[int, Path | None], resumes: dict[int, Checkpoint], stop: threading.Event,
-             log: logging.Logger, decision_delay_s: float = 0.0) -> None:
+             log: logging.Logger, decision_delay_s: float = 0.0, policy: Policy | None = None) -> None:
     """The hosted UAVs on a transport (zenoh, or common.transport.MemoryTransport: no router): they join once the
     world's scenario is checked, run until the mission is done or they are stopped, then publish their final
-    stats; the transport is closed at the end."""
+    stats; the transport is closed at the end. With `policy` they fly it instead of the fuzzy learner."""
     probe = Node(transport, run, "host", "probe", Limits.of(scenario), owns_transport=False)
     try:
         joined = await_world_scenario(probe, scenario, f"agent {uavs[0]}", stop, log)
@@ -466,7 +470,12 @@ def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int]
     if not joined:
         transport.close()
         return
-    host = AgentHost(scenario, transport, uavs, labels, checkpoints, resumes, stop, log, decision_delay_s, run)
+    if policy is None:
+        host = AgentHost(scenario, transport, uavs, labels, checkpoints, resumes, stop, log, decision_delay_s, run)
+    else:
+        from agent.policy_host import PolicyHost  # it builds on AgentHost, defined here
+
+        host = PolicyHost(scenario, transport, uavs, labels, policy, stop, log, decision_delay_s, run)
     try:
         host.run()
         host.publish_final_stats()

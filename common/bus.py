@@ -542,7 +542,7 @@ class Node:
 
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float,
-                      also: Node | None = None) -> None:
+                      also: Node | None = None, policy_errors: int = 0) -> None:
         """Publish NodeStats; its `sent` counts the messages put on each key before this one. `also`: a node whose
         received, dropped and lost counts are added (the subscriptions an agent host shares among its UAVs)."""
         extra = (also.msgs_in, also.dropped, also.link_lost) if also is not None else (0, 0, 0)
@@ -550,7 +550,7 @@ class Node:
                      state=state, msgs_in=self.msgs_in + extra[0], msgs_out=self.msgs_out,
                      dropped=self.dropped + extra[1], link_lost=self.link_lost + extra[2],
                      steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,
-                     sent=dict(self.sent))
+                     sent=dict(self.sent), policy_errors=policy_errors)
 
     def close(self, linger: bool = True) -> None:
         """Give the last puts time to leave, undeclare everything, then close the session if this node owns it

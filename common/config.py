@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import MismatchError, ScenarioError
+from common.policy_spec import team_policies
 
 BUILTIN_PACKAGE = "common.scenarios"
 DEFAULT_SCENARIO = "paper"
@@ -129,6 +130,9 @@ class RunConfig:
                                 "status; before the start: no answer) before it reports the world lost and exits 5",
                                 0.0, lo_open=True)
     checkpoint_every: int = _f(100, "an agent saves its checkpoint every this many cycles (and on exit)", 1, 10**9)
+    policies: str = _f("fuzzy", "the policy flying each UAV in the distributed runtime: fuzzy (the paper's learner), "
+                       "random, greedy or module:Class, for the whole team or per UAV as IDS=NAME items joined by ';' "
+                       "(e.g. 1-2=fuzzy;3=greedy); UAVs not named fly fuzzy")
 
 
 @dataclass(frozen=True)
@@ -437,6 +441,7 @@ def _check_consistency(s: Scenario, where: str) -> None:
         raise ScenarioError(f"{where}: run.world_silence_s: {s.run.world_silence_s:g} must exceed two lockstep "
                             f"timeouts and the rejoin wait ({longest_quiet:g} s): a lockstep world may keep an "
                             f"agent waiting that long")
+    team_policies(s.run.policies, s.world.n_uavs, f"{where}: run.policies")
     if s.model.calibration_low_pct >= s.model.calibration_high_pct:
         raise ScenarioError(f"{where}: model.calibration_low_pct: must be below model.calibration_high_pct")
     if (s.model.calibration_policy == "learned") != (s.model.calibration_rounds > 0):

@@ -22,8 +22,9 @@ import numpy as np
 
 from common.errors import PrlError
 
-VERSION = 5
-READABLE_VERSIONS = (4, 5)   # recordings of these are read (v4's Sensors carried the team as N booleans)
+VERSION = 6
+READABLE_VERSIONS = (4, 5, 6)   # recordings of these are read (v4's Sensors carried the team as N booleans; v6's
+                                # NodeStats count policy errors)
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256
 
@@ -601,6 +602,8 @@ class NodeStats(Message):
     steps_per_s: float = wire(NONNEG, "cycles per wall second over the last interval", "1/s")
     reward: float = wire(FINITE, "the node's latest or mean reward")
     sent: dict[str, int] = wire(Spec("counts"), "messages published per key before this one")
+    policy_errors: int = wire(INT, "an agent's decisions its policy failed (raised, or chose an action outside the "
+                                   "mask): the UAV held still or aimed at nothing")
 
     TYPE = "NodeStats"
 
@@ -617,8 +620,9 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, 
 
 def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
     """A recorded message's content (JSON) in this schema version: v4's Sensors said who took part in the cycle
-    as N booleans per message (`team`, 2 MB a phase at 1000 UAVs); v5 lists who did not (`absent`). Nothing else
-    changed. Raises MessageError for a version this code cannot read."""
+    as N booleans per message (`team`, 2 MB a phase at 1000 UAVs); v5 lists who did not (`absent`); v6's NodeStats
+    count policy errors (none before: only the fuzzy learner flew). Nothing else changed. Raises MessageError for a
+    version this code cannot read."""
     version = content.get("v")
     if version == VERSION:
         return content
@@ -626,7 +630,9 @@ def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
         raise MessageError(f"{type_name}: schema version {version!r} cannot be read (this code reads "
                            f"{', '.join(map(str, READABLE_VERSIONS))})")
     out = {**content, "v": VERSION}
-    if type_name == "Sensors":
+    if type_name == "NodeStats":
+        out.setdefault("policy_errors", 0)
+    if type_name == "Sensors" and version == 4:
         team = out.pop("team", None)
         if not isinstance(team, list):
             raise MessageError("Sensors: a v4 message without its team list cannot be read")

@@ -12,7 +12,7 @@ from common.config import LearningConfig, LinkConfig
 from common.errors import ScenarioError
 
 DISTRIBUTED_ONLY = ("run.clock", "run.time_scale", "run.lockstep_timeout_s", "run.start_timeout_s",
-                    "run.checkpoint_every", "link.delay_s", "link.jitter_s")
+                    "run.checkpoint_every", "run.policies", "link.delay_s", "link.jitter_s")
 CALIBRATION_ONLY = ("model.calibration_low_pct", "model.calibration_high_pct", "model.calibration_runs",
                     "model.calibration_steps", "model.calibration_policy", "model.calibration_rounds")
 LEARNING = tuple(f"learning.{f.name}" for f in dataclasses.fields(LearningConfig))

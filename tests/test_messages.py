@@ -75,7 +75,7 @@ STRATEGIES = {
                       fingerprint=st.text("0123456789abcdef", min_size=16, max_size=16)),
     NodeStats: st.builds(NodeStats, **header, role=st.just("agent"), state=st.just("train"),
                          msgs_in=st.integers(0, 10**9), msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9),
-                         link_lost=st.integers(0, 10**9),
+                         link_lost=st.integers(0, 10**9), policy_errors=st.integers(0, 10**9),
                          steps_per_s=nonneg, reward=finite,
                          sent=st.dictionaries(st.text(min_size=1, max_size=30), st.integers(0, 10**9), max_size=5)),
 }
@@ -309,7 +309,7 @@ EXAMPLES = {m.TYPE: m for m in (
     Status(**HEAD, state="running", clock="lockstep", train_steps=10, test_steps=2, start_time=1.7e9, step_s=1.2,
            fingerprint="0123456789abcdef"),
     NodeStats(**HEAD, role="agent", state="train", msgs_in=1, msgs_out=2, dropped=0, link_lost=0, steps_per_s=3.0,
-              reward=1.0, sent={"prl/r1/uav/1/cmd": 3}))}
+              reward=1.0, sent={"prl/r1/uav/1/cmd": 3}, policy_errors=2))}
 
 CORPUS = [None, True, False, 0, 1, -1, 2, 5, 6, 2**63, 2**64 - 1, 0.0, 1.5, -0.5, 2.0, 2.5, math.nan, math.inf,
           -math.inf, "", "move", "align", "test", "x" * 257, [], [0], [1, 1], [2, 1], [0, 1], [0, 2, 5], [0, 6],
@@ -333,11 +333,16 @@ def test_the_compiled_codec_agrees_with_the_reference_on_every_field_and_hostile
     assert not disagreements, disagreements[:5]
 
 
-def test_a_v4_sensors_message_is_read_as_v5_and_other_versions_are_refused():
+def test_v4_and_v5_messages_are_read_as_v6_and_other_versions_are_refused():
     from common.messages import upgrade
-    v5 = EXAMPLES["Sensors"].to_dict()
-    v4 = {**{k: v for k, v in v5.items() if k != "absent"}, "v": 4, "team": [True, True, False]}
-    assert upgrade("Sensors", v4) == v5 and list(upgrade("Sensors", v4)) == list(v5)   # the same fields, in order
+    v6 = EXAMPLES["Sensors"].to_dict()
+    v4 = {**{k: v for k, v in v6.items() if k != "absent"}, "v": 4, "team": [True, True, False]}
+    assert upgrade("Sensors", v4) == v6 and list(upgrade("Sensors", v4)) == list(v6)   # the same fields, in order
+    assert upgrade("Sensors", {**v6, "v": 5}) == v6
+    stats = {**EXAMPLES["NodeStats"].to_dict(), "policy_errors": 0}
+    v5_stats = {k: v for k, v in stats.items() if k != "policy_errors"}
+    assert upgrade("NodeStats", {**v5_stats, "v": 5}) == stats == upgrade("NodeStats", {**v5_stats, "v": 4})
+    assert list(upgrade("NodeStats", {**v5_stats, "v": 5})) == list(stats)
     assert upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 4}) == EXAMPLES["Beacon"].to_dict()
     with pytest.raises(MessageError, match="without its team list"):
         upgrade("Sensors", {k: v for k, v in v4.items() if k != "team"})

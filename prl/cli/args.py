@@ -40,6 +40,15 @@ def shortcut_args(parser: argparse.ArgumentParser, *names: str, **helps: str) ->
         parser.add_argument(flag, dest=name, type=kind, help=helps.get(name, doc), **extra)
 
 
+def policy_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", action="append", metavar="SPEC", help="alias of --set run.policies: the policy "
+                        "of the whole team (fuzzy, random, greedy or module:Class) or of some UAVs (IDS=NAME, e.g. "
+                        "--policy 1-2=fuzzy --policy 3=greedy); UAVs not named fly fuzzy; every process of a mission "
+                        "is given the same (repeatable)")
+    parser.add_argument("--policy-state", metavar="FILE", help="the saved state (JSON) the team's module:Class "
+                        "policy loads")
+
+
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
     """The `--set` assignments and shortcut options, by `section.field`; the same field given twice with
     different values is refused, naming both."""
@@ -57,6 +66,9 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, attr, None)
         if value is not None:
             put(field, value, f"{flag} {value}")
+    if getattr(args, "policy", None):
+        spec = ";".join(args.policy)
+        put("run.policies", spec, " ".join(f"--policy {p}" for p in args.policy))
     return {field: value for field, (value, _) in given.items()}
 
 

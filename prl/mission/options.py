@@ -30,6 +30,7 @@ class UpOptions:
     record_to: Path | None = None          # where the recorder writes (default: out)
     split_size_mb: float | None = None     # the recording's next file after this many megabytes
     split_duration_s: float | None = None  # ... or after this many seconds of log time
+    policy_state: Path | None = None       # the saved state the team's outside (module:Class) policy loads
 
     @property
     def recordings(self) -> Path:

@@ -9,6 +9,7 @@ import shlex
 
 from common.config import Scenario, toml_value
 from common.keys import identity_of, uav_spec
+from common.policy_spec import team_policies
 from prl.mission.options import UpOptions
 from prl.runtime.launch import prl_command
 from prl.runtime.processes import Proc
@@ -34,11 +35,16 @@ def default_per_process(agents: int, cores: int | None = None) -> int:
     return math.ceil(agents / max(cores or os.cpu_count() or 1, 1))
 
 
-def agent_groups(agents: list[int], per_process: int) -> dict[str, list[int]]:
+def agent_groups(agents: list[int], per_process: int, policies: dict[int, str] | None = None) -> dict[str, list[int]]:
     """The agent processes by name and the UAVs each hosts: `agent-K` for one UAV, `host-A-B` (its first and last
-    UAV) for more, in runs of `per_process` consecutive ids of `agents`."""
-    groups = [agents[i:i + per_process] for i in range(0, len(agents), per_process)]
-    return {identity_of(g): g for g in groups}
+    UAV) for more, in runs of `per_process` consecutive ids of `agents`, a run ending where the policy changes (a
+    process hosts UAVs of one policy; `policies`: each UAV's)."""
+    runs: list[list[int]] = []
+    for k in agents:
+        if not runs or len(runs[-1]) == per_process or (policies and policies[k] != policies[runs[-1][0]]):
+            runs.append([])
+        runs[-1].append(k)
+    return {identity_of(g): g for g in runs}
 
 
 def _split_argv(opt: UpOptions) -> list[str]:
@@ -46,7 +52,7 @@ def _split_argv(opt: UpOptions) -> list[str]:
             if value is not None for arg in (flag, str(value))]
 
 
-def plan(opt: UpOptions, endpoint: str) -> dict[str, Proc]:
+def plan(scenario: Scenario, opt: UpOptions, endpoint: str) -> dict[str, Proc]:
     """The mission's processes by name, in start order (the supervisor starts the router and recorder first)."""
     logs, out = opt.out / "logs", opt.out
     secure = ["--secure", str(opt.certs)] if opt.certs is not None else []
@@ -63,9 +69,11 @@ def plan(opt: UpOptions, endpoint: str) -> dict[str, Proc]:
     if opt.start_world:
         procs["world"] = Proc("world", prl_command("world", *common, "--out", str(out), "--checkpoint",
                                                    str(out / "checkpoints" / "world.ckpt.json")), logs)
-    for name, uavs in agent_groups(opt.agents, opt.agents_per_process).items():
+    policies = team_policies(scenario.run.policies, scenario.world.n_uavs)
+    for name, uavs in agent_groups(opt.agents, opt.agents_per_process, policies).items():
+        state = ["--policy-state", str(opt.policy_state)] if opt.policy_state and ":" in policies[uavs[0]] else []
         procs[name] = Proc(name, prl_command("agent", *common, "--uav", uav_spec(uavs), "--checkpoint-dir",
-                                             str(out / "checkpoints")), logs)
+                                             str(out / "checkpoints"), *state), logs)
     return procs
 
 
@@ -79,10 +87,10 @@ def describe_plan(scenario: Scenario, opt: UpOptions) -> str:
     endpoint = endpoint_of(opt, "<a free port>")
     router = (f"uses the running router {opt.connect}" if opt.connect else
               f"starts a router on {endpoint}" + (f", linked to {', '.join(opt.link)}" if opt.link else ""))
-    procs = plan(opt, endpoint)
+    procs = plan(scenario, opt, endpoint)
     lines = ["prl up --dry-run: nothing is started",
              f"run {opt.run}, scenario {scenario.name} (fingerprint {scenario.fingerprint}), "
-             f"{scenario.world.n_uavs} UAVs, clock {scenario.run.clock}",
+             f"{scenario.world.n_uavs} UAVs, clock {scenario.run.clock}, policies {scenario.run.policies}",
              f"router: {router}",
              f"output: {opt.out} (logs in {opt.out / 'logs'}, checkpoints in {opt.out / 'checkpoints'})",
              f"recordings: {opt.recordings if opt.record else 'none (--no-record)'}",

@@ -6,7 +6,7 @@ log, as short lines that name only what changed."""
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 
 from rich.table import Table
@@ -15,16 +15,18 @@ from common.messages import NodeStats
 from prl.runtime.processes import Proc
 
 HEADER = ["process", "state", "node state", "pid", "restarts", "alive", "step", "steps/s", "reward", "msgs in/out",
-          "dropped"]
+          "dropped", "policy"]
 LATE_CYCLES = 2          # a UAV this many cycles behind the world counts as late
 FULL_TABLE_EVERY_S = 60.0
 
 
 @dataclass
 class Members:
-    """Which nodes' stats a process's row covers: its own name, or an agent host's UAVs (agent-K each)."""
+    """Which nodes' stats a process's row covers: its own name, or an agent host's UAVs (agent-K each); and the
+    policy an agent process's UAVs fly."""
 
     of: dict[str, list[str]]
+    policy: dict[str, str] = field(default_factory=dict)
 
     def __call__(self, name: str) -> list[str]:
         return self.of.get(name, [name])
@@ -34,24 +36,27 @@ def _dropped(dropped: int, lost: int) -> str:
     return f"{dropped}" + (f" +{lost} link" if lost else "")
 
 
-def _row(name: str, proc: Proc, nodes: list[str], stats: dict[str, NodeStats], alive: set[str]) -> list[str]:
+def _row(name: str, proc: Proc, nodes: list[str], stats: dict[str, NodeStats], alive: set[str], policy: str
+         ) -> list[str]:
     got = [stats[n] for n in nodes if n in stats]
     up = sum(n in alive for n in nodes)
     seen = "-" if name == "router" else ("yes" if up == len(nodes) else "no" if not up else f"{up}/{len(nodes)}")
     if not got:
-        return [name, proc.state, "-", str(proc.pid or "-"), str(proc.restarts), seen, "-", "-", "-", "-", "-"]
+        return [name, proc.state, "-", str(proc.pid or "-"), str(proc.restarts), seen, "-", "-", "-", "-", "-", policy]
     state = Counter(s.state for s in got).most_common(1)[0][0]
+    errors = sum(s.policy_errors for s in got)
     return [name, proc.state, state, str(proc.pid or "-"), str(proc.restarts), seen,
             str(min(s.step for s in got)), f"{min(s.steps_per_s for s in got):.0f}",
             f"{sum(s.reward for s in got) / len(got):.3f}",
             f"{sum(s.msgs_in for s in got)}/{sum(s.msgs_out for s in got)}",
-            _dropped(sum(s.dropped for s in got), sum(s.link_lost for s in got))]
+            _dropped(sum(s.dropped for s in got), sum(s.link_lost for s in got)),
+            policy + (f" ({errors} errors)" if errors else "")]
 
 
 def rows(procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
          members: Members | None = None) -> list[list[str]]:
     members = members or Members({})
-    return [_row(name, proc, members(name), stats, alive) for name, proc in procs.items()]
+    return [_row(name, proc, members(name), stats, alive, members.policy.get(name, "-")) for name, proc in procs.items()]
 
 
 def team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
@@ -88,7 +93,8 @@ def table(title: str, procs: dict[str, Proc], stats: dict[str, NodeStats], alive
 
 def _process_text(r: list[str], full: bool) -> str:
     text = f"{r[0]} {r[1]} ({r[2]}) pid={r[3]} restarts={r[4]} alive={r[5]}"
-    return text + (f" step={r[6]} rate={r[7]}/s reward={r[8]} msgs={r[9]} dropped={r[10]}" if full else "")
+    return text + (f" step={r[6]} rate={r[7]}/s reward={r[8]} msgs={r[9]} dropped={r[10]} policy={r[11]}"
+                   if full else "")
 
 
 def short_team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:

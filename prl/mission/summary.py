@@ -16,10 +16,11 @@ UAVS_SHOWN = 10
 
 
 def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], with_world: bool,
-          incomplete: list[str]) -> dict[str, Any]:
+          incomplete: list[str], policies: dict[int, str], policy_errors: dict[int, int]) -> dict[str, Any]:
     """Write out/summary.json: the world's averages (where it ran; None elsewhere), the q-values of `finals`
-    (UAV id -> its last Learning message), and whether the result is complete: `uavs` (per UAV: cycles decided,
-    loss episodes; where the world ran) and `incomplete` (why not, beside the reasons given)."""
+    (UAV id -> its last Learning message: the fuzzy learners'), each UAV's policy and how many of its decisions the
+    policy failed (`policy_errors`), and whether the result is complete: `uavs` (per UAV: cycles decided, loss
+    episodes; where the world ran) and `incomplete` (why not, beside the reasons given)."""
     r = scenario.run
     reasons = list(incomplete)
     if with_world:
@@ -36,6 +37,8 @@ def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], 
                            fingerprint=scenario.fingerprint)
     summary["q"] = {str(k): v for k, v in zip(ids, summary["q"].values())}
     summary["complete"], summary["incomplete"] = not reasons, reasons
+    summary["policies"] = {str(k): name for k, name in sorted(policies.items())}
+    summary["policy_errors"] = {str(k): int(n) for k, n in sorted(policy_errors.items())}
     if with_world:
         summary["world_machine"] = result.get("machine")
         summary["uavs"] = result.get("uavs", {})
@@ -72,6 +75,10 @@ def show(summary: dict[str, Any], out: Path, with_world: bool, recordings: list[
     elif have:
         print(f"mission done: UAVs {', '.join(map(str, have))} on this machine (the team's averages, and who was "
               f"lost when, are in the world machine's summary.json)")
+    failing = {k: n for k, n in summary.get("policy_errors", {}).items() if n}
+    if failing:
+        print("policy errors (decisions held still or aimed at nothing): " + ", ".join(
+            f"UAV {k} {n}" for k, n in list(failing.items())[:UAVS_SHOWN]) + (" ..." if len(failing) > UAVS_SHOWN else ""))
     for k in have[:UAVS_SHOWN]:
         q = summary["q"][str(k)]
         print(f"  UAV {k}: sensor q {[round(x, 4) for x in q['sensor']]}, motion q {[round(x, 4) for x in q['motion']]}")

@@ -49,6 +49,7 @@ from common.errors import (
 )
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
+from common.policy_spec import team_policies
 from common.provenance import utc_stamp
 from prl.mission import status, summary
 from prl.mission.folder import recording_pattern
@@ -91,20 +92,23 @@ class Supervisor:
         self.failed: str | None = None
         self.exit_code = 0
         self.endpoint = endpoint_of(options, free_port())
+        self.policies = team_policies(scenario.run.policies, scenario.world.n_uavs)   # each UAV's, by id
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
         if self.opt.certs is not None and self._missing_identities():
             self._make_certs()
-        self.procs = plan(self.opt, self.endpoint)
-        groups = agent_groups(self.opt.agents, self.opt.agents_per_process)
-        self.members = status.Members({name: [f"agent-{k}" for k in uavs] for name, uavs in groups.items()})
+        self.procs = plan(self.scenario, self.opt, self.endpoint)
+        groups = self._groups()
+        self.members = status.Members({name: [f"agent-{k}" for k in uavs] for name, uavs in groups.items()},
+                                      {name: self.policies[uavs[0]] for name, uavs in groups.items()})
         self.manager = ProcessManager(self.procs, self.opt.max_restarts, self.console.print)
         how = "resuming" if self.opt.resumed else "fresh"
         per = self.opt.agents_per_process
         shape = f"{len(groups)} agent processes of up to {per} UAVs" if per > 1 else "one process per UAV"
         self.console.print(f"[bold]prl up[/bold]: run [cyan]{self.opt.run}[/cyan] ({how}), scenario "
                            f"{self.scenario.name} ({self.scenario.fingerprint}), clock {self.scenario.run.clock}, "
+                           f"policies {self.scenario.run.policies}, "
                            f"{len(self.opt.agents)} agents here in {shape}, router {self.endpoint}, "
                            f"output {self.opt.out}")
         node = None
@@ -172,14 +176,14 @@ class Supervisor:
         """This machine's nodes that have no certificate in the certificates folder yet."""
         names = ["supervisor", *(["router"] if not self.opt.connect else []), *(["recorder"] if self.opt.record else []),
                  *(["world"] if self.opt.start_world else []),
-                 *agent_groups(self.opt.agents, self.opt.agents_per_process)]
+                 *self._groups()]
         return [n for n in names if not (self.opt.certs / f"{n}.pem").is_file()]
 
     def _make_certs(self) -> None:
         """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh); into a folder
         that has its CA, only the missing nodes'."""
         script = resources.files("common.zenoh_configs").joinpath("make_certs.sh")
-        hosts = [name for name in agent_groups(self.opt.agents, self.opt.agents_per_process) if name.startswith("host-")]
+        hosts = [name for name in self._groups() if name.startswith("host-")]
         lone = self.scenario.world.n_uavs if self.opt.agents_per_process == 1 else 0
         env = {**os.environ, "AGENTS": str(lone), "IDENTITIES": " ".join(hosts)}
         result = subprocess.run(["bash", str(script), str(self.opt.certs)], capture_output=True, text=True, env=env,
@@ -257,6 +261,14 @@ class Supervisor:
         agents = self.manager.agents()
         return bool(agents) and all(p.state == "finished" for p in agents)
 
+    def _groups(self) -> dict[str, list[int]]:
+        """The agent processes of this machine and their UAVs (a process hosts UAVs of one policy)."""
+        return agent_groups(self.opt.agents, self.opt.agents_per_process, self.policies)
+
+    def _learners(self) -> list[int]:
+        """The UAVs of the summary that fly the fuzzy learner: only they publish Learning (their q-values)."""
+        return [k for k in self._summary_uavs() if self.policies[k] == "fuzzy"]
+
     def _final(self, k: int) -> bool:
         """Whether UAV k's last Learning message carries its final q-values (end of training, or the test)."""
         msg = self.learning.get(k)
@@ -264,7 +276,7 @@ class Supervisor:
 
     def _await_final_learning(self, node: Node) -> None:
         deadline = time.monotonic() + FINAL_LEARNING_WAIT_S
-        while time.monotonic() < deadline and not all(self._final(k) for k in self._summary_uavs()):
+        while time.monotonic() < deadline and not all(self._final(k) for k in self._learners()):
             self._drain(node)
             time.sleep(0.05)
 
@@ -388,14 +400,16 @@ class Supervisor:
         return self.exit_code
 
     def _write_summary(self, incomplete: list[str]) -> None:
-        uavs = self._summary_uavs()
+        uavs = self._learners()
         missing = [k for k in uavs if not self._final(k)]
         if missing:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
             incomplete = [*incomplete, f"no final q-values from UAVs {uav_spec(missing)}"]
         finals = {k: self.learning[k] for k in uavs if k not in missing}
+        team = self._summary_uavs()
+        errors = {k: self.stats[f"agent-{k}"].policy_errors for k in team if f"agent-{k}" in self.stats}
         self.summary = summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
-                                     incomplete)
+                                     incomplete, {k: self.policies[k] for k in team}, errors)
 
     def _print_summary(self) -> None:
         summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())

@@ -119,6 +119,7 @@ class Recorder:
         meta = {"run": self.run, "scenario": s.name, "source": s.source, "scenario_toml": s.resolved_toml(),
                 "scenario_fingerprint": s.fingerprint,
                 "scenario_file_text": s.text, "seed": str(s.run.seed), "clock": s.run.clock,
+                "policies": s.run.policies,
                 "git_revision": git_revision(), "recorder_host": socket.gethostname(),
                 "python": platform.python_version(), "recorder_cpu": cpu_model(),
                 "recorder_numpy_simd": " ".join(numpy_simd()["dispatched"]) or "none",
