@@ -10,6 +10,7 @@ import pytest
 from cluster import PRL
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("name,args,expected", [
     ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10", "team300"], "team300_300x600_decisions_per_s"),
     ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),

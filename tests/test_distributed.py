@@ -28,6 +28,8 @@ from common.messages import (
 )
 from prl.experiments.runner import RunBatch, evaluate
 
+pytestmark = pytest.mark.processes
+
 RUN = "t1"
 
 

@@ -13,6 +13,7 @@ import time
 
 import msgpack
 import numpy as np
+import pytest
 from cluster import client_session, cluster
 from equality import assert_equals_runner
 from test_distributed import collect, flood, mission_args
@@ -20,6 +21,8 @@ from test_distributed import collect, flood, mission_args
 from common import keys
 from common.config import load_scenario
 from common.messages import Command, Limits, NodeStats, WorldState
+
+pytestmark = pytest.mark.processes
 
 RUN = "t1"
 

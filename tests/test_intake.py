@@ -16,6 +16,8 @@ from common.bus import RING_CAP_S, Node
 from common.messages import Command, Limits
 from common.transport import MemoryHub, MemoryTransport
 
+pytestmark = pytest.mark.zenoh
+
 RUN = "r1"
 
 

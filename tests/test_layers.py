@@ -9,12 +9,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ("agent.fuzzy", "agent.learner", "agent.policy", "world.dynamics", "world.sensors", "common.geometry",
          "common.config")
 ZENOH_ALLOWED = {"common/bus.py", "prl/bench/distributed.py", "prl/bench/echo.py"}
 
 
+@pytest.mark.processes
 def test_importing_the_model_loads_no_network_or_recording_library():
     code = ("import sys\nimport " + ", ".join(MODEL) +
             "\nprint(sorted(m for m in ('zenoh', 'msgpack', 'mcap', 'orjson') if m in sys.modules))")

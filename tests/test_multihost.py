@@ -17,6 +17,8 @@ import json
 import pytest
 from netns import addr, ip, make_hosts, tx_bytes
 
+pytestmark = pytest.mark.processes
+
 STEPS, TEST_STEPS, SEED, RUN = 150, 20, 7, "mh1"
 PORT = 7447
 # veth pairs: (namespace, its end, its address/prefix, peer namespace, peer's end, peer's address/prefix)

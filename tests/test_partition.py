@@ -19,6 +19,8 @@ import pytest
 from cluster import world_cycle
 from netns import addr, check_ip, make_hosts
 
+pytestmark = pytest.mark.processes
+
 PORT = 7447
 LINK = ("a", "va", "10.213.7.1/30", "b", "vb", "10.213.7.2/30")
 A = addr(LINK[2])

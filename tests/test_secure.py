@@ -26,6 +26,8 @@ from common.bus import load_config
 from common.messages import Command, Limits, Sensors
 from prl.experiments.runner import RunBatch
 
+pytestmark = pytest.mark.processes
+
 RUN = "sec1"
 STEPS = 80
 

@@ -10,7 +10,10 @@ import signal
 import subprocess
 import time
 
+import pytest
 from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
+
+pytestmark = pytest.mark.processes
 
 
 def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):

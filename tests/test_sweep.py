@@ -41,6 +41,7 @@ def cluster():
         yield local
 
 
+@pytest.mark.processes
 def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field():
     grid = sweep.parse_grid(["flee_distance=0.2,0.3", "learning.traces=replacing,accumulating"])
     assert grid == [("world.flee_distance", [0.2, 0.3]), ("learning.traces", ["replacing", "accumulating"])]
@@ -58,6 +59,7 @@ def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field()
         workers.DaskBackend("foo")
 
 
+@pytest.mark.processes
 def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batch_and_on_dask(tmp_path, cluster):
     cells, spec = tiny_sweep()
     one = sweep.run_sweep(cells, spec, tmp_path / "one", workers.LocalBackend(1), say=lambda _: None)
@@ -69,6 +71,7 @@ def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batc
     assert len(one[0]["results"]["before"]) == 4 and set(one[0]["results"]) == {"before", "0", "0.9"}
 
 
+@pytest.mark.processes
 def test_a_rerun_skips_finished_cells_and_a_changed_scenario_in_the_same_folder_is_refused(tmp_path):
     cells, spec = tiny_sweep()
     said = []
@@ -85,6 +88,7 @@ def test_a_rerun_skips_finished_cells_and_a_changed_scenario_in_the_same_folder_
     assert "cell world.flee_distance=0.2" in changed.stderr and "run.train_steps 61 here, 60" in changed.stderr
 
 
+@pytest.mark.processes
 def test_an_interrupted_sweep_keeps_its_finished_cells_and_the_rerun_completes_without_recomputing(tmp_path):
     args = [*CLI, "sweep", "--grid", "world.flee_distance=0.1,0.2,0.3,0.4,0.5,0.6", "--runs", "4", "--lambda", "0",
             "--set", "run.train_steps=150", "--set", "run.test_steps=30", "--workers", "1", "--out", str(tmp_path)]
@@ -134,6 +138,7 @@ def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_th
         assert set(client.run(os.getpid).values()) != before      # the nanny replaced the killed worker
 
 
+@pytest.mark.processes
 def test_two_grid_fields_make_a_heatmap(tmp_path):
     out = tmp_path / "s"
     run = subprocess.run([*CLI, "sweep", "--grid", "world.flee_distance=0.2,0.3", "--grid", "model.move_step=0.1,0.2",
@@ -145,6 +150,7 @@ def test_two_grid_fields_make_a_heatmap(tmp_path):
     assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
 
 
+@pytest.mark.processes
 def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
         tmp_path, cluster):
     tiny = ["paper", "--runs", "3", "--steps", "40", "--set", "run.test_steps=20"]
