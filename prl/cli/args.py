@@ -40,13 +40,14 @@ def shortcut_args(parser: argparse.ArgumentParser, *names: str, **helps: str) ->
         parser.add_argument(flag, dest=name, type=kind, help=helps.get(name, doc), **extra)
 
 
-def policy_args(parser: argparse.ArgumentParser) -> None:
+def policy_args(parser: argparse.ArgumentParser, with_state: bool = True) -> None:
     parser.add_argument("--policy", action="append", metavar="SPEC", help="alias of --set run.policies: the policy "
                         "of the whole team (fuzzy, random, greedy or module:Class) or of some UAVs (IDS=NAME, e.g. "
                         "--policy 1-2=fuzzy --policy 3=greedy); UAVs not named fly fuzzy; every process of a mission "
                         "is given the same (repeatable)")
-    parser.add_argument("--policy-state", metavar="FILE", help="the saved state (JSON) the team's module:Class "
-                        "policy loads")
+    if with_state:
+        parser.add_argument("--policy-state", metavar="FILE", help="the saved state (JSON) the team's module:Class "
+                            "policy loads")
 
 
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:

@@ -143,6 +143,7 @@ def add_world(sub: Any) -> None:
     world = sub.add_parser("world", help="the world node: physics, targets, every UAV's sensors")
     scenario_args(world)
     shortcut_args(world)
+    policy_args(world, with_state=False)
     node_args(world)
     world.add_argument("--out", help="folder for world-result.json (average rewards) at the end")
     world.add_argument("--checkpoint", help="world checkpoint: resumed from when it exists, saved every "
@@ -236,6 +237,7 @@ def add_record(sub: Any) -> None:
     rec = sub.add_parser("record", help="record every message of a run to MCAP (what `prl up` starts)")
     scenario_args(rec)
     shortcut_args(rec)
+    policy_args(rec, with_state=False)
     node_args(rec)
     rec.add_argument("--out", default="logs", help="folder for RUN-UTCTIME.mcap (default logs/)")
     rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
