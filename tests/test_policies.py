@@ -207,3 +207,27 @@ def test_an_agent_planned_with_another_policy_is_refused_and_up_names_every_uavs
     assert summary["policies"] == {"1": "fuzzy", "2": "fuzzy", "3": "greedy"} and summary["complete"]
     assert set(summary["q"]) == {"1", "2"} and summary["policy_errors"] == {"1": 0, "2": 0, "3": 0}
     assert "policies 1-2=fuzzy;3=greedy" in done.stderr
+
+
+@pytest.mark.processes
+def test_the_outside_example_trains_on_the_env_flies_over_zenoh_recorded_and_prints_its_table(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    env = {**os.environ, "PYTHONPATH": str(docs)}
+    done = subprocess.run([sys.executable, str(docs / "examples" / "mine.py"), "--episodes", "3", "--cycles", "100",
+                           "--steps", "60", "--test-steps", "20", "--out", str(tmp_path)], capture_output=True,
+                          text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = {line.split("|")[1].strip(): [float(x) for x in line.split("|")[2:5]]
+            for line in done.stdout.splitlines() if line.startswith("| ") and not line.startswith("| policy")}
+    assert set(rows) == {"mine (trained on prl.env)", "random", "greedy", "fuzzy (the paper's learner)"}
+    assert rows["mine (trained on prl.env)"][1] > 2 * rows["random"][1]        # it learned something on the env
+    summary = json.loads((tmp_path / "policy" / "summary.json").read_text())
+    assert summary["policies"] == {str(k): "examples.mine:Policy" for k in (1, 2, 3)} and summary["complete"]
+    assert sum(summary["policy_errors"].values()) == 0 and list((tmp_path / "policy").glob("*.mcap"))
+    state = json.loads((tmp_path / "mine.policy.json").read_text())
+    assert set(state["weights"]) == {"move", "align"}
