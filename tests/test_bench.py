@@ -21,6 +21,8 @@ from cluster import PRL
     ("lockstep", ["team10", "--cycles", "150", "--agents-per-process", "4", "--record"], "team10_k4_cpu_over_budget"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
     ("sweep", ["--runs", "2", "--steps", "40"], "sweep_dask_over_local"),
+    ("env", ["--seconds", "0.2", "--team", "team10", "--cycles", "5", "--workers", "1"],
+     "team10_greedy_in_host_decisions_per_s"),
 ])
 def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
     result = subprocess.run([*PRL, "bench", name, *args], cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -47,6 +49,8 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
         assert 0 < figures["lockstep3_cores_busy"] <= cores * 1.05
     elif name == "sweep":    # both backends gave the same bits
         assert figures["sweep_results_identical"] == 1 and figures[expected] > 0
+    elif name == "env":      # every figure measured, the PettingZoo benchmark's parsed from its output
+        assert all(v > 0 for v in figures.values()), figures
     elif "--fastest" in args:   # the fastest tick kept is one at which every UAV decided; nan if the first failed
         ticks = {k.removesuffix("_min_decisions_per_tick"): v for k, v in figures.items()
                  if k.endswith("_min_decisions_per_tick")}

@@ -1,4 +1,4 @@
-"""`prl bench core|lockstep|async|zenoh|record|sweep`: the benchmarks, each printing its figures (ratios measured
+"""`prl bench core|lockstep|async|zenoh|record|sweep|env`: the benchmarks, each printing its figures (ratios measured
 in the same run where they can be)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from prl.cli.args import at_least_one, load, scenario_args
 def add_commands(sub: Any) -> None:
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
-    for add in (add_core, add_lockstep, add_async, add_zenoh, add_record, add_sweep):
+    for add in (add_core, add_lockstep, add_async, add_zenoh, add_record, add_sweep, add_env):
         add(bench_sub)
 
 
@@ -123,4 +123,25 @@ def cmd_bench_sweep(args: argparse.Namespace) -> int:
     from prl.bench.sweep import bench_sweep
 
     bench_sweep(runs=args.runs, workers=args.workers, steps=args.steps)
+    return 0
+
+
+def add_env(sub: Any) -> None:
+    envb = sub.add_parser("env", help="prl.env steps/s (one env, one per core, PettingZoo's performance_benchmark) and "
+                          "each built-in policy's decisions/s, alone and in an agent host")
+    envb.add_argument("scenario", nargs="?", default="paper", metavar="SCENARIO", help="the env's scenario (default paper)")
+    envb.add_argument("--seconds", type=float, default=2.0, help="time per steps/s and decisions/s measurement")
+    envb.add_argument("--team", default="team30", metavar="SCENARIO", help="the team the policies decide for "
+                      "(default team30)")
+    envb.add_argument("--cycles", type=at_least_one, default=100, help="lockstep cycles of each host measurement")
+    envb.add_argument("--workers", type=at_least_one, help="env worker processes (default: one per core)")
+    envb.set_defaults(fn=cmd_bench_env)
+
+
+def cmd_bench_env(args: argparse.Namespace) -> int:
+    from prl.bench.env import bench_env
+
+    load_scenario(args.scenario)
+    load_scenario(args.team)
+    bench_env(args.scenario, args.seconds, args.team, args.cycles, args.workers)
     return 0
