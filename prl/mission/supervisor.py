@@ -16,11 +16,8 @@ done it writes summary.json, the contract of `prl train`, with every UAV's final
 recording lacking nothing) and why not; an incomplete mission exits 3. An agent that lost its world (exit 5) is
 not restarted: the mission ends here, incomplete (exit 3).
 
-Its parts: prl/mission/folder.py (the output folder, fresh or resumed), prl/mission/plan.py (which processes, with which
-arguments), prl/runtime/processes.py (one supervised process and its logs; the process manager: start, watch, restart with
-backoff, stop in order), this module (readiness, the mission's messages, the recorder's drain, the outcome),
-prl/mission/status.py (the table and the plain lines), prl/recording/loss.py (recovery and loss) and
-prl/mission/summary.py (summary.json and the closing lines).
+Its parts are listed in prl/mission/__init__.py; this module holds readiness, the mission's messages, the
+recorder's drain and the outcome.
 """
 
 from __future__ import annotations

@@ -9,14 +9,12 @@ channels registered in prl/recording/derived.py (run-independent names, so one F
 recording: `/scene`, `/tf`, `/plot/uav/{k}`); `/alive` (liveliness changes) and `/invalid` (messages
 that failed validation, with the reason).
 
-Its parts: the intake (prl/recording/intake.py: the FIFO and the liveliness changes, in batches), the writer
-(prl/recording/writer.py: channels, chunks, metadata, splitting, write errors), the derived channels
-(prl/recording/derived.py) and this module (checking, counting, the drain). After a stop request the recorder writes its
-whole backlog (`drain_until_quiet`). log_time is simulated time (the world's start + sim_time), publish_time
-the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses at most that much;
-SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages arrive, and at the
-end the count each publisher reports having sent is compared with the count recorded, printed and stored as
-metadata.
+Its parts are listed in prl/recording/__init__.py; this module checks, counts and drains. After a stop request
+the recorder writes its whole backlog (`drain_until_quiet`). log_time is simulated time (the world's start +
+sim_time), publish_time the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses at
+most that much; SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages
+arrive, and at the end the count each publisher reports having sent is compared with the count recorded, printed
+and stored as metadata.
 """
 
 from __future__ import annotations
