@@ -50,6 +50,16 @@ def policy_args(parser: argparse.ArgumentParser, with_state: bool = True) -> Non
                             "policy loads")
 
 
+def mission_args(parser: argparse.ArgumentParser, node: bool, policy_state: bool) -> None:
+    """What every command of a mission takes alike: the scenario, its shortcuts and the team's policies; a node's
+    run and router (`node`); the outside policy's state (`policy_state`)."""
+    scenario_args(parser)
+    shortcut_args(parser)
+    policy_args(parser, policy_state)
+    if node:
+        node_args(parser)
+
+
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
     """The `--set` assignments and shortcut options, by `section.field`; the same field given twice with
     different values is refused, naming both."""

@@ -15,13 +15,10 @@ from prl.cli.args import (
     at_least_one,
     certs_of,
     load,
-    node_args,
+    mission_args,
     overrides_of,
-    policy_args,
     positive,
-    scenario_args,
     secure_arg,
-    shortcut_args,
     split_args,
     split_of,
 )
@@ -43,9 +40,7 @@ def _node_main(name: str, body: Any) -> int:
 
 def add_up(sub: Any) -> None:
     up = sub.add_parser("up", help="run the whole mission: router, world, agent processes, recorder")
-    scenario_args(up)
-    shortcut_args(up)
-    policy_args(up)
+    mission_args(up, node=False, policy_state=True)
     up.add_argument("--out", help="output folder (default logs/runs/RUN)")
     up.add_argument("--run", help="run id (default SCENARIO-UTCTIME)")
     up.add_argument("--listen", help="endpoint for the router it starts (default a free tcp/127.0.0.1 port)")
@@ -141,10 +136,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 def add_world(sub: Any) -> None:
     world = sub.add_parser("world", help="the world node: physics, targets, every UAV's sensors")
-    scenario_args(world)
-    shortcut_args(world)
-    policy_args(world, with_state=False)
-    node_args(world)
+    mission_args(world, node=True, policy_state=False)
     world.add_argument("--out", help="folder for world-result.json (average rewards) at the end")
     world.add_argument("--checkpoint", help="world checkpoint: resumed from when it exists, saved every "
                        "run.checkpoint_every cycles")
@@ -166,10 +158,7 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 def add_agent(sub: Any) -> None:
     agent = sub.add_parser("agent", help="one UAV's agent node")
-    scenario_args(agent)
-    shortcut_args(agent)
-    policy_args(agent)
-    node_args(agent)
+    mission_args(agent, node=True, policy_state=True)
     agent.add_argument("--uav", required=True, help="the UAVs this process hosts: an id (3), a range (1-100) or a "
                        "list of both (1,4,7-9), each 1..n_uavs")
     ckpt = agent.add_mutually_exclusive_group()
@@ -235,10 +224,7 @@ def hosted_policy(scenario: Any, uavs: list[int], state: Path | None) -> Any:
 
 def add_record(sub: Any) -> None:
     rec = sub.add_parser("record", help="record every message of a run to MCAP (what `prl up` starts)")
-    scenario_args(rec)
-    shortcut_args(rec)
-    policy_args(rec, with_state=False)
-    node_args(rec)
+    mission_args(rec, node=True, policy_state=False)
     rec.add_argument("--out", default="logs", help="folder for RUN-UTCTIME.mcap (default logs/)")
     rec.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                      help="also serve the channels live over the Foxglove WebSocket protocol (default port 8765)")
