@@ -150,10 +150,12 @@ class PolicyHost(AgentHost):
         announced = self.book.announced(rows, counted, own_pos, s.link.comm_range, s.world.n_targets)
         rewards = np.zeros(len(batch))
         for b, (i, msg) in enumerate(batch):
-            target_ids, tracked, dist, values = self.held.pop(i)
-            peers = slot_counts(target_ids[None], announced[[b]])[0]
-            rewards[b] = reward(tracked, dist, values, tracked.astype(np.int64) + peers, m_.d_floor,
-                                m_.reward_exponent)
+            held = self.held.pop(i, None)           # None: no align of this cycle here (nothing tracked)
+            if held is not None:
+                target_ids, tracked, dist, values = held
+                peers = slot_counts(target_ids[None], announced[[b]])[0]
+                rewards[b] = reward(tracked, dist, values, tracked.astype(np.int64) + peers, m_.d_floor,
+                                    m_.reward_exponent)
             h = self.uavs[i]
             h.cycles += h.mode == "train"
             h.next_step = msg.step + 1
