@@ -58,7 +58,7 @@ MAY_USE = {          # the prl packages each may import (besides itself, common,
     "recording": {"runtime", "experiments"},     # `prl plot` draws with experiments.plots
     "experiments": {"env", "runtime"},
     "runtime": set(),
-    "bench": {"mission", "recording", "experiments", "runtime"},
+    "bench": {"env", "mission", "recording", "experiments", "runtime"},
 }
 MAY_USE_IN_EXPERIMENTS = {"recording": {"experiments.plots"}}   # and of experiments, only that module
 LAUNCHER = "prl/runtime/launch.py"     # names prl.cli to run it as a process (`python -m prl.cli`), not to import it

@@ -62,6 +62,7 @@ def lockstep_recording(tmp_path_factory):
     return files[0], heard, run
 
 
+@pytest.mark.processes
 def test_lockstep_file_holds_every_sent_message_once(lockstep_recording):
     path, _, run = lockstep_recording
     contents = read_mcap(path)
@@ -144,6 +145,7 @@ def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
     assert {"reward", "epsilon", "sensor_q1", "motion_q4"} <= set(plot)
 
 
+@pytest.mark.processes
 def test_inspect_plot_and_replay_on_a_recorded_file(lockstep_recording, tmp_path):
     path, _, run = lockstep_recording
     out = subprocess.run([*PRL, "inspect", str(path), "--json"], capture_output=True, text=True, timeout=120)
@@ -166,6 +168,31 @@ def test_inspect_plot_and_replay_on_a_recorded_file(lockstep_recording, tmp_path
             time.sleep(1.0)
             sub.undeclare()
     assert len(got) == CYCLES_TRAIN + CYCLES_TEST
+
+
+def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(lockstep_recording):
+    """Per-topic schemas, counts and log-time ranges, the time range and the reward means (the same floats) that
+    `inspect_dict` keeps of one pass are those of every message held at once."""
+    from prl.recording.inspect import inspect_dict
+    from prl.recording.reading import Recording
+
+    path, _, run = lockstep_recording
+    info, contents = inspect_dict(Recording(path)), read_mcap(path)
+    by_topic = contents.by_topic()
+    assert list(info["topics"]) == sorted(by_topic)
+    for topic, msgs in by_topic.items():
+        schema = contents.schemas[contents.channels[msgs[0].channel_id].schema_id].name
+        assert info["topics"][topic] == {"schema": schema, "count": len(msgs), "first_log_time_ns": min(
+            m.log_time for m in msgs), "last_log_time_ns": max(m.log_time for m in msgs)}, topic
+    times = [m.log_time for m in contents.messages]
+    assert info["messages"] == len(times) and info["time_range_ns"] == [min(times), max(times)]
+    assert info["metadata"] == {r.name: dict(r.metadata) for r in contents.metadata} and info["complete"]
+    for k in (1, 2, 3):
+        learning = [json.loads(m.data) for m in by_topic[keys.uav(run, k, "learning")]]
+        for mode in ("train", "test"):
+            rewards = [m["reward"] for m in learning if m["mode"] == mode]
+            assert info["rewards"][str(k)][f"{mode}_cycles"] == len(rewards)
+            assert info["rewards"][str(k)][f"{mode}_mean_reward"] == float(np.mean(rewards))
 
 
 def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: float):
@@ -193,6 +220,7 @@ def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: fl
     return next((tmp_path / "rec").glob("*.mcap")), [t for t in published if t <= killed_at]
 
 
+@pytest.mark.processes
 def test_sigkilled_recorder_loses_at_most_about_a_second(tmp_path):
     path, published = _recorded_mission(tmp_path, signal.SIGKILL, 4.0)
     contents = read_mcap(path)
@@ -210,6 +238,7 @@ def test_sigkilled_recorder_loses_at_most_about_a_second(tmp_path):
         assert make_reader(f).get_summary().statistics.message_count == len(contents.messages)
 
 
+@pytest.mark.processes
 def test_sigint_finishes_the_file_with_summary_and_index(tmp_path):
     path, published = _recorded_mission(tmp_path, signal.SIGINT, 1.5)
     with open(path, "rb") as f:
@@ -223,6 +252,7 @@ def test_sigint_finishes_the_file_with_summary_and_index(tmp_path):
     assert len(states) >= len(published) - 2
 
 
+@pytest.mark.processes
 def test_damaged_and_foreign_files_get_clear_messages(tmp_path):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"hello, not mcap")
@@ -273,6 +303,7 @@ def websocket_advertisements(port: int, wanted: tuple[bytes, ...] = (b"/scene",)
     return data
 
 
+@pytest.mark.processes
 def test_live_view_serves_the_channels_on_loopback(tmp_path):
     args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "live1"]
     with cluster(tmp_path) as c:
@@ -301,6 +332,7 @@ def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
     assert [json.loads(m.data) for m in contents.messages] == [{"a": 1.5, "b": 2, "c": [0, 1]}]
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("priority,expected", [("idle", "idle"), ("low", "nice 10"), ("normal", "nice 0")])
 def test_recorder_priority_choices_set_the_process_scheduling(priority, expected):
     code = ("import os; from prl.runtime.lifecycle import lower_thread_priority as lower; lower(%r); "
@@ -309,6 +341,7 @@ def test_recorder_priority_choices_set_the_process_scheduling(priority, expected
     assert out.stdout.strip() == expected, out.stderr
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("priority", ["low", "idle"])
 def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority):
     """31 processes of a lockstep team30 mission on 2 cores starve a low-priority recorder, which must still hold
@@ -333,6 +366,7 @@ def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, prior
     assert len(counts) > 30 * 4 and not short, short
 
 
+@pytest.mark.processes
 def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
     """Registering one function for a message type is all a new derived recording channel takes: the recorder
     (driven here without a router) writes it, with its schema, beside the message it derives from."""
@@ -410,6 +444,7 @@ def _replay_recorded(tmp_path: Path, source: Path, run: str) -> dict:
     return {"log": log, "counts": counts}
 
 
+@pytest.mark.processes
 def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_gaps(lockstep_recording, tmp_path):
     from mcap.writer import CompressionType, Writer
 

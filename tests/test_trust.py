@@ -11,7 +11,10 @@ import signal
 import subprocess
 import time
 
+import pytest
 from cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, stop_up_after, wait_until
+
+pytestmark = pytest.mark.processes
 
 LOCKSTEP = ["--clock", "lockstep", "--set", "run.checkpoint_every=10", "--set", "run.test_steps=20"]
 
@@ -149,8 +152,8 @@ def test_a_recorder_behind_at_the_end_is_let_finish_and_loses_nothing(tmp_path):
     text = err.read_text()
     assert "recorder finishing its file" in text and "KILLED" not in text, text[-3000:]
     from prl.recording.inspect import inspect_dict
-    from prl.recording.reading import read_mcap
-    info = inspect_dict(read_mcap(next((tmp_path / "out").glob("*.mcap"))))
+    from prl.recording.reading import Recording
+    info = inspect_dict(Recording(next((tmp_path / "out").glob("*.mcap"))))
     assert info["complete"] and not info["gaps"]
     assert all(row["reported"] == row["recorded"] for row in info["counts"].values()), info["counts"]
 

@@ -26,9 +26,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from prl.recording.inspect import inspect_dict, print_inspection
-    from prl.recording.reading import read_recordings
+    from prl.recording.reading import open_recordings
 
-    infos = [inspect_dict(c) for c in read_recordings(_recording_files(args.files))]
+    infos = [inspect_dict(r) for r in open_recordings(_recording_files(args.files))]
     if args.json:
         print(json.dumps(infos if len(infos) > 1 else infos[0], indent=2))
     else:
@@ -62,8 +62,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     src = Path(args.file)
     dst = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
-    contents, count = recover(src, dst)
-    state = "was complete" if contents.complete else f"was damaged ({contents.stopped_by})"
+    recording, count = recover(src, dst)
+    state = "was complete" if recording.complete else f"was damaged ({recording.stopped_by})"
     print(f"{src} {state}; wrote {count} messages to {dst} and verified it with the indexed reader")
     return 0
 
@@ -78,16 +78,16 @@ def add_plot(sub: Any) -> None:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from prl.recording.inspect import plot_file
-    from prl.recording.reading import read_recordings
+    from prl.recording.reading import open_recordings
 
     src = Path(args.file)
-    recordings = read_recordings(_recording_files([args.file]))
-    for contents in recordings:
-        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / contents.path.stem
+    recordings = open_recordings(_recording_files([args.file]))
+    for recording in recordings:
+        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / recording.path.stem
         if args.out and len(recordings) > 1:
-            out = out / contents.path.stem
-        written = plot_file(contents, out)
-        what = f"{contents.path}" + (f" and its {len(contents.parts) - 1} more parts" if contents.parts else "")
+            out = out / recording.path.stem
+        written = plot_file(recording, out)
+        what = f"{recording.path}" + (f" and its {len(recording.parts) - 1} more parts" if recording.parts else "")
         print(f"{what}: wrote " + ", ".join(str(p) for p in written) if written else f"{what}: nothing to plot")
     return 0
 

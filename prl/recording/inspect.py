@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,64 +19,108 @@ from common.errors import ScenarioError
 from common.messages import NodeStats, tracked_sets, upgrade
 from prl.experiments import plots
 from prl.recording.channels import message_type
-from prl.recording.reading import McapContents
+from prl.recording.reading import McapContents, Recording
 
 
-def recorded_scenario(contents: McapContents) -> Scenario:
+def recorded_scenario(recording: Recording) -> Scenario:
     """The scenario stored in the file's metadata (the built-in paper scenario if there is none)."""
-    meta = contents.metadata_named("prl.run")
+    meta = recording.metadata_named("prl.run")
     if "scenario_toml" in meta:
         try:
-            return load_scenario_text(meta["scenario_toml"], meta.get("scenario", "recorded"), f"{contents.path} metadata")
+            return load_scenario_text(meta["scenario_toml"], meta.get("scenario", "recorded"),
+                                      f"{recording.path} metadata")
         except ScenarioError:
             pass
     return load_scenario()
 
 
-def _decoded(contents: McapContents, suffix: str) -> dict[str, list[dict[str, Any]]]:
-    """JSON content of every message whose topic ends with `suffix`, by topic."""
-    out: dict[str, list[dict[str, Any]]] = {}
-    for m in contents.messages:
-        topic = contents.topic(m)
-        if topic.endswith(suffix):
-            out.setdefault(topic, []).append(json.loads(m.data))
-    return out
+@dataclass
+class _Topic:
+    channel_id: int         # of its first message
+    first_log_time_ns: int
+    last_log_time_ns: int
+    count: int = 0
 
 
-def reward_summary(contents: McapContents) -> dict[str, dict[str, Any]]:
+@dataclass
+class Tally:
+    """What `prl inspect` and `prl plot` keep of one pass over a recording: per topic its count and log-time
+    range; per learning topic the rewards by mode and its UAV; the train q-values of the lowest-numbered UAV's
+    topics; the last message of each world-state topic. Topics in order of first appearance."""
+
+    topics: dict[str, _Topic] = field(default_factory=dict)
+    rewards: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    uav: dict[str, int] = field(default_factory=dict)
+    q: dict[str, list[tuple[list[float], list[float]]]] = field(default_factory=dict)
+    last_state: dict[str, bytes] = field(default_factory=dict)
+
+    def learned(self, topic: str, content: dict[str, Any]) -> None:
+        """A learning message on `topic`: its reward; its q-values too while its UAV is the lowest-numbered."""
+        if topic not in self.rewards:
+            self.rewards[topic] = {"train": [], "test": []}
+            self.uav[topic] = k = keys.parse_uav(topic)[1]
+            held = self.uav[next(iter(self.q))] if self.q else None
+            if held is None or k < held:
+                self.q = {topic: []}
+            elif k == held:
+                self.q[topic] = []
+        if content["mode"] in self.rewards[topic]:
+            self.rewards[topic][content["mode"]].append(content["reward"])
+        if content["mode"] == "train" and topic in self.q:
+            self.q[topic].append((content["q_sensor"], content["q_motion"]))
+
+
+def tally(recording: Recording) -> Tally:
+    """One pass over `recording`, decoding only its learning messages."""
+    t = Tally()
+    for m in recording.iter_messages():
+        topic = recording.topic(m)
+        row = t.topics.get(topic)
+        if row is None:
+            row = t.topics[topic] = _Topic(m.channel_id, m.log_time, m.log_time)
+        row.count += 1
+        row.first_log_time_ns = min(row.first_log_time_ns, m.log_time)
+        row.last_log_time_ns = max(row.last_log_time_ns, m.log_time)
+        if topic.endswith("/learning"):
+            t.learned(topic, json.loads(m.data))
+        elif topic.endswith("/world/state"):
+            t.last_state[topic] = m.data
+    return t
+
+
+def reward_summary(t: Tally) -> dict[str, dict[str, Any]]:
     """Per UAV: cycles and mean reward in training and test, from its learning messages."""
     out = {}
-    for topic, msgs in sorted(_decoded(contents, "/learning").items()):
-        k = keys.parse_uav(topic)[1]
+    for topic, by_mode in sorted(t.rewards.items()):
         row: dict[str, Any] = {}
-        for mode in ("train", "test"):
-            rewards = [m["reward"] for m in msgs if m["mode"] == mode]
+        for mode, rewards in by_mode.items():
             row[f"{mode}_cycles"] = len(rewards)
             row[f"{mode}_mean_reward"] = float(np.mean(rewards)) if rewards else None
-        out[str(k)] = row
+        out[str(t.uav[topic])] = row
     return out
 
 
-def inspect_dict(contents: McapContents) -> dict[str, Any]:
+def inspect_dict(recording: Recording) -> dict[str, Any]:
+    """What `prl inspect` shows of a recording, from one pass over it."""
+    t = tally(recording)
     topics = {}
-    for topic, msgs in sorted(contents.by_topic().items()):
-        schema = contents.schemas.get(contents.channels[msgs[0].channel_id].schema_id)
-        topics[topic] = {"schema": schema.name if schema else "", "count": len(msgs),
-                         "first_log_time_ns": min(m.log_time for m in msgs),
-                         "last_log_time_ns": max(m.log_time for m in msgs)}
-    times = [m.log_time for m in contents.messages]
-    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
+    for topic, row in sorted(t.topics.items()):
+        schema = recording.schemas.get(recording.channels[row.channel_id].schema_id)
+        topics[topic] = {"schema": schema.name if schema else "", "count": row.count,
+                         "first_log_time_ns": row.first_log_time_ns, "last_log_time_ns": row.last_log_time_ns}
+    counts = {k: json.loads(v) for k, v in recording.metadata_named("prl.counts").items()}
     return {
-        "file": str(contents.path), "parts": [str(p) for p in contents.parts], "complete": contents.complete,
-        "stopped_by": contents.stopped_by,
-        "messages": len(contents.messages),
-        "time_range_ns": [min(times), max(times)] if times else None,
-        "metadata": {r.name: dict(r.metadata) for r in contents.metadata},
-        "attachments": [a.name for a in contents.attachments],
+        "file": str(recording.path), "parts": [str(p) for p in recording.parts], "complete": recording.complete,
+        "stopped_by": recording.stopped_by,
+        "messages": sum(row.count for row in t.topics.values()),
+        "time_range_ns": [min(r.first_log_time_ns for r in t.topics.values()),
+                          max(r.last_log_time_ns for r in t.topics.values())] if t.topics else None,
+        "metadata": {r.name: dict(r.metadata) for r in recording.metadata},
+        "attachments": [a.name for a in recording.attachments],
         "topics": topics,
         "counts": counts,
         "gaps": {k: v["gaps"] for k, v in counts.items() if v.get("gaps")},
-        "rewards": reward_summary(contents),
+        "rewards": reward_summary(t),
     }
 
 
@@ -113,28 +158,28 @@ def print_inspection(info: dict[str, Any], console: Console) -> None:
         console.print(rt)
 
 
-def plot_file(contents: McapContents, out: Path) -> list[Path]:
-    """Reward curves, q-value curves (Figures 3-4) and the last arena snapshot (Figure 2) as PNG files."""
-    scenario = recorded_scenario(contents)
+def plot_file(recording: Recording, out: Path) -> list[Path]:
+    """Reward curves, q-value curves (Figures 3-4) and the last arena snapshot (Figure 2) as PNG files, from one
+    pass over the recording."""
+    t = tally(recording)
+    scenario = recorded_scenario(recording)
     written = []
-    learning = {keys.parse_uav(t)[1]: [m for m in msgs if m["mode"] == "train"]
-                for t, msgs in _decoded(contents, "/learning").items()}
+    learning = {t.uav[topic]: by_mode["train"] for topic, by_mode in t.rewards.items()}
     if learning:
         length = min(len(v) for v in learning.values())
         if length:
-            curves = {f"UAV {k}": np.array([m["reward"] for m in v[:length]])[:, None] for k, v in sorted(learning.items())}
+            curves = {f"UAV {k}": np.array(v[:length])[:, None] for k, v in sorted(learning.items())}
             plots.plot_learning_curves(curves, out / "reward.png", f"{scenario.name}: reward per UAV during training",
                                        window=min(50, length))
             written.append(out / "reward.png")
-        first = learning[min(learning)]
+        first = t.q[list(t.q)[-1]]      # of two topics of one UAV, the later one's, as in `learning`
         if first:
-            for policy, fig in (("sensor", "fig3_sensor_q.png"), ("motion", "fig4_motion_q.png")):
-                plots.plot_q_values(np.array([m[f"q_{policy}"] for m in first]), out / fig,
+            for i, (policy, fig) in enumerate((("sensor", "fig3_sensor_q.png"), ("motion", "fig4_motion_q.png"))):
+                plots.plot_q_values(np.array([q[i] for q in first]), out / fig,
                                     f"{policy} q-values, UAV {min(learning)} (lambda = {scenario.learning.td_lambda:g})")
                 written.append(out / fig)
-    states = [s for msgs in _decoded(contents, "/world/state").values() for s in msgs]
-    if states:
-        s = states[-1]
+    if t.last_state:
+        s = json.loads(list(t.last_state.values())[-1])
         tracked = tracked_sets(s["tracked_uavs"], s["tracked_targets"], len(s["uav_pos"]), len(s["target_pos"]))
         plots.plot_arena(scenario, np.array(s["uav_pos"]), np.array(s["target_pos"]), np.array(s["target_values"]),
                          np.array(s["aims"]), tracked, out / "fig2_arena.png",

@@ -10,7 +10,7 @@ from rich.console import Console
 
 from common import keys
 from common.messages import sent_counting_itself
-from prl.recording.reading import McapFileError, read_mcap, read_recordings, recover
+from prl.recording.reading import McapFileError, Recording, open_recordings, recover
 
 
 def recover_damaged(paths: list[Path], console: Console) -> list[Path]:
@@ -21,7 +21,7 @@ def recover_damaged(paths: list[Path], console: Console) -> list[Path]:
         if path.name.endswith(".recovered.mcap"):
             continue
         try:
-            if read_mcap(path).complete:
+            if Recording(path).scan().complete:
                 readable.append(path)
                 continue
             dst = path.with_name(path.stem + ".recovered.mcap")
@@ -56,9 +56,9 @@ def exact_loss(paths: list[Path], run: str, heard: dict[str, list[Report]]) -> d
     covers. What a killed publisher sent after its last report is not counted: nobody reported it."""
     published: dict[str, list[tuple[int, int]]] = {}
     reports = {sender: list(rows) for sender, rows in heard.items()}
-    for contents in read_recordings(paths) if paths else []:
-        for message in contents.messages:
-            key = contents.topic(message)
+    for recording in open_recordings(paths) if paths else []:
+        for message in recording.iter_messages():
+            key = recording.topic(message)
             parts = keys.parse(key)
             if parts is None or parts.run != run or keys.sender_of(key) is None:
                 continue                  # derived channels, liveliness, invalid messages

@@ -1,21 +1,27 @@
-"""Reading MCAP files as far as they go, and rewriting a damaged one into a complete, indexed file.
+"""Reading MCAP recordings message by message, as far as they go, and rewriting a damaged file into a complete,
+indexed one.
 
-A recorder killed with SIGKILL leaves a file without summary: mcap's indexed reader cannot open it
-and its stream reader raises at the broken chunk. `read_mcap` streams records, unpacks every complete
-chunk (CRC-checked) and stops quietly at the first damaged record, saying where and why.
+A recorder killed with SIGKILL leaves a file without summary: mcap's indexed reader cannot open it and its stream
+reader raises at the broken chunk. `Recording.iter_messages` streams records, unpacks every complete chunk
+(CRC-checked) and stops quietly at the first damaged record, saying where and why; it holds one chunk at a time.
+`open_recordings` joins the files of a split recording into one `Recording`; `read_mcap` holds a whole file in
+memory, for what needs every message at once.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterator
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
     Channel,
     Chunk,
+    DataEnd,
     Footer,
     Header,
     Message,
@@ -26,47 +32,23 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from common.errors import PrlError
+from prl.recording.writer import SPLIT_METADATA
 
 
 class McapFileError(PrlError):
     """A file that is not MCAP at all, or that cannot be rewritten."""
 
 
-@dataclass
-class McapContents:
-    """Everything readable in one MCAP file, in file order."""
+@dataclass(frozen=True)
+class _Stopped:
+    """The last record of a damaged file: why reading stopped."""
 
-    path: Path
-    header: Header | None = None
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    messages: list[Message] = field(default_factory=list)
-    metadata: list[Metadata] = field(default_factory=list)
-    attachments: list[Attachment] = field(default_factory=list)
-    complete: bool = False          # the footer was reached: the file has its summary and index
-    stopped_by: str | None = None   # why reading stopped early, for a damaged file
-    parts: list[Path] = field(default_factory=list)   # the files of a split recording, joined (read_recordings)
-
-    def topic(self, message: Message) -> str:
-        return self.channels[message.channel_id].topic
-
-    def by_topic(self) -> dict[str, list[Message]]:
-        out: dict[str, list[Message]] = {}
-        for m in self.messages:
-            out.setdefault(self.topic(m), []).append(m)
-        return out
-
-    def metadata_named(self, name: str) -> dict[str, str]:
-        merged: dict[str, str] = {}
-        for record in self.metadata:
-            if record.name == name:
-                merged.update(record.metadata)
-        return merged
+    reason: str
 
 
-def read_mcap(path: Path) -> McapContents:
-    """Read every message of every complete chunk; never raises on a truncated or damaged tail."""
-    out = McapContents(Path(path))
+def _records(path: Path) -> Iterator[object]:
+    """Every record of `path` in file order, chunks unpacked (CRC-checked), up to the first damaged one, which
+    ends the file as a `_Stopped`."""
     try:
         stream = open(path, "rb")
     except OSError as exc:
@@ -78,64 +60,192 @@ def read_mcap(path: Path) -> McapContents:
         try:
             for record in StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30).records:
                 if isinstance(record, Chunk):
-                    for inner in breakup_chunk(record, validate_crc=True):
-                        _take(out, inner)
-                elif isinstance(record, Header):
-                    out.header = record
-                elif isinstance(record, Footer):
-                    out.complete = True
+                    yield from breakup_chunk(record, validate_crc=True)      # the whole chunk, or none of it
                 else:
-                    _take(out, record)
+                    yield record
         except Exception as exc:  # noqa: BLE001 - any decoding failure ends a damaged file; we report it
-            out.stopped_by = f"{type(exc).__name__}: {str(exc)[:120]}"
-    out.messages = [m for m in out.messages if m.channel_id in out.channels]
-    return out
+            yield _Stopped(f"{type(exc).__name__}: {str(exc)[:120]}")
 
 
-def _take(out: McapContents, record: object) -> None:
-    if isinstance(record, Schema):
-        out.schemas.setdefault(record.id, record)
-    elif isinstance(record, Channel):
-        out.channels.setdefault(record.id, record)
-    elif isinstance(record, Message):
-        out.messages.append(record)
-    elif isinstance(record, Metadata):
-        out.metadata.append(record)
-    elif isinstance(record, Attachment):
-        out.attachments.append(record)
+class _Ids:
+    """A file's schemas and channels as the recording's: as they are in one file; the parts of a split recording
+    renumbered by schema name and topic, in order of first appearance."""
+
+    def __init__(self, joined: bool):
+        self.joined = joined
+        self.by_name: dict[str, int] = {}
+        self.by_topic: dict[str, int] = {}
+
+    def schema(self, record: Schema) -> Schema:
+        if not self.joined:
+            return record
+        return replace(record, id=self.by_name.setdefault(record.name, len(self.by_name) + 1))
+
+    def channel(self, record: Channel, schemas: dict[int, int]) -> Channel:
+        """`schemas`: the file's schema ids -> the recording's."""
+        if not self.joined:
+            return record
+        return replace(record, id=self.by_topic.setdefault(record.topic, len(self.by_topic) + 1),
+                       schema_id=schemas.get(record.schema_id, 0))
 
 
-def recover(src: Path, dst: Path) -> tuple[McapContents, int]:
-    """Rewrite the readable part of `src` into a complete, indexed `dst`, then verify it by reading it
-    back with the indexed reader; returns what was read and the verified message count."""
-    contents = read_mcap(src)
+@dataclass
+class Recording:
+    """One recording, a file or the files of a split one (`parts`, in order), read message by message.
+
+    Each `iter_messages` is one pass; what it gathers (header, schemas, channels, metadata, attachments) fills in
+    as it goes, `complete` and `stopped_by` at its end. The parts of a split recording read as one: channels and
+    schemas renumbered by topic and name in order of first appearance, the metadata of every part, each
+    attachment once. `missing`: part numbers absent between the ones given, which mark the whole damaged."""
+
+    path: Path
+    parts: list[Path] = field(default_factory=list)
+    missing: list[int] = field(default_factory=list)
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: list[Metadata] = field(default_factory=list)
+    attachments: list[Attachment] = field(default_factory=list)
+    complete: bool = False          # every file's footer was reached: each has its summary and index
+    stopped_by: str | None = None   # why reading stopped early, for a damaged file
+
+    def topic(self, message: Message) -> str:
+        return self.channels[message.channel_id].topic
+
+    def metadata_named(self, name: str) -> dict[str, str]:
+        merged: dict[str, str] = {}
+        for record in self.metadata:
+            if record.name == name:
+                merged.update(record.metadata)
+        return merged
+
+    def iter_messages(self) -> Iterator[Message]:
+        """Every readable message, in part and file order; never raises on a truncated or damaged tail. A message
+        comes after its channel (as MCAP requires): one on a channel not met yet is left out."""
+        self.header, self.schemas, self.channels, self.metadata, self.attachments = None, {}, {}, [], []
+        ids, attached_before = _Ids(joined=bool(self.parts)), set()
+        complete, stopped = True, []
+        for i, path in enumerate(self.parts or [self.path]):
+            schemas: dict[int, int] = {}        # this file's ids -> the recording's
+            channels: dict[int, int] = {}
+            attached, ended = set(), False
+            for record in _records(path):
+                if isinstance(record, Message):
+                    if record.channel_id in channels:
+                        cid = channels[record.channel_id]
+                        yield record if cid == record.channel_id else replace(record, channel_id=cid)
+                elif isinstance(record, Schema) and record.id not in schemas:
+                    schema = ids.schema(record)
+                    schemas[record.id] = schema.id
+                    self.schemas.setdefault(schema.id, schema)
+                elif isinstance(record, Channel) and record.id not in channels:
+                    channel = ids.channel(record, schemas)
+                    channels[record.id] = channel.id
+                    self.channels.setdefault(channel.id, channel)
+                elif isinstance(record, Metadata):
+                    self.metadata.append(record)
+                elif isinstance(record, Attachment):
+                    attached.add(record.name)
+                    if record.name not in attached_before:      # a part repeats the recording's attachments
+                        self.attachments.append(record)
+                elif isinstance(record, Header) and i == 0:
+                    self.header = record
+                elif isinstance(record, Footer):
+                    ended = True
+                elif isinstance(record, _Stopped):
+                    stopped.append(record.reason)
+            attached_before |= attached
+            complete = complete and ended
+        self.complete, self.stopped_by = complete and not self.missing, stopped[0] if stopped else None
+        if self.missing:
+            self.stopped_by = f"part {', '.join(map(str, self.missing))} of the recording missing"
+
+    def scan(self) -> Recording:
+        """One pass keeping no message: what `iter_messages` gathers, `complete` and `stopped_by` included."""
+        for _ in self.iter_messages():
+            pass
+        return self
+
+
+@dataclass
+class McapContents(Recording):
+    """A recording with every readable message in memory, in file order."""
+
+    messages: list[Message] = field(default_factory=list)
+
+    @classmethod
+    def load(cls, recording: Recording) -> McapContents:
+        messages = list(recording.iter_messages())
+        return cls(**{f.name: getattr(recording, f.name) for f in fields(recording)}, messages=messages)
+
+    def by_topic(self) -> dict[str, list[Message]]:
+        out: dict[str, list[Message]] = {}
+        for m in self.messages:
+            out.setdefault(self.topic(m), []).append(m)
+        return out
+
+
+def read_mcap(path: Path) -> McapContents:
+    """Every message of every complete chunk of `path`, in memory; never raises on a truncated or damaged tail."""
+    return McapContents.load(Recording(Path(path)))
+
+
+def recover(src: Path, dst: Path) -> tuple[Recording, int]:
+    """Rewrite the readable part of `src`, streamed, into a complete, indexed `dst`, then verify it by reading it
+    back through its summary and chunk index; returns what was read and the verified message count."""
+    recording = Recording(Path(src))
+    first = next(_records(src), None)
+    header = first if isinstance(first, Header) else None
+    written = 0
     with open(dst, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD)
-        h = contents.header
-        writer.start(profile=h.profile if h else "", library=h.library if h else "prl recover")
-        schema_ids = {0: 0}
-        for old, schema in sorted(contents.schemas.items()):
-            schema_ids[old] = writer.register_schema(schema.name, schema.encoding, schema.data)
-        channel_ids = {old: writer.register_channel(ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0),
-                                                    ch.metadata)
-                       for old, ch in sorted(contents.channels.items())}
-        for m in contents.messages:
+        writer.start(profile=header.profile if header else "", library=header.library if header else "prl recover")
+        schema_ids, channel_ids = {0: 0}, {}
+
+        def register_schema(old: int) -> None:
+            s = recording.schemas[old]
+            schema_ids[old] = writer.register_schema(s.name, s.encoding, s.data)
+
+        def register_channel(old: int) -> None:
+            ch = recording.channels[old]
+            if ch.schema_id not in schema_ids and ch.schema_id in recording.schemas:
+                register_schema(ch.schema_id)
+            channel_ids[old] = writer.register_channel(ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0),
+                                                       ch.metadata)
+
+        for m in recording.iter_messages():         # schemas and channels registered as their messages come
+            if m.channel_id not in channel_ids:
+                register_channel(m.channel_id)
             writer.add_message(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
-        for record in contents.metadata:
+            written += 1
+        for old in sorted(set(recording.schemas) - set(schema_ids)):          # and those no message used
+            register_schema(old)
+        for old in sorted(set(recording.channels) - set(channel_ids)):
+            register_channel(old)
+        for record in recording.metadata:
             writer.add_metadata(record.name, record.metadata)
-        for a in contents.attachments:
+        for a in recording.attachments:
             writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
         writer.finish()
     try:
-        with open(dst, "rb") as f:
-            reader = make_reader(f)
-            count = reader.get_summary().statistics.message_count
-            back = sum(1 for _ in reader.iter_messages(log_time_order=False))
+        count, back = _indexed_count(dst)
     except McapError as exc:
         raise McapFileError(f"{dst}: the rewritten file does not read back: {exc}") from None
-    if count != len(contents.messages) or back != count:
-        raise McapFileError(f"{dst}: wrote {len(contents.messages)} messages but read back {back} (summary {count})")
-    return contents, count
+    if count != written or back != count:
+        raise McapFileError(f"{dst}: wrote {written} messages but read back {back} (summary {count})")
+    return recording, count
+
+
+def _indexed_count(path: Path) -> tuple[int, int]:
+    """The message count `path`'s summary states, and how many messages its chunk index leads to, reading one
+    chunk at a time (mcap's `iter_messages` in file order holds every chunk at once)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        back = 0
+        for index in summary.chunk_indexes:
+            f.seek(index.chunk_start_offset + 1 + 8)          # past the chunk record's opcode and length
+            back += sum(isinstance(r, Message) for r in breakup_chunk(Chunk.read(ReadDataStream(f))))
+    return summary.statistics.message_count, back
 
 
 def in_start_order(paths: list[Path]) -> list[Path]:
@@ -144,53 +254,54 @@ def in_start_order(paths: list[Path]) -> list[Path]:
     return sorted(paths, key=lambda p: (p.stat().st_mtime, p.name))
 
 
-def read_recordings(paths: list[Path]) -> list[McapContents]:
-    """Read `paths` and join the files of a split recording (same `prl.split` recording, ordered by part) into
-    one McapContents each, so a sequence counts as one mission: every message once. Of two files of one part (a
-    damaged one and its `prl recover` copy) the complete one is taken; a part missing between the ones given
-    marks the whole damaged."""
-    groups: dict[str, dict[int, McapContents]] = {}
-    for path in paths:
-        contents = read_mcap(path)
-        split = contents.metadata_named("prl.split")
-        key = f"{Path(path).parent}/{split['recording']}" if "recording" in split else str(path)
-        part = int(split.get("part", 1))
-        held = groups.setdefault(key, {}).get(part)
-        if held is None or (contents.complete and not held.complete):
-            groups[key][part] = contents
+def _split_of(path: Path) -> dict[str, str]:
+    """The `prl.split` metadata of `path` (its recording and part). The recorder writes it before any message; a
+    `prl recover` copy, after its messages: there the summary's metadata index finds it."""
+    split: dict[str, str] = {}
+    for record in _records(path):
+        if isinstance(record, (Message, DataEnd, Footer, _Stopped)):
+            break
+        if isinstance(record, Metadata) and record.name == SPLIT_METADATA:
+            split.update(record.metadata)
+    return split or _indexed_metadata(path, SPLIT_METADATA)
+
+
+def _indexed_metadata(path: Path, name: str) -> dict[str, str]:
+    """The metadata `name` of a file with a summary, read through its metadata index; {} for a file without."""
+    merged: dict[str, str] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except Exception:  # noqa: BLE001 - a damaged file has no summary to read
+            return merged
+        if summary is not None and summary.metadata_indexes:     # else mcap would read the whole file
+            for record in reader.iter_metadata():
+                if record.name == name:
+                    merged.update(record.metadata)
+    return merged
+
+
+def open_recordings(paths: list[Path]) -> list[Recording]:
+    """The recordings in `paths`, the files of a split one (same `prl.split` recording, ordered by part) joined
+    into one, so a sequence counts as one mission: every message once. Of two files of one part (a damaged one
+    and its `prl recover` copy) the complete one is taken (each read once to tell); a part missing between the
+    ones given marks the whole damaged."""
+    groups: dict[str, dict[int, list[Path]]] = {}
+    for path in map(Path, paths):
+        split = _split_of(path)
+        key = f"{path.parent}/{split['recording']}" if "recording" in split else str(path)
+        groups.setdefault(key, {}).setdefault(int(split.get("part", 1)), []).append(path)
     recordings = []
     for parts in groups.values():
-        joined = join_parts([parts[p] for p in sorted(parts)])
-        missing = sorted(set(range(1, max(parts) + 1)) - set(parts))
-        if missing and len(parts) > 1:          # one file named alone is that file, complete on its own
-            joined.complete = False
-            joined.stopped_by = f"part {', '.join(map(str, missing))} of the recording missing"
-        recordings.append(joined)
+        files = [_first_complete(parts[p]) for p in sorted(parts)]
+        missing = sorted(set(range(1, max(parts) + 1)) - set(parts)) if len(parts) > 1 else []
+        recordings.append(Recording(files[0], files if len(files) > 1 else [], missing))
     return recordings
 
 
-def join_parts(parts: list[McapContents]) -> McapContents:
-    """The parts of one recording as one: channels and schemas by topic and name, messages in part order."""
-    if len(parts) == 1:
-        return parts[0]
-    out = McapContents(parts[0].path, header=parts[0].header, complete=all(p.complete for p in parts),
-                       stopped_by=next((p.stopped_by for p in parts if p.stopped_by), None))
-    out.parts = [p.path for p in parts]
-    schema_ids: dict[str, int] = {}
-    channel_ids: dict[str, int] = {}
-    attachments: set[str] = set()
-    for part in parts:
-        schemas = {0: 0}
-        for old, schema in part.schemas.items():
-            schemas[old] = schema_ids.setdefault(schema.name, len(schema_ids) + 1)
-            out.schemas.setdefault(schemas[old], replace(schema, id=schemas[old]))
-        channels = {}
-        for old, channel in part.channels.items():
-            channels[old] = channel_ids.setdefault(channel.topic, len(channel_ids) + 1)
-            out.channels.setdefault(channels[old], replace(channel, id=channels[old],
-                                                           schema_id=schemas.get(channel.schema_id, 0)))
-        out.messages += [replace(m, channel_id=channels[m.channel_id]) for m in part.messages]
-        out.metadata += part.metadata
-        out.attachments += [a for a in part.attachments if a.name not in attachments]
-        attachments |= {a.name for a in part.attachments}
-    return out
+def _first_complete(candidates: list[Path]) -> Path:
+    """The first complete file of one part, else its first file."""
+    if len(candidates) == 1:
+        return candidates[0]
+    return next((p for p in candidates if Recording(p).scan().complete), candidates[0])
