@@ -2,7 +2,7 @@
 `prl up --policy 1-3=examples.mine:Policy --policy-state FILE` (recorded), and print its reward beside the random,
 greedy and fuzzy teams flown the same way.
 
-    PYTHONPATH=docs .venv/bin/python docs/examples/mine.py            # about a minute on 2 cores
+    PYTHONPATH=docs .venv/bin/python docs/examples/mine.py            # about 40 s on 2 cores
 
 The learner knows only the environment's documented API: the observation vector (own x, y; the phase; per target
 slot dx, dy, value, sensed; per peer slot dx, dy, charge, sensed), the action mask (8 moves, then one action per
