@@ -24,9 +24,11 @@ import numpy as np
 from agent.policy import NOISE_PER_CYCLE, select
 from common.config import Scenario
 from common.decision import Decision, Policy
-from common.errors import PrlError
+from common.errors import PrlError, ScenarioError
 from common.geometry import N_MOVES, distances, fov_sets, ordered_sum
+from common.keys import uav_spec
 from common.observation import ALIGN, MOVE, Observation
+from common.policy_spec import team_policies
 from common.rng import make_rng
 
 
@@ -122,3 +124,19 @@ def make_policy(name: str, scenario: Scenario, state_file: Path | None = None) -
             raise PolicyError(f"--policy-state {state_file}: policy {name} cannot load it "
                               f"({type(exc).__name__}: {exc})") from None
     return made
+
+
+def policy_of_process(scenario: Scenario, uavs: list[int], state_file: Path | None = None) -> Policy | None:
+    """The policy the UAVs `uavs` of one process fly, by the team's plan (`run.policies`), made; None for the fuzzy
+    learner. Refuses (ScenarioError) UAVs of several policies in one process, and a state file for a policy that
+    loads none (the fuzzy learner's state is its checkpoint; random and greedy have none)."""
+    by_uav = team_policies(scenario.run.policies, scenario.world.n_uavs)
+    names = sorted({by_uav[k] for k in uavs})
+    if len(names) > 1:
+        raise ScenarioError(f"--uav {uav_spec(uavs)}: these UAVs fly {', '.join(names)} (run.policies "
+                            f"{scenario.run.policies}); one process hosts UAVs of one policy")
+    name = names[0]
+    if state_file is not None and ":" not in name:
+        raise ScenarioError(f"--policy-state {state_file}: UAV {uav_spec(uavs)} flies {name}, which loads no state"
+                            + (" (its state is its checkpoint, --checkpoint-dir)" if name == "fuzzy" else ""))
+    return None if name == "fuzzy" else make_policy(name, scenario, state_file)

@@ -42,6 +42,14 @@ def team_policies(spec: str, n: int, label: str = "run.policies") -> dict[int, s
     return {k: by_uav.get(k, rest or DEFAULT) for k in range(1, n + 1)}
 
 
+def check_policy_state(spec: str, n: int, state: object | None) -> None:
+    """Refuse a `--policy-state` the team cannot use: none of its UAVs, or two different ones, fly a module:Class."""
+    outside = sorted({p for p in team_policies(spec, n).values() if ":" in p})
+    if state is not None and len(outside) != 1:
+        raise ScenarioError(f"--policy-state {state}: the team flies {len(outside)} outside policies "
+                            f"({', '.join(outside) or 'none'}); it loads into exactly one")
+
+
 def spec_of(by_uav: dict[int, str]) -> str:
     """The canonical spec of a team's policies: one name for a team of one policy, else `IDS=NAME` items by name."""
     names = sorted(set(by_uav.values()))

@@ -14,14 +14,14 @@ import pytest
 
 from agent.labels import load_labels
 from agent.node import run_host
-from agent.policies import PolicyError, make_policy
+from agent.policies import GreedyPolicy, PolicyError, make_policy, policy_of_process
 from common import keys
 from common.bus import Node
 from common.config import load_scenario
 from common.errors import ScenarioError
 from common.exact_sum import exact_mean
 from common.messages import Limits, NodeStats, WorldState
-from common.policy_spec import spec_of, team_policies
+from common.policy_spec import check_policy_state, spec_of, team_policies
 from common.transport import MemoryHub, MemoryTransport
 from prl.env import parallel_env
 from prl.experiments.teams import PolicyTeam, run_episode
@@ -94,6 +94,16 @@ def test_greedy_agents_equal_the_envs_greedy_team_bit_for_bit(tmp_path, name, gr
 
 
 
+class Loads:
+    """An outside policy with state: made by name (`test_policies:Loads`) and loaded from a file."""
+
+    def act(self, decision):
+        return np.zeros(len(decision.uavs), dtype=int)
+
+    def load(self, state):
+        self.state = state
+
+
 class Flaky:
     """An outside policy that raises on every third decision and chooses outside the mask on every fifth."""
 
@@ -141,6 +151,28 @@ def test_team_policies_parse_group_and_refuse_what_does_not_fit():
         load_scenario("paper", {"run.policies": "4=greedy"})
     with pytest.raises(PolicyError, match="cannot import"):
         make_policy("no_such_module:Policy", load_scenario("paper"))
+    mixed_plan = load_scenario("paper", {"run.policies": "1-2=fuzzy;3=greedy"})
+    assert policy_of_process(mixed_plan, [1, 2]) is None and isinstance(policy_of_process(mixed_plan, [3]), GreedyPolicy)
+    for uavs, state, why in (([2, 3], None, "one process hosts UAVs of one policy"),
+                             ([3], "s.json", "flies greedy, which loads no state"),
+                             ([1], "s.json", "its state is its checkpoint")):
+        with pytest.raises(ScenarioError, match=why):
+            policy_of_process(mixed_plan, uavs, state)
+    with pytest.raises(ScenarioError, match="flies 0 outside policies"):
+        check_policy_state(mixed_plan.run.policies, 3, "s.json")
+    check_policy_state("1-2=fuzzy;3=a.b:C", 3, "s.json")
+    with pytest.raises(PolicyError, match="cannot read it"):
+        make_policy("test_policies:Loads", load_scenario("paper"), "/nonexistent/state.json")
+
+
+def test_an_outside_class_is_made_by_name_and_loads_its_saved_state(tmp_path):
+    state = tmp_path / "state.json"
+    state.write_text('{"weights": [1, 2]}')
+    made = make_policy("test_policies:Loads", load_scenario("paper"), state)
+    assert isinstance(made, Loads) and made.state == {"weights": [1, 2]}
+    state.write_text("{broken")
+    with pytest.raises(PolicyError, match="cannot read it"):
+        make_policy("test_policies:Loads", load_scenario("paper"), state)
 
 
 @pytest.mark.processes

@@ -79,6 +79,7 @@ def add_up(sub: Any) -> None:
 def cmd_up(args: argparse.Namespace) -> int:
     from common.bus import check_endpoint
     from common.keys import check_run, parse_uav_ids
+    from common.policy_spec import check_policy_state
     from prl.mission.folder import claim
     from prl.mission.options import UpOptions
     from prl.mission.plan import default_per_process
@@ -106,7 +107,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         drain_limit_s=args.drain_limit, record_to=record_to,
         split_size_mb=args.split_size, split_duration_s=args.split_duration,
         policy_state=Path(args.policy_state).resolve() if args.policy_state else None)
-    team_policy_state(scenario, options.policy_state)
+    check_policy_state(scenario.run.policies, scenario.world.n_uavs, options.policy_state)
     if args.dry_run:
         from prl.mission.plan import describe_plan
 
@@ -173,6 +174,7 @@ def add_agent(sub: Any) -> None:
 def cmd_agent(args: argparse.Namespace) -> int:
     from agent import node
     from agent.checkpoint import checkpoint_name
+    from agent.policies import policy_of_process
     from common.bus import check_endpoint
     from common.keys import check_run, identity_of, parse_uav_ids
 
@@ -187,39 +189,9 @@ def cmd_agent(args: argparse.Namespace) -> int:
         folder = Path(args.checkpoint_dir) if args.checkpoint_dir else None
         ckpts = {k: folder / checkpoint_name(k) if folder else None for k in uavs}
     certs = certs_of(args)
-    policy = hosted_policy(scenario, uavs, Path(args.policy_state) if args.policy_state else None)
+    policy = policy_of_process(scenario, uavs, Path(args.policy_state) if args.policy_state else None)
     return _node_main(identity_of(uavs), lambda stop, log: node.main(
         scenario, run, uavs, connect, ckpts, stop, log, args.decision_delay, certs, policy))
-
-
-def team_policy_state(scenario: Any, state: Path | None) -> None:
-    """Refuse a --policy-state the team cannot use: none of its UAVs, or two different ones, fly a module:Class."""
-    from common.policy_spec import team_policies
-
-    outside = sorted({p for p in team_policies(scenario.run.policies, scenario.world.n_uavs).values() if ":" in p})
-    if state is not None and len(outside) != 1:
-        raise ScenarioError(f"--policy-state {state}: the team flies {len(outside)} outside policies "
-                            f"({', '.join(outside) or 'none'}); it loads into exactly one")
-
-
-def hosted_policy(scenario: Any, uavs: list[int], state: Path | None) -> Any:
-    """The policy the UAVs of this process fly, made (None: the fuzzy learner); refuses UAVs of several policies
-    in one process, and a --policy-state for the fuzzy learner (its state is its checkpoint)."""
-    from agent.policies import make_policy
-    from common.keys import uav_spec
-    from common.policy_spec import team_policies
-
-    by_uav = team_policies(scenario.run.policies, scenario.world.n_uavs)
-    names = sorted({by_uav[k] for k in uavs})
-    if len(names) > 1:
-        raise ScenarioError(f"--uav {uav_spec(uavs)}: these UAVs fly {', '.join(names)} (run.policies "
-                            f"{scenario.run.policies}); one process hosts UAVs of one policy")
-    if names[0] == "fuzzy":
-        if state is not None:
-            raise ScenarioError(f"--policy-state {state}: UAV {uav_spec(uavs)} flies fuzzy, whose state is its "
-                                f"checkpoint (--checkpoint-dir)")
-        return None
-    return make_policy(names[0], scenario, state if ":" in names[0] else None)
 
 
 def add_record(sub: Any) -> None:
