@@ -28,7 +28,7 @@ from common.errors import PrlError, ScenarioError
 from common.geometry import N_MOVES, distances, fov_sets, ordered_sum
 from common.keys import uav_spec
 from common.observation import ALIGN, MOVE, Observation
-from common.policy_spec import team_policies
+from common.policy_spec import check_policy_state, team_policies
 from common.rng import make_rng
 
 
@@ -140,3 +140,12 @@ def policy_of_process(scenario: Scenario, uavs: list[int], state_file: Path | No
         raise ScenarioError(f"--policy-state {state_file}: UAV {uav_spec(uavs)} flies {name}, which loads no state"
                             + (" (its state is its checkpoint, --checkpoint-dir)" if name == "fuzzy" else ""))
     return None if name == "fuzzy" else make_policy(name, scenario, state_file)
+
+
+def check_team(scenario: Scenario, state_file: Path | None = None) -> None:
+    """Make every outside policy of the team's plan once, with `state_file`, so a mission that could not start one
+    is refused (PolicyError, ScenarioError) before any process starts."""
+    check_policy_state(scenario.run.policies, scenario.world.n_uavs, state_file)
+    for name in sorted(set(team_policies(scenario.run.policies, scenario.world.n_uavs).values())):
+        if ":" in name:
+            make_policy(name, scenario, state_file)

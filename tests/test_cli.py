@@ -132,6 +132,8 @@ def test_scenario_listing_and_show():
     (["train", "--set", "run.clock=\"lockstep\""], "run.clock: `prl train` cannot honour this field"),
     (["calibrate", "--set", "learning.alpha=0.5"], "learning.alpha: `prl calibrate` cannot honour this field"),
     (["bench", "core", "--set", "run.train_steps=5"], "run.train_steps: `prl bench core` cannot honour"),
+    (["up", "--policy", "3=nosuch.mod:Policy", "--dry-run"], "policy nosuch.mod:Policy: cannot import it"),
+    (["up", "--policy", "greedy", "--policy-state", "s.json", "--dry-run"], "flies 0 outside policies"),
     (["up", "--set", "model.calibration_high_pct=99"],
      "model.calibration_high_pct: `prl up`, `prl world`, `prl agent` and `prl record` cannot honour"),
 ])

@@ -77,9 +77,9 @@ def add_up(sub: Any) -> None:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    from agent.policies import check_team
     from common.bus import check_endpoint
     from common.keys import check_run, parse_uav_ids
-    from common.policy_spec import check_policy_state
     from prl.mission.folder import claim
     from prl.mission.options import UpOptions
     from prl.mission.plan import default_per_process
@@ -107,7 +107,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         drain_limit_s=args.drain_limit, record_to=record_to,
         split_size_mb=args.split_size, split_duration_s=args.split_duration,
         policy_state=Path(args.policy_state).resolve() if args.policy_state else None)
-    check_policy_state(scenario.run.policies, scenario.world.n_uavs, options.policy_state)
+    check_team(scenario, options.policy_state)        # an outside policy that cannot be made stops nothing
     if args.dry_run:
         from prl.mission.plan import describe_plan
 
