@@ -38,7 +38,7 @@ from agent.beacons import BeaconBook
 from agent.checkpoint import Checkpoint, check_fits, load_checkpoint, previous_path, save_checkpoint
 from agent.clocks import CLOCKS, Batch
 from agent.labels import load_labels
-from agent.policy import PolicyLabels, PolicyPair, slot_counts
+from agent.policy import PolicyLabels, PolicyPair
 from common import keys
 from common.bus import Inbox, Node, Received, Source, ZenohTransport, close_all, load_config, open_session, put_all
 from common.config import Scenario, check_world_info
@@ -46,7 +46,7 @@ from common.decision import Policy
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation, single, stack
+from common.observation import ALIGN, MOVE, Observation, single, slot_counts, stack
 from common.rng import make_rng
 from common.transport import Transport
 

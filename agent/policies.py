@@ -50,7 +50,8 @@ class RandomPolicy:
     def act(self, decision: Decision) -> np.ndarray:
         ks = decision.uavs.tolist()
         for k in ks:
-            self.rngs.setdefault(k, make_rng(self.seed, "agent", k))
+            if k not in self.rngs:
+                self.rngs[k] = make_rng(self.seed, "agent", k)
         if decision.phase == MOVE:
             self.noise.update({k: self.rngs[k].random(NOISE_PER_CYCLE) for k in ks})
         noise = np.stack([self.noise.get(k, np.zeros(NOISE_PER_CYCLE)) for k in ks])

@@ -80,12 +80,6 @@ def tied(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return (valid & (values == best)).sum(axis=-1) > 1
 
 
-def slot_counts(target_ids: np.ndarray, announced: np.ndarray) -> np.ndarray:
-    """Per target slot (A, K), how many heard peers announce its target, from the counts by target index (A, T)."""
-    counts = np.take_along_axis(announced, np.maximum(target_ids, 0), axis=1)
-    return np.where(target_ids != EMPTY, counts, 0)
-
-
 class PolicyPair:
     """Motion and sensor policies of A UAVs, each with its own generator and TD(lambda) learners."""
 

@@ -23,14 +23,14 @@ import numpy as np
 
 from agent.clocks import Batch
 from agent.node import AgentHost, observation
-from agent.policy import PolicyLabels, slot_counts
+from agent.policy import PolicyLabels
 from common import keys
 from common.bus import put_all
 from common.config import Scenario
 from common.decision import Decision, Policy, action_masks, flat_observations
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, reward
 from common.messages import Beacon, Command, Sensors
-from common.observation import ALIGN, EMPTY, MOVE, Observation, stack
+from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts, stack
 from common.transport import Transport
 
 ERROR_LOG_EVERY = 100          # a failing policy is logged on its first failure and every this many after
@@ -44,7 +44,7 @@ class PolicyHost(AgentHost):
         self.policy = policy
         self.charges = np.asarray(scenario.world.charges, dtype=float)
         self.mode_since = np.zeros(len(uavs), dtype=np.int64)     # per row: the cycle its current mode began
-        self.held: dict[int, tuple[np.ndarray, ...]] = {}         # per row: its align's (tracked, distances, values)
+        self.held: dict[int, tuple[np.ndarray, ...]] = {}         # per row: its align's (ids, tracked, distances, values)
         self._failures = 0
         self._hook("reset", list(uavs), scenario.run.seed, "train")
 

@@ -46,6 +46,12 @@ class Observation:
         return self.target_ids != EMPTY
 
 
+def slot_counts(target_ids: np.ndarray, announced: np.ndarray) -> np.ndarray:
+    """Per target slot (A, K), how many heard peers announce its target, from the counts by target index (A, T)."""
+    counts = np.take_along_axis(announced, np.maximum(target_ids, 0), axis=1)
+    return np.where(target_ids != EMPTY, counts, 0)
+
+
 def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np.ndarray, uav_pos: np.ndarray,
            target_ids: np.ndarray, target_pos: np.ndarray, target_values: np.ndarray) -> Observation:
     """One UAV's observation (A = 1) from its sensed lists; an empty list becomes one empty slot."""

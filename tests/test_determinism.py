@@ -4,9 +4,9 @@ and runs batched side by side equal the same runs computed alone (one model, any
 import numpy as np
 
 from agent.labels import load_labels
-from agent.policy import PolicyPair, slot_counts
+from agent.policy import PolicyPair
 from common.config import load_scenario
-from common.observation import ALIGN, MOVE, single
+from common.observation import ALIGN, MOVE, single, slot_counts
 from common.rng import make_rng
 from prl.experiments.runner import History, RunBatch, peer_counts, train_and_test
 from world.sensors import listings, observe

@@ -33,7 +33,7 @@ from common.config import Scenario, apply_overrides, load_scenario
 from common.decision import Decision, action_masks, flat_observations
 from common.errors import PrlError
 from common.geometry import N_MOVES, candidate_points, distances
-from common.observation import ALIGN, EMPTY, MOVE, Observation
+from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 from common.rng import make_rng
 from world.dynamics import World
 from world.sensors import ground_truth, observe
@@ -78,12 +78,13 @@ class UavParallelEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
-        self.phase, self.cycle, self.steps = MOVE, 0, 0
+        self.phase, self.cycle = MOVE, 0
         self.aims = np.full(self.n, EMPTY, dtype=np.int64)
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
         self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
         self._sensed: Observation | None = None
         self._masks = np.zeros((self.n, N_MOVES + self.k_slots), dtype=np.int8)
+        self._flat = np.zeros((self.n, self._obs_space["observation"].shape[0]), dtype=np.float32)
 
     # -- spaces --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
@@ -124,7 +125,7 @@ class UavParallelEnv(ParallelEnv):
         w = self.scenario.world
         self.world = World(w, self.scenario.model.move_step, [make_rng(seed, PLACEMENTS[placement])])
         self.agents = list(self.possible_agents)
-        self.cycle, self.phase, self.steps = 0, MOVE, 0
+        self.cycle, self.phase = 0, MOVE
         self.aims[:] = EMPTY
         self.tracked[:] = False
         self.beacon_pos = None
@@ -143,8 +144,7 @@ class UavParallelEnv(ParallelEnv):
                                      f"(valid: {np.flatnonzero(self._mask(k - 1)).tolist()})")
         rewards = dict.fromkeys(self.agents, 0.0)
         rerandomized = False
-        self.steps += 1
-        truncated = self.steps >= self.max_cycles
+        truncated = self.steps + 1 >= self.max_cycles
         if self.phase == MOVE:
             self._move(chosen, invalid)
             self.phase = ALIGN
@@ -200,6 +200,11 @@ class UavParallelEnv(ParallelEnv):
         """(N, T) which targets each camera held at the end of the last cycle (the ground truth)."""
         return self.tracked.copy()
 
+    @property
+    def steps(self) -> int:
+        """The steps taken in this episode: two per cycle."""
+        return 2 * self.cycle + (self.phase == ALIGN)
+
     def announced(self) -> np.ndarray:
         """(N, K) per sensed target slot of each UAV: how many peers announce that target in their last beacons
         (the tracked sets and positions of the last cycle's align, heard within `link.comm_range`), as an agent
@@ -210,13 +215,13 @@ class UavParallelEnv(ParallelEnv):
         heard = distances(obs.own_pos, self.beacon_pos[None]) <= self.scenario.link.comm_range      # (N, N)
         np.fill_diagonal(heard, False)
         counts = heard.astype(np.int64) @ self.tracked.astype(np.int64)                             # (N, T)
-        return np.where(obs.target_seen, np.take_along_axis(counts, np.maximum(obs.target_ids, 0), axis=1), 0)
+        return slot_counts(obs.target_ids, counts)
 
     def decision(self) -> Decision:
         """The coming decision of every UAV (row k - 1 is UAV k), as the policy interface gives it."""
         obs = self.sensed()
         return Decision(np.arange(1, self.n + 1), self.phase, self.cycle,
-                        flat_observations(obs, self.charges, self.k_slots, self.m_slots), self._masks.copy(), obs,
+                        self._flat.copy(), self._masks.copy(), obs,
                         self.candidates(), self.announced())
 
     def candidates(self) -> np.ndarray:
@@ -264,13 +269,13 @@ class UavParallelEnv(ParallelEnv):
     def _sense(self) -> None:
         self._sensed = observe(self.world, self.phase)
         self._masks = action_masks(self._sensed, self.k_slots)
+        self._flat = flat_observations(self._sensed, self.charges, self.k_slots, self.m_slots)
 
     def _mask(self, row: int) -> np.ndarray:
         return self._masks[row]
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
-        flat = flat_observations(self._sensed, self.charges, self.k_slots, self.m_slots)
-        return {agent: {"observation": flat[i], "action_mask": self._masks[i]}
+        return {agent: {"observation": self._flat[i], "action_mask": self._masks[i]}
                 for i, agent in enumerate(self.possible_agents) if agent in self.agents}
 
     def _infos(self, rerandomized: bool, invalid: set[int]) -> dict[str, dict[str, Any]]:
