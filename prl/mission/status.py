@@ -59,18 +59,26 @@ def rows(procs: dict[str, Proc], stats: dict[str, NodeStats], alive: set[str],
     return [_row(name, proc, members(name), stats, alive, members.policy.get(name, "-")) for name, proc in procs.items()]
 
 
-def team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
-    """The whole team at a glance: the world's cycle and rate, the UAVs' mean reward, all messages and drops, and
-    which UAVs are lost (no liveliness) or late (behind the world)."""
+def _team(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> tuple[str, list[int], list[int]]:
+    """The start of a team line (the world's cycle and rate, the UAVs' mean reward) and the UAVs lost (no
+    liveliness) and late (behind the world)."""
     world = stats.get("world")
     agents = [stats[f"agent-{k}"] for k in uavs if f"agent-{k}" in stats]
     lost = [k for k in uavs if f"agent-{k}" not in alive]
     late = [k for k in uavs if world is not None and f"agent-{k}" in stats
             and stats[f"agent-{k}"].step < world.step - LATE_CYCLES]
     reward = f"{sum(s.reward for s in agents) / len(agents):.3f}" if agents else "-"
+    head = (f"team: cycle {world.step if world else '-'}, {world.steps_per_s if world else 0:.1f} cycles/s, "
+            f"mean reward {reward}")
+    return head, lost, late
+
+
+def team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
+    """The whole team at a glance: the world's cycle and rate, the UAVs' mean reward, all messages and drops, and
+    which UAVs are lost or late."""
+    head, lost, late = _team(stats, alive, uavs)
     every = list(stats.values())
-    return (f"team: cycle {world.step if world else '-'}, {world.steps_per_s if world else 0:.1f} cycles/s, "
-            f"mean reward {reward}, msgs {sum(s.msgs_in for s in every)}/{sum(s.msgs_out for s in every)}, "
+    return (f"{head}, msgs {sum(s.msgs_in for s in every)}/{sum(s.msgs_out for s in every)}, "
             f"dropped {sum(s.dropped for s in every)}, UAVs lost {_listed(lost)}, late {_listed(late)}")
 
 
@@ -99,14 +107,8 @@ def _process_text(r: list[str], full: bool) -> str:
 
 def short_team_line(stats: dict[str, NodeStats], alive: set[str], uavs: list[int]) -> str:
     """The team's cycle, rate and mean reward, and how many UAVs are lost or late."""
-    world = stats.get("world")
-    agents = [stats[f"agent-{k}"] for k in uavs if f"agent-{k}" in stats]
-    lost = sum(f"agent-{k}" not in alive for k in uavs)
-    late = sum(world is not None and f"agent-{k}" in stats and stats[f"agent-{k}"].step < world.step - LATE_CYCLES
-               for k in uavs)
-    reward = f"{sum(s.reward for s in agents) / len(agents):.3f}" if agents else "-"
-    return (f"team: cycle {world.step if world else '-'}, {world.steps_per_s if world else 0:.1f} cycles/s, "
-            f"mean reward {reward}, UAVs lost {lost}, late {late}")
+    head, lost, late = _team(stats, alive, uavs)
+    return f"{head}, UAVs lost {len(lost)}, late {len(late)}"
 
 
 class PlainStatus:
