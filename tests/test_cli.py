@@ -134,6 +134,7 @@ def test_scenario_listing_and_show():
     (["bench", "core", "--set", "run.train_steps=5"], "run.train_steps: `prl bench core` cannot honour"),
     (["up", "--policy", "3=nosuch.mod:Policy", "--dry-run"], "policy nosuch.mod:Policy: cannot import it"),
     (["up", "--policy", "greedy", "--policy-state", "s.json", "--dry-run"], "flies 0 outside policies"),
+    (["agent", "--uav", "3", "--policy", "3=greedy", "--checkpoint-dir", "ck"], "writes no checkpoint"),
     (["up", "--set", "model.calibration_high_pct=99"],
      "model.calibration_high_pct: `prl up`, `prl world`, `prl agent` and `prl record` cannot honour"),
 ])

@@ -190,6 +190,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
         ckpts = {k: folder / checkpoint_name(k) if folder else None for k in uavs}
     certs = certs_of(args)
     policy = policy_of_process(scenario, uavs, Path(args.policy_state) if args.policy_state else None)
+    if policy is not None and (args.checkpoint or args.checkpoint_dir):
+        raise ScenarioError(f"--checkpoint: UAV {args.uav} does not fly the fuzzy learner (run.policies "
+                            f"{scenario.run.policies}) and writes no checkpoint (its state comes from --policy-state); "
+                            f"leave it out")
     return _node_main(identity_of(uavs), lambda stop, log: node.main(
         scenario, run, uavs, connect, ckpts, stop, log, args.decision_delay, certs, policy))
 

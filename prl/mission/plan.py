@@ -71,9 +71,12 @@ def plan(scenario: Scenario, opt: UpOptions, endpoint: str) -> dict[str, Proc]:
                                                    str(out / "checkpoints" / "world.ckpt.json")), logs)
     policies = team_policies(scenario.run.policies, scenario.world.n_uavs)
     for name, uavs in agent_groups(opt.agents, opt.agents_per_process, policies).items():
-        state = ["--policy-state", str(opt.policy_state)] if opt.policy_state and ":" in policies[uavs[0]] else []
-        procs[name] = Proc(name, prl_command("agent", *common, "--uav", uav_spec(uavs), "--checkpoint-dir",
-                                             str(out / "checkpoints"), *state), logs)
+        flies = policies[uavs[0]]
+        if flies == "fuzzy":               # only the fuzzy learner checkpoints
+            own = ["--checkpoint-dir", str(out / "checkpoints")]
+        else:                              # an outside policy loads the team's saved state
+            own = ["--policy-state", str(opt.policy_state)] if opt.policy_state and ":" in flies else []
+        procs[name] = Proc(name, prl_command("agent", *common, "--uav", uav_spec(uavs), *own), logs)
     return procs
 
 
