@@ -121,7 +121,8 @@ class AgentHost:
                      ckpt.mode, ckpt.epsilon)
         self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
         # every beacon, its own UAVs' too (the reward leaves a UAV's own out)
-        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon)
+        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon,
+                                             expected=keys.each_uav(self.run_id, "beacon", self.n))
         self.shared.subscribe(keys.world_status(self.run_id), Status)
         self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors) for h in self.uavs]
         for h in self.uavs:

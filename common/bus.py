@@ -22,7 +22,7 @@ import re
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -179,7 +179,10 @@ class ZenohTransport(Transport):
         pub = declare_blocking_publisher(self.session, key)
         return Publisher(pub.put, self._handle(pub).undeclare)
 
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
+    def subscribe_fifo(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
+        # zenoh routes a sample on a key this session has not declared by matching it against every key the session
+        # knows: 85 us a sample beside 1000 publishers of sibling keys, 5 us once its key is declared (BENCHMARKS.md)
+        declared = [self.session.declare_keyexpr(key) for key in expected]
         sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
         fifo = sub.handler       # kept: after the undeclare, what it holds can still be taken
         rung, local = ring_key(key_expr), zenoh.Locality.SESSION_LOCAL
@@ -203,7 +206,14 @@ class ZenohTransport(Transport):
                 self.session.put(rung, payload, allowed_destination=local)
             except zenoh.ZError:        # the session is closing
                 pass
-        return Fifo(take, wait, ring, self._handle(sub).undeclare)
+        def undeclare() -> None:
+            self._handle(sub).undeclare()
+            for key in declared:
+                try:
+                    self.session.undeclare(key)
+                except zenoh.ZError:
+                    pass
+        return Fifo(take, wait, ring, undeclare)
 
     def token(self, key: str) -> Handle:
         return self._handle(self.session.liveliness().declare_token(key))
@@ -410,10 +420,12 @@ class Node:
         return pub
 
     # -- subscribing -----------------------------------------------------------------------------
-    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True) -> Source:
+    def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True,
+                  expected: Sequence[str] = ()) -> Source:
         """Receive `cls` messages on `key_expr` (`next`, `pump`): valid ones are delivered, the rest dropped,
-        counted and logged. Returns the subscription, which a caller may name as the `bell` it waits on."""
-        source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY), cls, self, check_sender)
+        counted and logged. Returns the subscription, which a caller may name as the `bell` it waits on. Name in
+        `expected` the keys a wildcard `key_expr` will bring: zenoh routes them many times faster."""
+        source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY, expected), cls, self, check_sender)
         self._declared.append(source.fifo)
         self.inbox.sources.append(source)
         return source
@@ -441,10 +453,10 @@ class Node:
                 return
         self.inbox.ready.append(Received(key, msg))
 
-    def subscribe_polled(self, key_expr: str, capacity: int) -> Fifo:
+    def subscribe_polled(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (a full FIFO
         holds back the sender, it never drops), for a caller that takes them itself (the recorder)."""
-        fifo = self.transport.subscribe_fifo(key_expr, capacity)
+        fifo = self.transport.subscribe_fifo(key_expr, capacity, expected)
         self._declared.append(fifo)
         return fifo
 

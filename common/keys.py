@@ -135,6 +135,11 @@ def all_uavs(run: str, topic: str) -> str:
     return key(topic, run)
 
 
+def each_uav(run: str, topic: str, n: int) -> list[str]:
+    """The key of one topic of each of UAVs 1..n: what a subscription to `all_uavs` will receive."""
+    return [uav(run, k, topic) for k in range(1, n + 1)]
+
+
 def all_stats(run: str) -> str:
     return key("stats", run)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import queue
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 
 
 class Handle:
@@ -56,9 +56,10 @@ class Transport:
     def publisher(self, key: str) -> Publisher:
         raise NotImplementedError
 
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
+    def subscribe_fifo(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
         """Queue every put on `key_expr` (up to `capacity`; a full FIFO holds its senders back, it never drops);
-        undeclared, it takes no new samples, and what it holds can still be taken."""
+        undeclared, it takes no new samples, and what it holds can still be taken. `expected` names the keys that
+        will come on a wildcard `key_expr`, for a transport that routes declared keys faster."""
         raise NotImplementedError
 
     def token(self, key: str) -> Handle:
@@ -163,7 +164,7 @@ class MemoryTransport(Transport):
     def publisher(self, key: str) -> Publisher:
         return Publisher(lambda payload: self.hub.put(key, payload))
 
-    def subscribe_fifo(self, key_expr: str, capacity: int) -> Fifo:
+    def subscribe_fifo(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
         fifo: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         handle = self._keep(self.hub.add("_subs", (key_expr, lambda k, p: fifo.put((k, p)))))
         rung = ring_key(key_expr)

@@ -91,3 +91,21 @@ def test_a_closed_inbox_never_blocks(node):
     node.inbox.close()
     item, waited = bounded(lambda: node.next(5.0), 2.0)
     assert item is None and waited < 0.1
+
+
+def test_a_subscription_that_names_its_expected_keys_still_takes_every_key_and_undeclares_them():
+    transport = isolated_session()
+    node = Node(transport, RUN, "world", 0, Limits(3, 6, 2.0))
+    try:
+        node.subscribe(keys.all_uavs(RUN, "cmd"), Command, expected=keys.each_uav(RUN, "cmd", 2))
+        assert keys.each_uav(RUN, "cmd", 2) == [keys.cmd(RUN, 1), keys.cmd(RUN, 2)]
+        for k, seq in ((2, 0), (3, 1), (1, 2)):      # UAV 3 was not named: it is received all the same
+            node.transport.publisher(keys.cmd(RUN, k)).put(
+                Command(run=RUN, sender=f"agent-{k}", step=1, seq=seq, sim_time=1.2, wall_time=time.time(),
+                        phase="move", destination=np.array([1.0, 1.0]), aim=-1).encode())
+        got = []
+        while (item := node.next(0.5)) is not None:
+            got.append((item.key, item.message.seq))
+        assert got == [(keys.cmd(RUN, 2), 0), (keys.cmd(RUN, 3), 1), (keys.cmd(RUN, 1), 2)]
+    finally:
+        node.close(linger=False)
