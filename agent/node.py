@@ -46,7 +46,7 @@ from common.decision import Policy
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation, single, slot_counts, stack
+from common.observation import ALIGN, MOVE, Observation, sensed, slot_counts
 from common.rng import make_rng
 from common.transport import Transport
 
@@ -55,11 +55,13 @@ WORLD_INFO_TIMEOUT_S = 0.5
 FOREIGN_STATUS_CHECK_S = 5.0
 
 
-def observation(msg: Sensors, phase: str, k: int) -> Observation:
-    """The Observation (A = 1) that UAV k's sensor message carries (a listing of UAV k itself is ignored)."""
-    peers = msg.uav_ids != k - 1
-    return single(phase, msg.step, msg.episode, msg.own_pos, msg.uav_ids[peers], msg.uav_pos[peers],
-                  msg.target_ids, msg.target_pos, msg.target_values)
+def observations(msgs: list[Sensors], phase: str, ks: list[int]) -> Observation:
+    """The Observation (A = len(msgs)) that the sensor messages of UAVs `ks` carry, one row each (a listing of a
+    UAV itself is ignored)."""
+    peers = [m.uav_ids != k - 1 for m, k in zip(msgs, ks)]
+    return sensed(phase, msgs[0].step, np.array([m.episode for m in msgs]), np.array([m.own_pos for m in msgs]),
+                  [m.uav_ids[p] for m, p in zip(msgs, peers)], [m.uav_pos[p] for m, p in zip(msgs, peers)],
+                  [m.target_ids for m in msgs], [m.target_pos for m in msgs], [m.target_values for m in msgs])
 
 
 @dataclass
@@ -320,7 +322,7 @@ class AgentHost:
     def decide_move(self, batch: Batch) -> None:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
-            destinations = sub.decide_move(stack([observation(m, MOVE, self.uavs[i].k) for i, m in chosen]))
+            destinations = sub.decide_move(observations([m for _, m in chosen], MOVE, [self.uavs[i].k for i, _ in chosen]))
             commands = []
             for (i, m), destination in zip(chosen, destinations.tolist()):
                 h = self.uavs[i]
@@ -332,7 +334,7 @@ class AgentHost:
     def decide_align(self, batch: Batch) -> None:
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
-            aims = sub.decide_align(stack([observation(m, ALIGN, self.uavs[i].k) for i, m in chosen]))
+            aims = sub.decide_align(observations([m for _, m in chosen], ALIGN, [self.uavs[i].k for i, _ in chosen]))
             messages = []
             for j, ((i, m), aim) in enumerate(zip(chosen, aims.tolist())):
                 h, pos = self.uavs[i], m.own_pos.tolist()

@@ -22,7 +22,7 @@ import threading
 import numpy as np
 
 from agent.clocks import Batch
-from agent.node import AgentHost, observation
+from agent.node import AgentHost, observations
 from agent.policy import PolicyLabels
 from common import keys
 from common.bus import put_all
@@ -30,7 +30,7 @@ from common.config import Scenario
 from common.decision import Decision, Policy, action_masks, flat_observations
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, reward
 from common.messages import Beacon, Command, Sensors
-from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts, stack
+from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 from common.transport import Transport
 
 ERROR_LOG_EVERY = 100          # a failing policy is logged on its first failure and every this many after
@@ -82,7 +82,7 @@ class PolicyHost(AgentHost):
     def _decision(self, batch: Batch, phase: str) -> tuple[Decision, np.ndarray]:
         rows = np.array([i for i, _ in batch])
         ids = np.array([self.uavs[i].k for i in rows])
-        obs = stack([observation(m, phase, int(k)) for (_, m), k in zip(batch, ids)])
+        obs = observations([m for _, m in batch], phase, ids.tolist())
         s, w = self.scenario, self.scenario.world
         step = batch[0][1].step
         counts = self.book.announced_in(rows, ids, step - 1, obs.own_pos, s.link.comm_range, w.n_targets)

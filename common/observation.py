@@ -61,23 +61,35 @@ def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np
                        target_ids[None], target_pos[None], target_values[None])
 
 
-def stack(rows: list[Observation]) -> Observation:
-    """Single-UAV observations of one phase as one batch, each row padded to the widest with empty slots."""
-    if len(rows) == 1:
-        return rows[0]
-    m = max(o.uav_ids.shape[1] for o in rows)
-    k = max(o.target_ids.shape[1] for o in rows)
+def sensed(phase: str, step: int, episode: np.ndarray, own_pos: np.ndarray, uav_ids: list[np.ndarray],
+           uav_pos: list[np.ndarray], target_ids: list[np.ndarray], target_pos: list[np.ndarray],
+           target_values: list[np.ndarray]) -> Observation:
+    """A batch of UAVs' observations from their sensed lists (row a: the a-th list of each): the `single`s of its
+    rows padded to the widest with empty slots (at 0) and stacked, bit for bit, in a few array calls for the whole
+    batch instead of a few per UAV."""
+    peers, peer_pos = _slots(uav_ids, uav_pos, own_pos)
+    targets, at, (values,) = _slots(target_ids, target_pos, own_pos, target_values)
+    return Observation(phase, step, episode, own_pos, peers, peer_pos, targets, at, values)
 
-    def pad(a: np.ndarray, width: int, fill: float) -> np.ndarray:
-        extra = width - a.shape[1]
-        return a if not extra else np.concatenate([a, np.full((1, extra, *a.shape[2:]), fill, dtype=a.dtype)], axis=1)
-    return Observation(rows[0].phase, rows[0].step, np.concatenate([o.episode for o in rows]),
-                       np.concatenate([o.own_pos for o in rows]),
-                       np.concatenate([pad(o.uav_ids, m, EMPTY) for o in rows]),
-                       np.concatenate([pad(o.uav_pos, m, 0.0) for o in rows]),
-                       np.concatenate([pad(o.target_ids, k, EMPTY) for o in rows]),
-                       np.concatenate([pad(o.target_pos, k, 0.0) for o in rows]),
-                       np.concatenate([pad(o.target_values, k, 0.0) for o in rows]))
+
+def _slots(ids: list[np.ndarray], pos: list[np.ndarray], own_pos: np.ndarray, *values: list[np.ndarray]) -> tuple:
+    """Lists per row as padded slots: ids (A, W), positions (A, W, 2), values (A, W); W the longest list, at
+    least 1. A row's empty list is one empty slot at its own position (`single`); padding slots are at 0."""
+    lengths = np.fromiter(map(len, ids), dtype=np.int64, count=len(ids))
+    rows, width = len(ids), max(1, int(lengths.max(initial=0)))
+    filled = np.repeat(np.arange(rows), lengths)
+    col = np.arange(len(filled)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    out_ids = np.full((rows, width), EMPTY, dtype=np.int64)
+    out_pos = np.zeros((rows, width, 2))
+    out_values = [np.zeros((rows, width)) for _ in values]
+    if len(filled):
+        out_ids[filled, col] = np.concatenate(ids)
+        out_pos[filled, col] = np.concatenate(pos)
+        for out, given in zip(out_values, values):
+            out[filled, col] = np.concatenate(given)
+    empty = lengths == 0
+    out_pos[empty, 0] = own_pos[empty]
+    return (out_ids, out_pos, out_values) if values else (out_ids, out_pos)
 
 
 def _at_least_one(ids: np.ndarray, pos: np.ndarray, own_pos: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -2,11 +2,13 @@
 and runs batched side by side equal the same runs computed alone (one model, any batch shape)."""
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agent.labels import load_labels
 from agent.policy import PolicyPair
 from common.config import load_scenario
-from common.observation import ALIGN, MOVE, single, slot_counts
+from common.observation import ALIGN, EMPTY, MOVE, sensed, single, slot_counts
 from common.rng import make_rng
 from prl.experiments.runner import History, RunBatch, peer_counts, train_and_test
 from world.sensors import listings, observe
@@ -110,3 +112,37 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         assert np.array_equal(pair.sensor.q[0], team.agents.sensor.q[k])
     assert empty_rows > 0 and padded_rows > empty_rows
     assert team.agents.sensor.q.any() and team.agents.motion.q.any()
+
+
+def stacked_singles(rows: list) -> list[np.ndarray]:
+    """The reference for `sensed`: each row's `single`, padded to the widest with empty slots at 0, stacked."""
+    m = max(o.uav_ids.shape[1] for o in rows)
+    k = max(o.target_ids.shape[1] for o in rows)
+
+    def pad(a, width, fill):
+        extra = width - a.shape[1]
+        return a if not extra else np.concatenate([a, np.full((1, extra, *a.shape[2:]), fill, dtype=a.dtype)], axis=1)
+    return [np.concatenate([o.episode for o in rows]), np.concatenate([o.own_pos for o in rows]),
+            np.concatenate([pad(o.uav_ids, m, EMPTY) for o in rows]), np.concatenate([pad(o.uav_pos, m, 0.0) for o in rows]),
+            np.concatenate([pad(o.target_ids, k, EMPTY) for o in rows]),
+            np.concatenate([pad(o.target_pos, k, 0.0) for o in rows]),
+            np.concatenate([pad(o.target_values, k, 0.0) for o in rows])]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 3)), min_size=1, max_size=6), st.integers(0, 2**31))
+def test_a_batch_of_sensed_lists_is_its_rows_singles_stacked_bit_for_bit(shape, seed):
+    rng = np.random.default_rng(seed)
+    rows = [received({"episode": int(rng.integers(3)), "own_pos": rng.random(2).tolist(),
+                      "uav_ids": sorted(rng.choice(20, p, replace=False).tolist()), "uav_pos": rng.random((p, 2)).tolist(),
+                      "target_ids": sorted(rng.choice(9, t, replace=False).tolist()),
+                      "target_pos": rng.random((t, 2)).tolist(), "target_values": rng.random(t).tolist()})
+            for p, t in shape]
+    batch = sensed(MOVE, 4, np.array([r["episode"] for r in rows]), np.array([r["own_pos"] for r in rows]),
+                   *([r[f] for r in rows] for f in ("uav_ids", "uav_pos", "target_ids", "target_pos", "target_values")))
+    expected = stacked_singles([single(MOVE, 4, **r) for r in rows])
+    got = [batch.episode, batch.own_pos, batch.uav_ids, batch.uav_pos, batch.target_ids, batch.target_pos,
+           batch.target_values]
+    for name, e, g in zip(("episode", "own_pos", "uav_ids", "uav_pos", "target_ids", "target_pos", "target_values"),
+                          expected, got):
+        assert g.dtype == e.dtype and g.shape == e.shape and np.array_equal(g, e), name
