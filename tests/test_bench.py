@@ -13,7 +13,7 @@ from cluster import PRL
 @pytest.mark.processes
 @pytest.mark.parametrize("name,args,expected", [
     ("core", ["--seconds", "0.2", "--batch", "2", "--scaled", "team10", "team300"], "team300_300x600_decisions_per_s"),
-    ("zenoh", ["--round-trips", "50", "--flood", "500"], "oneway_256B_msgs_per_s"),
+    ("zenoh", ["--round-trips", "50", "--flood", "500", "--siblings", "300"], "sibling_receive_undeclared_over_declared"),
     ("lockstep", ["--cycles", "300"], "lockstep3_cycle_over_rtt"),   # long enough for CPU samples mid-mission
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
     ("async", ["team10", "--cycles", "20", "--time-scale", "40", "--agents-per-process", "5", "--fastest"],

@@ -142,6 +142,43 @@ def isolated_message_cpu_us(endpoint: str, folder: Path, count: int = 1000, gap_
             "isolated_delivery_cpu_us": 1e6 * received_s / count}
 
 
+def sibling_receive_cpu_us(endpoint: str, folder: Path, n: int = 1000, bursts: int = 20) -> dict[str, float]:
+    """A receiver's CPU per sample on a wildcard subscription beside `n` publishers of sibling keys, with the keys
+    it receives undeclared and declared (`prl.bench.siblings`), bursts of `n` samples on `n` keys as a world's
+    phase: what naming a subscription's `expected` keys saves."""
+    figures: dict[str, float] = {}
+    with zenoh.open(load_config("client", connect=[endpoint])) as session:
+        for style in ("undeclared", "declared"):
+            prefix, out = f"sib-{style}", folder / f"siblings-{style}.json"
+            receiver = launch([sys.executable, "-m", "prl.bench.siblings", endpoint, prefix, str(n), str(bursts), style,
+                               str(out)], folder / f"siblings-{style}.log")
+            try:
+                wait_alive(endpoint, f"{prefix}/alive", receiver, folder / f"siblings-{style}.log")
+                pubs = [session.declare_publisher(f"{prefix}/uav/{k}/sensors",
+                                                  congestion_control=zenoh.CongestionControl.BLOCK) for k in range(n)]
+                deadline = time.monotonic() + 10
+                while not all(pub.matching_status.matching for pub in pubs[-1:]) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                payload = b"x" * 300
+                for _ in range(bursts):
+                    for pub in pubs:
+                        pub.put(payload)
+                    time.sleep(0.01)
+                receiver.wait(60)
+            finally:
+                stop_all([receiver])
+            if not out.exists():
+                raise RuntimeError(f"siblings receiver ({style}) wrote no result:\n"
+                                   f"{(folder / f'siblings-{style}.log').read_text()}")
+            result = json.loads(out.read_text())
+            if result["received"] != n * bursts:
+                raise RuntimeError(f"siblings receiver ({style}) got {result['received']} of {n * bursts} samples")
+            figures[f"sibling_receive_{style}_cpu_us"] = result["cpu_us_per_sample"]
+    figures["sibling_receive_undeclared_over_declared"] = (figures["sibling_receive_undeclared_cpu_us"]
+                                                           / figures["sibling_receive_declared_cpu_us"])
+    return figures
+
+
 def lockstep_scenario_args(scenario: str | None, cycles: int) -> list[str]:
     """The scenario arguments of a benchmark's lockstep mission (every process of it must be given them)."""
     return ([scenario] if scenario else []) + ["--set", "run.clock=lockstep", "--set", "run.test_steps=0",
@@ -267,16 +304,18 @@ EVERY_TICK = 0.99          # decisions per tick that count as "every tick"
 MAX_TIME_SCALE = 1280.0
 
 
-def bench_zenoh(count: int = 2000, flood: int = 50_000) -> dict[str, float]:
-    """The bare limit of this machine: round trip through the router, and one-way throughput at our sizes."""
+def bench_zenoh(count: int = 2000, flood: int = 50_000, siblings: int = 1000) -> dict[str, float]:
+    """The bare limit of this machine: round trip through the router, one-way throughput at our sizes, and a
+    wildcard subscription's receive cost beside `siblings` sibling keys, its keys undeclared and declared."""
     with bench_router() as router:
         endpoint, folder = router.endpoint, router.folder
         figures = round_trip_us(endpoint, folder, count)
         for size in (256, 1024):   # a Sensors message is about 400 bytes, a WorldState about 900
             figures.update(one_way_throughput(endpoint, folder, flood, size))
         figures.update(isolated_message_cpu_us(endpoint, folder, min(count, 1000)))
+        figures.update(sibling_receive_cpu_us(endpoint, folder, siblings))
     report("zenoh", "prl bench zenoh: the bare router limit on this machine (loopback)", figures,
-           {"round_trips": count, "flood": flood})
+           {"round_trips": count, "flood": flood, "siblings": siblings})
     return figures
 
 

@@ -82,16 +82,18 @@ def cmd_bench_async(args: argparse.Namespace) -> int:
 
 
 def add_zenoh(sub: Any) -> None:
-    zb = sub.add_parser("zenoh", help="bare router round trip p50/p99 and one-way throughput")
+    zb = sub.add_parser("zenoh", help="bare router round trip p50/p99, one-way throughput, receive cost beside sibling keys")
     zb.add_argument("--round-trips", type=int, default=2000)
     zb.add_argument("--flood", type=int, default=50_000, help="messages per one-way throughput measurement")
+    zb.add_argument("--siblings", type=int, default=1000,
+                    help="sibling keys beside a wildcard subscription (the receive cost of undeclared keys)")
     zb.set_defaults(fn=cmd_bench_zenoh)
 
 
 def cmd_bench_zenoh(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_zenoh
 
-    bench_zenoh(args.round_trips, args.flood)
+    bench_zenoh(args.round_trips, args.flood, args.siblings)
     return 0
 
 
