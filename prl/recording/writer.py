@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.writer import CompressionType, Writer
 
 from common.provenance import pkg_version
+from prl.recording.mcap_writer import Writer
 
 CHUNK_SIZE = 256 * 1024
 SPLIT_METADATA = "prl.split"
@@ -46,7 +46,7 @@ class McapLog:
         self.live = live
         path.parent.mkdir(parents=True, exist_ok=True)
         self.stream = open(path, "wb")
-        self.writer = Writer(self.stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self.writer = Writer(self.stream, CHUNK_SIZE)
         self.writer.start(profile="", library=f"prl {pkg_version('prl')}")
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
@@ -63,12 +63,11 @@ class McapLog:
     def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
               publish_time: int, sequence: int | None = None) -> None:
         """Write one message: `content` as a dict, or already encoded as JSON bytes."""
-        channel = self.channel(topic, schema_name, schema)
+        channel = self.channels.get(topic) or self.channel(topic, schema_name, schema)
         seq = self.sequence[topic] if sequence is None else sequence
         self.sequence[topic] += 1
         data = content if isinstance(content, bytes) else orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)
-        self.writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
-                                sequence=seq & 0xFFFFFFFF)
+        self.writer.add_message(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
         if self.first_log_time is None:
             self.first_log_time = log_time
         if self.live is not None:
