@@ -1,20 +1,26 @@
-"""`prl bench record`: the recorder's sustained throughput without loss, and the slowdown it causes
-to a lockstep run (the same lockstep mission with and without a recorder, in the same run)."""
+"""`prl bench record`: the recorder's sustained throughput without loss, the slowdown it causes to a lockstep run
+(the same lockstep mission with and without a recorder, in the same run), and the CPU per message of its MCAP
+writer against the mcap library's on the same messages."""
 
 from __future__ import annotations
 
+import io
 import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from mcap.writer import CompressionType
+from mcap.writer import Writer as LibraryWriter
 
 from prl.bench.cpu import stat_file
 from prl.bench.distributed import bench_router, lockstep_mission, lockstep_scenario_args
 from prl.bench.recorded import lost_messages, start_recorder, stop_recorder
 from prl.bench.report import report
+from prl.recording.mcap_writer import Writer
 from prl.recording.reading import read_mcap
+from prl.recording.writer import CHUNK_SIZE
 from prl.runtime.launch import launch
 
 
@@ -70,10 +76,32 @@ def recording_slowdown(endpoint: str, folder: Path, cycles: int, repeats: int, p
     return figures
 
 
+def writer_cpu_us(count: int, channels: int = 5000) -> dict[str, float]:
+    """CPU per message of writing `count` ~350-byte messages round-robin on `channels` channels (a 1000-UAV team's
+    keys) to an in-memory MCAP: our writer, the mcap library's, and their ratio, measured alternately twice."""
+    payloads = [bytes([97 + i % 26]) * (300 + i) for i in range(64)]
+    best: dict[str, float] = {}
+    for make in [lambda out: Writer(out, CHUNK_SIZE),
+                 lambda out: LibraryWriter(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)] * 2:
+        writer = make(io.BytesIO())
+        writer.start(profile="", library="bench")
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        ids = [writer.register_channel(f"/c/{i}", "json", schema) for i in range(channels)]
+        start = time.process_time()
+        for i in range(count):
+            writer.add_message(ids[i % channels], i, payloads[i % 64], i, i)
+        writer.finish()
+        name = "library" if isinstance(writer, LibraryWriter) else "ours"
+        best[name] = min(best.get(name, float("inf")), 1e6 * (time.process_time() - start) / count)
+    return {"mcap_writer_cpu_us": best["ours"], "mcap_library_writer_cpu_us": best["library"],
+            "mcap_library_over_writer": best["library"] / best["ours"]}
+
+
 def bench_record(count: int = 50_000, cycles: int = 500, repeats: int = 3, priority: str = "low") -> dict[str, float]:
     with bench_router() as router:
         figures = recorder_throughput(router.endpoint, router.folder, count, priority)
         figures.update(recording_slowdown(router.endpoint, router.folder, cycles, repeats, priority))
+    figures.update(writer_cpu_us(count))
     report("record", f"prl bench record: recorder throughput without loss, lockstep slowdown (priority {priority})",
            figures, {"messages": count, "cycles": cycles, "repeats": repeats, "priority": priority})
     return figures
