@@ -46,7 +46,7 @@ from common.decision import Policy
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation, sensed, slot_counts
+from common.observation import ALIGN, MOVE, Observation, sensed, single, slot_counts
 from common.rng import make_rng
 from common.transport import Transport
 
@@ -59,6 +59,10 @@ def observations(msgs: list[Sensors], phase: str, ks: list[int]) -> Observation:
     """The Observation (A = len(msgs)) that the sensor messages of UAVs `ks` carry, one row each (a listing of a
     UAV itself is ignored)."""
     peers = [m.uav_ids != k - 1 for m, k in zip(msgs, ks)]
+    if len(msgs) == 1:                 # a lone agent: its lists as they are, without the batch's array calls
+        m, p = msgs[0], peers[0]
+        return single(phase, m.step, m.episode, m.own_pos, m.uav_ids[p], m.uav_pos[p], m.target_ids, m.target_pos,
+                      m.target_values)
     return sensed(phase, msgs[0].step, np.array([m.episode for m in msgs]), np.array([m.own_pos for m in msgs]),
                   [m.uav_ids[p] for m, p in zip(msgs, peers)], [m.uav_pos[p] for m, p in zip(msgs, peers)],
                   [m.target_ids for m in msgs], [m.target_pos for m in msgs], [m.target_values for m in msgs])
