@@ -249,12 +249,14 @@ class Received:
 
 @dataclass
 class Source:
-    """One subscription: its FIFO, the message type it carries, and the node whose checks and counts apply."""
+    """One subscription: its FIFO, the message type it carries, and the node whose checks and counts apply;
+    `structs`: it delivers the checked structs of the compiled codec (fields as lists), not message objects."""
 
     fifo: Fifo
     cls: type[Message]
     node: Node
     check_sender: bool
+    structs: bool = False
 
 
 class Inbox:
@@ -421,11 +423,14 @@ class Node:
 
     # -- subscribing -----------------------------------------------------------------------------
     def subscribe(self, key_expr: str, cls: type[Message], check_sender: bool = True,
-                  expected: Sequence[str] = ()) -> Source:
+                  expected: Sequence[str] = (), structs: bool = False) -> Source:
         """Receive `cls` messages on `key_expr` (`next`, `pump`): valid ones are delivered, the rest dropped,
         counted and logged. Returns the subscription, which a caller may name as the `bell` it waits on. Name in
-        `expected` the keys a wildcard `key_expr` will bring: zenoh routes them many times faster."""
-        source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY, expected), cls, self, check_sender)
+        `expected` the keys a wildcard `key_expr` will bring: zenoh routes them many times faster. `structs`:
+        deliver each message as its checked struct (the same fields, lists instead of arrays), for a node that reads
+        a few fields of many messages (no arrays are built for it)."""
+        source = Source(self.transport.subscribe_fifo(key_expr, FIFO_CAPACITY, expected), cls, self, check_sender,
+                        structs)
         self._declared.append(source.fifo)
         self.inbox.sources.append(source)
         return source
@@ -434,7 +439,7 @@ class Node:
         """Check one sample of `source` (on the node's own thread) and make it ready, delay it or drop it."""
         cls = source.cls
         try:
-            msg = cls.decode(payload, self.limits)
+            msg = cls.wire(payload, self.limits) if source.structs else cls.decode(payload, self.limits)
             if msg.run != self.run:
                 raise MessageError(f"run {msg.run!r} is not this run")
             expected = keys.sender_of(key)

@@ -25,6 +25,7 @@ from common.errors import PrlError
 
 PREFIX = "prl"
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+KEYS_CACHED = 1 << 16     # keys remembered by key(), parse() and sender_of(): every key of a 10 000-UAV team
 
 
 class KeyExpressionError(PrlError):
@@ -76,8 +77,9 @@ def check_run(run: str) -> str:
     return run
 
 
+@functools.lru_cache(maxsize=KEYS_CACHED)
 def key(topic: str, run: str, k: int | None = None, role: str | None = None, ident: int | str | None = None) -> str:
-    """The key of `topic` in `run`; a field left None becomes the wildcard `*`."""
+    """The key of `topic` in `run`; a field left None becomes the wildcard `*` (keys repeat: results are cached)."""
     if topic not in BY_NAME:
         raise KeyExpressionError(f"unknown topic {topic!r}")
     fields = {"{k}": k if k is None else int(k), "{role}": role, "{id}": ident}
@@ -154,7 +156,7 @@ def everything(run: str) -> str:
     return f"{PREFIX}/{run}/**"
 
 
-@functools.lru_cache(maxsize=4096)
+@functools.lru_cache(maxsize=KEYS_CACHED)
 def parse(key_str: str) -> KeyParts | None:
     """The parts of one of our keys, or None if it is not one (keys repeat, so results are cached)."""
     parts = key_str.split("/")
@@ -198,6 +200,7 @@ def alive_uav(key_str: str, n: int) -> int | None:
     return int(parsed[2])
 
 
+@functools.lru_cache(maxsize=KEYS_CACHED)
 def sender_of(key_str: str) -> str | None:
     """The only sender allowed to publish on `key_str`: "world", "agent-K", or the node a stats key names
     ("world" for the world, else "ROLE-ID"); None for keys that are not ours or carry no messages."""

@@ -244,8 +244,8 @@ def test_wrong_endpoint_exits_2(tmp_path, endpoint):
 
 def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
     steps = 600
-    args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=10", "--set", "run.start_timeout_s=0.5",
-            "--steps", str(steps)]
+    args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=10", "--set", "run.start_timeout_s=4",
+            "--steps", str(steps)]      # long enough for agents 1 and 2 to start on a loaded machine (0.5 s was not)
     with cluster(tmp_path) as c:
         c.router()
         world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))

@@ -14,7 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ("agent.fuzzy", "agent.learner", "agent.policy", "world.dynamics", "world.sensors", "common.geometry",
          "common.config")
-ZENOH_ALLOWED = {"common/bus.py", "prl/bench/distributed.py", "prl/bench/echo.py"}
+ZENOH_ALLOWED = {"common/bus.py",        # and the benches that measure zenoh itself:
+                 "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py"}
 
 
 @pytest.mark.processes

@@ -16,7 +16,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from common.config import Scenario
-from common.messages import Command
 from common.observation import ALIGN, MOVE
 from world.attendance import Attendance
 from world.dynamics import World
@@ -24,6 +23,8 @@ from world.dynamics import World
 MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeeping, stop requests)
 LATENCY_WINDOW = 50             # cycles a sensor publish time is kept to match commands against
 MAX_LATENCY_SAMPLES = 100_000
+CommandStruct = Any
+"""A checked Command as the world receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
 
 
 class ClockedWorld(Protocol):
@@ -59,7 +60,7 @@ class LockstepClock:
         self.t = 0
         self.phase = MOVE
         self.expected: set[int] = set()
-        self.got: dict[int, Command] = {}
+        self.got: dict[int, CommandStruct] = {}
         self.moved: list[int] = []          # the UAVs whose move command of this cycle came in time
         self.deadline = 0.0
         self.waiting: set[int] | None = None
@@ -80,7 +81,7 @@ class LockstepClock:
         self.waiting = None         # the live agents of the phase not heard yet (made lazily)
         self.deadline = time.monotonic() + self.w.scenario.run.lockstep_timeout_s
 
-    def on_command(self, k: int, cmd: Command) -> None:
+    def on_command(self, k: int, cmd: CommandStruct) -> None:
         if cmd.step == self.t and cmd.phase == self.phase:
             self.got[k] = cmd
             if self.waiting is not None:
@@ -157,7 +158,7 @@ class AsyncClock:
         self.sent_at.pop(t - LATENCY_WINDOW, None)
         self.next_tick += self.period
 
-    def on_command(self, k: int, cmd: Command) -> None:
+    def on_command(self, k: int, cmd: CommandStruct) -> None:
         if cmd.step < self.epoch:
             return
         if cmd.phase == MOVE:

@@ -70,7 +70,8 @@ class WorldNode:
         if resume is not None:
             self._resume(resume)
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
-        node.subscribe(keys.all_uavs(node.run, "cmd"), Command, expected=keys.each_uav(node.run, "cmd", self.n))
+        node.subscribe(keys.all_uavs(node.run, "cmd"), Command, expected=keys.each_uav(node.run, "cmd", self.n),
+                       structs=True)
         node.declare_queryable(keys.world_info(node.run), self._info)
         node.announce()
 
