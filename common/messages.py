@@ -146,10 +146,7 @@ class Message:
         """The bytes `encode` gives for a message with this header (run, sender, step, seq, sim_time, wall_time)
         and these fields, given as plain Python values (lists, not arrays): the batch path, with no message
         object. Every field of the message must be there (KeyError naming the one that is not)."""
-        data = {"v": VERSION, **dict(zip(HEADER, header))}
-        for name in cls.own_specs():
-            data[name] = fields[name]
-        return _ENCODE(data)
+        return _ENCODE(_out_struct(cls)(VERSION, *header, *[fields[name] for name in cls.own_specs()]))
 
     @classmethod
     def from_dict(cls, data: Any, limits: Limits) -> Any:
@@ -475,6 +472,13 @@ def _getter(names: list[str]) -> Callable[[Any], tuple]:
         one = operator.attrgetter(names[0])
         return lambda struct: (one(struct),)
     return lambda struct: ()
+
+
+@functools.cache
+def _out_struct(cls: type[Message]) -> type:
+    """A struct of the message's fields in wire order, untyped: msgspec encodes it as the map `encode` writes
+    (the same bytes), with no dict built per message."""
+    return msgspec.defstruct(f"{cls.TYPE}Out", [(name, Any) for name in ("v", *HEADER, *cls.own_specs())])
 
 
 def _message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
