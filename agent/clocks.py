@@ -14,20 +14,21 @@ import threading
 import time
 from collections import deque
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from agent.beacons import BeaconBook
 from common.config import Scenario
 from common.keys import uav_spec
-from common.messages import Sensors
 from common.observation import MOVE
 
 MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeeping, stop requests)
 ASYNC_BEACON_MAX_AGE = 2        # cycles: an older peer beacon no longer counts towards M_n
 MAX_LISTED = 10                 # peers named in one warning
 
+Sensors = Any
+"""A checked Sensors message as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
 Batch = list[tuple[int, Sensors]]
 """Hosted UAVs (by row) ready for the same step, each with its sensor message: what the host decides together."""
 
@@ -117,7 +118,7 @@ class LockstepClock:
                 for i, m in aligns:
                     self.open[i] = (m, deadline)
                     self.needs[i, 1:] = True
-                    self.needs[i, m.absent + 1] = False
+                    self.needs[i, np.asarray(m.absent, dtype=np.int64) + 1] = False
                     self.needs[i, h.uavs[i].k] = False
                 self._counted_alive = -1            # their live peers are counted at the next check
                 self._deadline = min(self._deadline, deadline)

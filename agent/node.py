@@ -55,17 +55,23 @@ WORLD_INFO_TIMEOUT_S = 0.5
 FOREIGN_STATUS_CHECK_S = 5.0
 
 
-def observations(msgs: list[Sensors], phase: str, ks: list[int]) -> Observation:
-    """The Observation (A = len(msgs)) that the sensor messages of UAVs `ks` carry, one row each (a listing of a
-    UAV itself is ignored)."""
-    peers = [m.uav_ids != k - 1 for m, k in zip(msgs, ks)]
+def observations(msgs: list[Any], phase: str, ks: list[int]) -> Observation:
+    """The Observation (A = len(msgs)) that the sensor messages (checked structs: lists) of UAVs `ks` carry, one row
+    each (a listing of a UAV itself is ignored)."""
+    peer_ids, peer_pos = [m.uav_ids for m in msgs], [m.uav_pos for m in msgs]
+    for j, (m, k) in enumerate(zip(msgs, ks)):
+        if k - 1 in m.uav_ids:
+            kept = [(i, p) for i, p in zip(m.uav_ids, m.uav_pos) if i != k - 1]
+            peer_ids[j], peer_pos[j] = [i for i, _ in kept], [p for _, p in kept]
     if len(msgs) == 1:                 # a lone agent: its lists as they are, without the batch's array calls
-        m, p = msgs[0], peers[0]
-        return single(phase, m.step, m.episode, m.own_pos, m.uav_ids[p], m.uav_pos[p], m.target_ids, m.target_pos,
-                      m.target_values)
+        m = msgs[0]
+        return single(phase, m.step, m.episode, np.array(m.own_pos), np.array(peer_ids[0], dtype=np.int64),
+                      np.array(peer_pos[0], dtype=np.float64).reshape(-1, 2), np.array(m.target_ids, dtype=np.int64),
+                      np.array(m.target_pos, dtype=np.float64).reshape(-1, 2),
+                      np.array(m.target_values, dtype=np.float64))
     return sensed(phase, msgs[0].step, np.array([m.episode for m in msgs]), np.array([m.own_pos for m in msgs]),
-                  [m.uav_ids[p] for m, p in zip(msgs, peers)], [m.uav_pos[p] for m, p in zip(msgs, peers)],
-                  [m.target_ids for m in msgs], [m.target_pos for m in msgs], [m.target_values for m in msgs])
+                  peer_ids, peer_pos, [m.target_ids for m in msgs], [m.target_pos for m in msgs],
+                  [m.target_values for m in msgs])
 
 
 @dataclass
@@ -130,7 +136,7 @@ class AgentHost:
         self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon,
                                              expected=keys.each_uav(self.run_id, "beacon", self.n))
         self.shared.subscribe(keys.world_status(self.run_id), Status)
-        self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors) for h in self.uavs]
+        self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors, structs=True) for h in self.uavs]
         for h in self.uavs:
             h.node.announce()
 
@@ -227,13 +233,12 @@ class AgentHost:
 
     def _dispatch(self, item: Received) -> None:
         msg = item.message
-        if isinstance(msg, Beacon):
+        row = self.row_of_sensors.get(item.key)       # sensors come as structs, on their UAVs' keys only
+        if row is not None:
+            self.world_heard = time.monotonic()
+            self.clock.on_sensors(row, msg)
+        elif isinstance(msg, Beacon):
             self._on_beacon(item)
-        elif isinstance(msg, Sensors):
-            row = self.row_of_sensors.get(item.key)
-            if row is not None:
-                self.world_heard = time.monotonic()
-                self.clock.on_sensors(row, msg)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
                 self._foreign_status(item.key)
@@ -341,7 +346,7 @@ class AgentHost:
             aims = sub.decide_align(observations([m for _, m in chosen], ALIGN, [self.uavs[i].k for i, _ in chosen]))
             messages = []
             for j, ((i, m), aim) in enumerate(zip(chosen, aims.tolist())):
-                h, pos = self.uavs[i], m.own_pos.tolist()
+                h, pos = self.uavs[i], m.own_pos
                 messages.append(h.node.prepare(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
                                                {"phase": ALIGN, "destination": pos, "aim": aim}))
                 messages.append(h.node.prepare(keys.beacon(self.run_id, h.k), Beacon, m.step, m.sim_time,

@@ -113,9 +113,9 @@ class PolicyHost(AgentHost):
         for b, (i, m) in enumerate(batch):
             h = self.uavs[i]
             a = int(actions[b])
-            destination = decision.candidates[b, a] if a >= 0 else m.own_pos
+            destination = decision.candidates[b, a].tolist() if a >= 0 else m.own_pos
             commands.append(h.node.prepare(keys.cmd(self.run_id, h.k), Command, m.step, m.sim_time,
-                                           {"phase": MOVE, "destination": destination.tolist(), "aim": -1}))
+                                           {"phase": MOVE, "destination": destination, "aim": -1}))
             h.moved_at = h.last_step = m.step
         put_all(commands)
 
@@ -129,7 +129,7 @@ class PolicyHost(AgentHost):
         target_dist = distances(obs.own_pos, obs.target_pos)
         messages = []
         for b, (i, m) in enumerate(batch):
-            h, pos = self.uavs[i], m.own_pos.tolist()
+            h, pos = self.uavs[i], m.own_pos
             slot = int(actions[b]) - N_MOVES
             aim = int(obs.target_ids[b, slot]) if slot >= 0 else EMPTY
             tracked = views[b, slot] if slot >= 0 else np.zeros(obs.target_ids.shape[1], dtype=bool)

@@ -9,7 +9,9 @@ slot. Rows are padded to the widest UAV; an empty slot contributes exactly nothi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -61,9 +63,9 @@ def single(phase: str, step: int, episode: int, own_pos: np.ndarray, uav_ids: np
                        target_ids[None], target_pos[None], target_values[None])
 
 
-def sensed(phase: str, step: int, episode: np.ndarray, own_pos: np.ndarray, uav_ids: list[np.ndarray],
-           uav_pos: list[np.ndarray], target_ids: list[np.ndarray], target_pos: list[np.ndarray],
-           target_values: list[np.ndarray]) -> Observation:
+def sensed(phase: str, step: int, episode: np.ndarray, own_pos: np.ndarray, uav_ids: list[Sequence[int]],
+           uav_pos: list[Sequence[Sequence[float]]], target_ids: list[Sequence[int]],
+           target_pos: list[Sequence[Sequence[float]]], target_values: list[Sequence[float]]) -> Observation:
     """A batch of UAVs' observations from their sensed lists (row a: the a-th list of each): the `single`s of its
     rows padded to the widest with empty slots (at 0) and stacked, bit for bit, in a few array calls for the whole
     batch instead of a few per UAV."""
@@ -72,21 +74,25 @@ def sensed(phase: str, step: int, episode: np.ndarray, own_pos: np.ndarray, uav_
     return Observation(phase, step, episode, own_pos, peers, peer_pos, targets, at, values)
 
 
-def _slots(ids: list[np.ndarray], pos: list[np.ndarray], own_pos: np.ndarray, *values: list[np.ndarray]) -> tuple:
-    """Lists per row as padded slots: ids (A, W), positions (A, W, 2), values (A, W); W the longest list, at
-    least 1. A row's empty list is one empty slot at its own position (`single`); padding slots are at 0."""
+def _slots(ids: list[Sequence[int]], pos: list[Sequence[Sequence[float]]], own_pos: np.ndarray,
+           *values: list[Sequence[float]]) -> tuple:
+    """Lists per row (lists or arrays) as padded slots: ids (A, W), positions (A, W, 2), values (A, W); W the
+    longest list, at least 1. A row's empty list is one empty slot at its own position (`single`); padding slots are
+    at 0. Flattened in C (chain, fromiter): no array is built per row."""
     lengths = np.fromiter(map(len, ids), dtype=np.int64, count=len(ids))
-    rows, width = len(ids), max(1, int(lengths.max(initial=0)))
+    rows, total = len(ids), int(lengths.sum())
+    width = max(1, int(lengths.max(initial=0)))
     filled = np.repeat(np.arange(rows), lengths)
-    col = np.arange(len(filled)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    col = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
     out_ids = np.full((rows, width), EMPTY, dtype=np.int64)
     out_pos = np.zeros((rows, width, 2))
     out_values = [np.zeros((rows, width)) for _ in values]
-    if len(filled):
-        out_ids[filled, col] = np.concatenate(ids)
-        out_pos[filled, col] = np.concatenate(pos)
+    if total:
+        out_ids[filled, col] = np.fromiter(chain.from_iterable(ids), dtype=np.int64, count=total)
+        out_pos[filled, col] = np.fromiter(chain.from_iterable(chain.from_iterable(pos)), dtype=np.float64,
+                                           count=2 * total).reshape(total, 2)
         for out, given in zip(out_values, values):
-            out[filled, col] = np.concatenate(given)
+            out[filled, col] = np.fromiter(chain.from_iterable(given), dtype=np.float64, count=total)
     empty = lengths == 0
     out_pos[empty, 0] = own_pos[empty]
     return (out_ids, out_pos, out_values) if values else (out_ids, out_pos)

@@ -138,11 +138,42 @@ def test_a_batch_of_sensed_lists_is_its_rows_singles_stacked_bit_for_bit(shape, 
                       "target_ids": sorted(rng.choice(9, t, replace=False).tolist()),
                       "target_pos": rng.random((t, 2)).tolist(), "target_values": rng.random(t).tolist()})
             for p, t in shape]
-    batch = sensed(MOVE, 4, np.array([r["episode"] for r in rows]), np.array([r["own_pos"] for r in rows]),
-                   *([r[f] for r in rows] for f in ("uav_ids", "uav_pos", "target_ids", "target_pos", "target_values")))
     expected = stacked_singles([single(MOVE, 4, **r) for r in rows])
-    got = [batch.episode, batch.own_pos, batch.uav_ids, batch.uav_pos, batch.target_ids, batch.target_pos,
-           batch.target_values]
+    for as_given in (lambda a: a, lambda a: a.tolist()):            # arrays, and the lists a decoded struct holds
+        batch = sensed(MOVE, 4, np.array([r["episode"] for r in rows]), np.array([r["own_pos"] for r in rows]),
+                       *([as_given(r[f]) for r in rows]
+                         for f in ("uav_ids", "uav_pos", "target_ids", "target_pos", "target_values")))
+        assert_observation_equals(batch, expected)
+
+
+def assert_observation_equals(obs, expected: list[np.ndarray]) -> None:
+    got = [obs.episode, obs.own_pos, obs.uav_ids, obs.uav_pos, obs.target_ids, obs.target_pos, obs.target_values]
     for name, e, g in zip(("episode", "own_pos", "uav_ids", "uav_pos", "target_ids", "target_pos", "target_values"),
                           expected, got):
         assert g.dtype == e.dtype and g.shape == e.shape and np.array_equal(g, e), name
+
+
+def test_a_host_reads_its_sensor_structs_as_the_singles_of_their_listings_without_the_uav_itself():
+    """A host takes sensor messages as the codec's structs (lists): alone or batched, each row is the `single` of
+    its message, a listing of the UAV itself (which the world never sends) left out."""
+    from agent.node import observations
+    from common.messages import Limits, Sensors
+
+    paper = load_scenario()
+    listings = [{"episode": 0, "own_pos": [1.0, 2.0], "uav_ids": [1, 2], "uav_pos": [[0.5, 0.5], [1.8, 1.0]],
+                 "target_ids": [0, 4], "target_pos": [[1.5, 1.5], [2.0, 0.5]], "target_values": [3.0, 1.0]},
+                {"episode": 0, "own_pos": [0.5, 0.5], "uav_ids": [0, 1, 2], "uav_pos": [[1.0, 2.0], [0.5, 0.5], [1.8, 1.0]],
+                 "target_ids": [], "target_pos": [], "target_values": []},                      # lists UAV 2 itself
+                {"episode": 0, "own_pos": [1.8, 1.0], "uav_ids": [], "uav_pos": [], "target_ids": [5],
+                 "target_pos": [[1.9, 1.0]], "target_values": [1.0]}]
+    structs = [Sensors.wire(Sensors.encode_plain(("r", "world", 3, 0, 3.6, 0.0), {"phase": MOVE, "mode": "train",
+                                                                                  **f, "absent": []}),
+                            Limits.of(paper)) for f in listings]
+    singles = []
+    for k, f in enumerate(listings, 1):
+        r = received(f)
+        keep = r["uav_ids"] != k - 1
+        singles.append(single(MOVE, 3, **{**r, "uav_ids": r["uav_ids"][keep], "uav_pos": r["uav_pos"][keep]}))
+    assert_observation_equals(observations(structs, MOVE, [1, 2, 3]), stacked_singles(singles))
+    for k in (1, 2, 3):
+        assert_observation_equals(observations([structs[k - 1]], MOVE, [k]), stacked_singles([singles[k - 1]]))
