@@ -7,11 +7,13 @@ different beacons, exactly as separate processes would).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from common.messages import Beacon
-
 KEEP_CYCLES = 8       # beacons kept per peer (a UAV counts a beacon at most a couple of cycles old)
+Beacon = Any
+"""A checked Beacon as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
 
 
 class BeaconBook:

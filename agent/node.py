@@ -133,8 +133,10 @@ class AgentHost:
                      ckpt.mode, ckpt.epsilon)
         self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
         # every beacon, its own UAVs' too (the reward leaves a UAV's own out)
-        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon,
-                                             expected=keys.each_uav(self.run_id, "beacon", self.n))
+        beacon_keys = keys.each_uav(self.run_id, "beacon", self.n)
+        self.beacon_keys = set(beacon_keys)
+        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon, expected=beacon_keys,
+                                             structs=True)
         self.shared.subscribe(keys.world_status(self.run_id), Status)
         self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors, structs=True) for h in self.uavs]
         for h in self.uavs:
@@ -233,11 +235,11 @@ class AgentHost:
 
     def _dispatch(self, item: Received) -> None:
         msg = item.message
-        row = self.row_of_sensors.get(item.key)       # sensors come as structs, on their UAVs' keys only
+        row = self.row_of_sensors.get(item.key)       # sensors and beacons come as structs: told by their keys
         if row is not None:
             self.world_heard = time.monotonic()
             self.clock.on_sensors(row, msg)
-        elif isinstance(msg, Beacon):
+        elif item.key in self.beacon_keys:
             self._on_beacon(item)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
