@@ -28,6 +28,7 @@ import sys
 import time
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.live import Live
@@ -78,7 +79,7 @@ class Supervisor:
         self.manager = ProcessManager(self.procs, options.max_restarts, self.console.print)
         self.members = status.Members({})
         self.stats: dict[str, NodeStats] = {}
-        self.learning: dict[int, Learning] = {}    # each UAV's latest Learning: its q-values, wherever it runs
+        self.learning: dict[int, Any] = {}      # each UAV's latest Learning as its checked struct: its q-values
         self.heard: dict[str, list[loss.Report]] = {}   # per sender: its last report of each start
         self.recording_lost: dict[str, int] | None = None          # counted once a recorder failed
         self.recording_unwritable = False                          # its disk was full: nothing to count on it
@@ -153,7 +154,7 @@ class Supervisor:
         node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
         node.subscribe(keys.all_stats(self.opt.run), NodeStats)
         node.subscribe(keys.world_status(self.opt.run), Status)
-        node.subscribe(keys.all_uavs(self.opt.run, "learning"), Learning)
+        node.subscribe(keys.all_uavs(self.opt.run, "learning"), Learning, structs=True)     # read at the end only
         node.watch_liveliness(keys.all_alive(self.opt.run), self._on_alive)
         node.announce()
         return node
@@ -246,7 +247,7 @@ class Supervisor:
                 self._note_report(item.key, msg)
             elif isinstance(msg, Status):
                 self.world_state = msg.state
-            elif isinstance(msg, Learning):
+            else:             # a Learning, as the codec's checked struct: a large team sends a thousand a cycle
                 self.learning[keys.parse_uav(item.key)[1]] = msg
 
     def _mission_complete(self) -> bool:
@@ -402,7 +403,8 @@ class Supervisor:
         if missing:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
             incomplete = [*incomplete, f"no final q-values from UAVs {uav_spec(missing)}"]
-        finals = {k: self.learning[k] for k in uavs if k not in missing}
+        limits = Limits.of(self.scenario)
+        finals = {k: Learning.of_wire(self.learning[k], limits) for k in uavs if k not in missing}
         team = self._summary_uavs()
         errors = {k: self.stats[f"agent-{k}"].policy_errors for k in team if f"agent-{k}" in self.stats}
         self.summary = summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
