@@ -310,7 +310,7 @@ class Inbox:
 
     def _drain(self) -> None:
         """Up to PUMP_BATCH samples of each subscription: a flooded one cannot starve the others. Most FIFOs are
-        empty at most rounds (a host has one per hosted UAV), so an empty one costs one call: 120 us a round over
+        empty at most rounds (a host has one per hosted UAV), so an empty one costs one call: 137 us a round over
         502 of them, against 360 us for a loop per FIFO."""
         for source, take in self._takes:
             sample = take()
@@ -467,10 +467,10 @@ class Node:
                 return
         self.inbox.ready.append(Received(key, msg))
 
-    def subscribe_polled(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
+    def subscribe_polled(self, key_expr: str, capacity: int) -> Fifo:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (a full FIFO
         holds back the sender, it never drops), for a caller that takes them itself (the recorder)."""
-        fifo = self.transport.subscribe_fifo(key_expr, capacity, expected)
+        fifo = self.transport.subscribe_fifo(key_expr, capacity)
         self._declared.append(fifo)
         return fifo
 

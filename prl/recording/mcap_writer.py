@@ -4,7 +4,7 @@ appends. The library's own `add_message` builds a record object and writes it fi
 (about 8 us a message, a third of the recorder's time at 1000 UAVs; BENCHMARKS.md); every record other than
 messages and their indexes is still written by the library's record classes. The library's options are fixed at
 its defaults (every index, repeated schemas and channels, statistics, summary offsets, CRCs but no data CRC).
-tests/test_recording.py checks the output is byte for byte the library's for the same calls.
+tests/test_mcap_writer.py checks the output is byte for byte the library's for the same calls.
 """
 
 from __future__ import annotations
@@ -85,15 +85,6 @@ class Writer:
         index += (log_time, len(chunk))
         chunk += _MESSAGE(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time, publish_time)
         chunk += data
-        stats = self.stats
-        if stats.message_count == 0:
-            stats.message_start_time = stats.message_end_time = log_time
-        elif log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        elif log_time > stats.message_end_time:
-            stats.message_end_time = log_time
-        stats.message_count += 1
-        stats.channel_message_counts[channel_id] += 1
         if self.chunk_messages == 0:
             self.chunk_start = self.chunk_end = log_time
         elif log_time < self.chunk_start:
@@ -161,7 +152,16 @@ class Writer:
     def _finish_chunk(self) -> None:
         if self.chunk_messages == 0:
             return                   # as the library: schemas and channels alone wait for the next message
-        self.stats.chunk_count += 1
+        stats = self.stats           # every message is in a finished chunk before the statistics are written
+        if stats.chunk_count == 0:
+            stats.message_start_time, stats.message_end_time = self.chunk_start, self.chunk_end
+        else:
+            stats.message_start_time = min(stats.message_start_time, self.chunk_start)
+            stats.message_end_time = max(stats.message_end_time, self.chunk_end)
+        stats.chunk_count += 1
+        stats.message_count += self.chunk_messages
+        for channel_id, records in self.message_index.items():
+            stats.channel_message_counts[channel_id] += len(records) // 2
         data = bytes(self.chunk)
         compressed = zstandard.compress(data)
         chunk_start = self.stream.tell()

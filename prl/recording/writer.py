@@ -63,7 +63,7 @@ class McapLog:
     def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
               publish_time: int, sequence: int | None = None) -> None:
         """Write one message: `content` as a dict, or already encoded as JSON bytes."""
-        channel = self.channels.get(topic) or self.channel(topic, schema_name, schema)
+        channel = self.channel(topic, schema_name, schema)
         seq = self.sequence[topic] if sequence is None else sequence
         self.sequence[topic] += 1
         data = content if isinstance(content, bytes) else orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)
