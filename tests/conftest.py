@@ -1,4 +1,6 @@
-"""Shared fixtures: the paper scenario and its calibrated labels."""
+"""Shared fixtures: the paper scenario and its calibrated labels; Ctrl-C restored for the processes tests start."""
+
+import signal
 
 import pytest
 
@@ -14,3 +16,11 @@ def paper():
 @pytest.fixture(scope="session")
 def labels(paper):
     return load_labels(paper)
+
+
+def pytest_configure(config):
+    """A suite started in the background without job control (`pytest &` in a script) inherits SIGINT ignored, and
+    so would every process it starts: a test that sends one SIGINT would see it ignored (a sweep then ran to its end
+    and exited 0). Processes started from here get SIGINT's default back (a handled signal is reset at exec)."""
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
