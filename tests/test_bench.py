@@ -19,6 +19,7 @@ from cluster import PRL
     ("async", ["team10", "--cycles", "20", "--time-scale", "40", "--agents-per-process", "5", "--fastest"],
      "async_team10_fastest_tick_every_uav_decides_ms"),
     ("lockstep", ["team10", "--cycles", "150", "--agents-per-process", "4", "--record"], "team10_k4_cpu_over_budget"),
+    ("bundle", ["team30", "--bursts", "3"], "per_uav_over_bundle"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
     ("sweep", ["--runs", "2", "--steps", "40"], "sweep_dask_over_local"),
     ("env", ["--seconds", "0.2", "--team", "team10", "--cycles", "5", "--workers", "1"],
@@ -88,3 +89,44 @@ def test_cpu_of_a_process_grows_with_its_work_and_is_none_once_it_is_gone():
     assert before is not None and cpu_s(stat_file(os.getpid())) >= before + 0.2
     assert cpu_s(stat_file(os.getpid(), os.getpid())) > 0
     assert cpu_s(stat_file(2 ** 22 + 7)) is None       # above Linux's largest pid
+
+
+def test_the_bundle_of_the_bundle_benchmark_carries_every_row_and_is_checked_as_strictly_as_sensors():
+    import msgspec
+    import numpy as np
+
+    from common.config import load_scenario
+    from common.messages import Limits, MessageError
+    from common.observation import MOVE
+    from common.rng import make_rng
+    from prl.bench.bundle import RUN, bundle_of, check_bundle
+    from world.dynamics import World
+    from world.sensors import listings, observe
+
+    s = load_scenario("team30")
+    obs = observe(World(s.world, s.model.move_step, [make_rng(3, "world")]), MOVE)
+    header, limits, k = (RUN, "world", 1, 0, 1.2, 0.0), Limits.of(s), 20
+    payload = bundle_of(obs, k, header)
+    got, rows = check_bundle(payload, limits, RUN), listings(obs)[:k]
+    peer_ends, target_ends = np.cumsum(got["uav_counts"]), np.cumsum(got["target_counts"])
+    for i, row in enumerate(rows):
+        p, t = slice(peer_ends[i] - got["uav_counts"][i], peer_ends[i]), slice(target_ends[i] - got["target_counts"][i],
+                                                                               target_ends[i])
+        assert got["own_pos"][i].tolist() == row["own_pos"] and got["uav_ids"][p].tolist() == row["uav_ids"]
+        assert got["target_ids"][t].tolist() == row["target_ids"]
+        assert got["target_pos"].reshape(-1, 2)[t].tolist() == row["target_pos"]
+    assert sum(map(len, (r["uav_ids"] for r in rows))) > k          # rows of several peers: the order check bites
+
+    bundle = msgspec.msgpack.Decoder().decode(payload)
+    def refused(**change):
+        with pytest.raises(MessageError):
+            check_bundle(msgspec.msgpack.encode({**bundle, **change}), limits, RUN)
+    ids = np.frombuffer(bundle["uav_ids"], dtype=np.int64).copy()
+    first = int(np.argmax(np.frombuffer(bundle["uav_counts"], dtype=np.int64) > 1))
+    start = int(np.frombuffer(bundle["uav_counts"], dtype=np.int64)[:first].sum())
+    ids[start], ids[start + 1] = ids[start + 1], ids[start]        # a row's peers out of order
+    refused(uav_ids=ids.tobytes())
+    refused(uav_ids=bundle["uav_ids"][:-8])                        # one id short of the counts
+    refused(own_pos=(np.frombuffer(bundle["own_pos"]) + s.world.arena_side).tobytes())
+    refused(run="another")
+    refused(extra=1)

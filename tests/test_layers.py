@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 MODEL = ("agent.fuzzy", "agent.learner", "agent.policy", "world.dynamics", "world.sensors", "common.geometry",
          "common.config")
 ZENOH_ALLOWED = {"common/bus.py",        # and the benches that measure zenoh itself:
-                 "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py"}
+                 "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py", "prl/bench/bundle.py"}
 
 
 @pytest.mark.processes

@@ -1,3 +1,3 @@
 """Benchmarks (`prl bench ...`): figures printed as tables, measured as ratios in the same run."""
 
-PUBLIC = ("core", "distributed", "teams", "record", "sweep", "env")
+PUBLIC = ("core", "distributed", "teams", "bundle", "record", "sweep", "env")

@@ -6,7 +6,9 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 TICKS_PER_S = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 MARGIN_S = 0.25     # samples this close to the mission's start or end are left out (start-up, shutdown)
@@ -15,6 +17,23 @@ MARGIN_S = 0.25     # samples this close to the mission's start or end are left 
 def stat_file(pid: int, thread: int | None = None) -> str:
     """The /proc stat file of a process (all its threads), or of one of its threads (the main one: `thread=pid`)."""
     return f"/proc/{pid}/stat" if thread is None else f"/proc/{pid}/task/{thread}/stat"
+
+
+def drain_timed(fifo: Any, count: int, timeout_s: float, handle: Callable[[Any], None] = lambda _: None,
+                ) -> tuple[int, float]:
+    """Take `count` samples from a zenoh FIFO (or give up after `timeout_s`), `handle` each; the samples taken and
+    this process's CPU seconds from the first sample on (the benchmarks' receivers)."""
+    got, started, deadline = 0, None, time.monotonic() + timeout_s
+    while got < count and time.monotonic() < deadline:
+        sample = fifo.try_recv()
+        if sample is None:
+            time.sleep(0.0005)
+            continue
+        if started is None:
+            started = time.process_time()
+        handle(sample)
+        got += 1
+    return got, time.process_time() - (started or time.process_time())
 
 
 PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096

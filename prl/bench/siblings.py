@@ -12,12 +12,12 @@ from __future__ import annotations
 import json
 import sys
 import threading
-import time
 from pathlib import Path
 
 import zenoh
 
 from common.bus import declare_blocking_publisher, load_config, open_session
+from prl.bench.cpu import drain_timed
 
 RECEIVE_TIMEOUT_S = 30.0
 
@@ -27,19 +27,8 @@ def main(endpoint: str, prefix: str, n: int, bursts: int, declared: bool, out: P
     siblings = [declare_blocking_publisher(session, f"{prefix}/uav/{k}/cmd") for k in range(n)]
     names = [session.declare_keyexpr(f"{prefix}/uav/{k}/sensors") for k in range(n)] if declared else []
     subscriber = session.declare_subscriber(f"{prefix}/uav/*/sensors", zenoh.handlers.FifoChannel(n * bursts + 16))
-    fifo = subscriber.handler
     token = session.liveliness().declare_token(f"{prefix}/alive")
-    got, started = 0, None
-    deadline = time.monotonic() + RECEIVE_TIMEOUT_S
-    while got < n * bursts and time.monotonic() < deadline:
-        sample = fifo.try_recv()
-        if sample is None:
-            time.sleep(0.0005)
-            continue
-        if started is None:
-            started = time.process_time()
-        got += 1
-    cpu = time.process_time() - (started or time.process_time())
+    got, cpu = drain_timed(subscriber.handler, n * bursts, RECEIVE_TIMEOUT_S)
     out.write_text(json.dumps({"received": got, "cpu_us_per_sample": 1e6 * cpu / max(1, got - 1),
                                "siblings": len(siblings), "declared": len(names)}))
     token.undeclare()

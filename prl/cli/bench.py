@@ -1,4 +1,4 @@
-"""`prl bench core|lockstep|async|zenoh|record|sweep|env`: the benchmarks, each printing its figures (ratios measured
+"""`prl bench core|lockstep|async|zenoh|bundle|record|sweep|env`: the benchmarks, each printing its figures (ratios measured
 in the same run where they can be)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from prl.cli.args import at_least_one, load, scenario_args
 def add_commands(sub: Any) -> None:
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
-    for add in (add_core, add_lockstep, add_async, add_zenoh, add_record, add_sweep, add_env):
+    for add in (add_core, add_lockstep, add_async, add_zenoh, add_bundle, add_record, add_sweep, add_env):
         add(bench_sub)
 
 
@@ -94,6 +94,22 @@ def cmd_bench_zenoh(args: argparse.Namespace) -> int:
     from prl.bench.distributed import bench_zenoh
 
     bench_zenoh(args.round_trips, args.flood, args.siblings)
+    return 0
+
+
+def add_bundle(sub: Any) -> None:
+    bb = sub.add_parser("bundle", help="one phase of a host's Sensors sent per UAV and as one bundle: sender, router "
+                        "and receiver CPU")
+    bb.add_argument("scenario", nargs="?", default="team1000", metavar="SCENARIO", help="the team (default team1000)")
+    bb.add_argument("--uavs", type=at_least_one, help="UAVs per phase (default half the team: one of two hosts)")
+    bb.add_argument("--bursts", type=at_least_one, default=30, help="phases sent each way")
+    bb.set_defaults(fn=cmd_bench_bundle)
+
+
+def cmd_bench_bundle(args: argparse.Namespace) -> int:
+    from prl.bench.bundle import bench_bundle
+
+    bench_bundle(load_scenario(args.scenario).name, args.uavs, args.bursts)
     return 0
 
 
