@@ -415,9 +415,14 @@ class Node:
     def prepare(self, key: str, cls: type[Message], step: int, sim_time: float, fields: dict[str, Any],
                 wall_time: float | None = None) -> tuple[Publisher, bytes]:
         """The publisher and bytes of the next message on `key` (its sequence number taken), for `put_all`."""
+        return self.prepare_row(key, cls, step, sim_time, [fields[name] for name in cls.own_specs()], wall_time)
+
+    def prepare_row(self, key: str, cls: type[Message], step: int, sim_time: float, values: Sequence[Any],
+                    wall_time: float | None = None) -> tuple[Publisher, bytes]:
+        """`prepare` with the fields as a row in their declared order (`Message.encode_row`)."""
         seq = self.sent.get(key, 0)
-        payload = cls.encode_plain((self.run, self.sender, step, seq, sim_time,
-                                    time.time() if wall_time is None else wall_time), fields)
+        payload = cls.encode_row((self.run, self.sender, step, seq, sim_time,
+                                  time.time() if wall_time is None else wall_time), values)
         self.sent[key] = seq + 1
         self.msgs_out += 1
         return self._publisher(key), payload

@@ -14,7 +14,7 @@ import itertools
 import math
 import operator
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Annotated, Any, ClassVar, Literal
 
@@ -146,7 +146,13 @@ class Message:
         """The bytes `encode` gives for a message with this header (run, sender, step, seq, sim_time, wall_time)
         and these fields, given as plain Python values (lists, not arrays): the batch path, with no message
         object. Every field of the message must be there (KeyError naming the one that is not)."""
-        return _ENCODE(_out_struct(cls)(VERSION, *header, *[fields[name] for name in cls.own_specs()]))
+        return cls.encode_row(header, [fields[name] for name in cls.own_specs()])
+
+    @classmethod
+    def encode_row(cls, header: tuple[str, str, int, int, float, float], values: Sequence[Any]) -> bytes:
+        """`encode_plain` with the message's own fields as a row in their declared order (`own_specs()`): no dict
+        per message, for the world's thousand sensor messages a phase."""
+        return _ENCODE(_out_struct(cls)(VERSION, *header, *values))
 
     @classmethod
     def from_dict(cls, data: Any, limits: Limits) -> Any:

@@ -11,14 +11,15 @@ from common.config import load_scenario
 from common.observation import ALIGN, EMPTY, MOVE, sensed, single, slot_counts
 from common.rng import make_rng
 from prl.experiments.runner import History, RunBatch, peer_counts, train_and_test
-from world.sensors import listings, observe
+from world.sensors import LISTED, listings, observe
 
 FIELDS = ("reward", "q_motion", "q_sensor", "td_motion", "td_sensor", "epsilon")
 
 
 
-def received(fields: dict) -> dict:
+def received(row: tuple | dict) -> dict:
     """A world listing (plain values, as the Sensors message carries it) as the arrays its decoder gives."""
+    fields = row if isinstance(row, dict) else dict(zip(LISTED, row))
     return {"episode": fields["episode"], "own_pos": np.array(fields["own_pos"]),
             "uav_ids": np.array(fields["uav_ids"], dtype=np.int64),
             "uav_pos": np.array(fields["uav_pos"], dtype=float).reshape(-1, 2),
@@ -177,3 +178,9 @@ def test_a_host_reads_its_sensor_structs_as_the_singles_of_their_listings_withou
     assert_observation_equals(observations(structs, MOVE, [1, 2, 3]), stacked_singles(singles))
     for k in (1, 2, 3):
         assert_observation_equals(observations([structs[k - 1]], MOVE, [k]), stacked_singles([singles[k - 1]]))
+
+
+def test_the_worlds_listing_rows_are_the_sensors_fields_in_their_declared_order():
+    """The world sends a listing as a row (`Node.prepare_row`): phase, mode, the listing, then absent."""
+    from common.messages import Sensors
+    assert tuple(Sensors.own_specs()) == ("phase", "mode", *LISTED, "absent")

@@ -221,9 +221,8 @@ class WorldNode:
         one message per UAV key."""
         absent = encoded_once([k - 1 for k in range(1, self.n + 1) if k not in team])   # the same in every message
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
-        put_all([self.node.prepare(keys.sensors(run, k), Sensors, t, sim_time,
-                                   {"phase": phase, "mode": self.mode, **fields, "absent": absent}, now)
-                 for k, fields in enumerate(listings(observe(self.world, phase)), 1)])
+        put_all([self.node.prepare_row(keys.sensors(run, k), Sensors, t, sim_time, (phase, self.mode, *row, absent),
+                                       now) for k, row in enumerate(listings(observe(self.world, phase)), 1)])
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])

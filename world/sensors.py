@@ -35,10 +35,14 @@ def observe(world: World, phase: str) -> Observation:
     )
 
 
-def listings(obs: Observation) -> list[dict[str, Any]]:
-    """What each UAV's sensor message carries from its row of a batched observation (the filled slots only), for
-    every row at once, as plain Python values: one pass over the batch, so the world's per-UAV cost per phase is a
-    few list slices, not array work."""
+LISTED = ("episode", "own_pos", "uav_ids", "uav_pos", "target_ids", "target_pos", "target_values")
+"""The fields of a listing, in the order of the Sensors message's own (after phase and mode)."""
+
+
+def listings(obs: Observation) -> list[tuple[Any, ...]]:
+    """What each UAV's sensor message carries from its row of a batched observation (the filled slots only), the
+    fields of LISTED in order, for every row at once, as plain Python values: one pass over the batch, so the
+    world's per-UAV cost per phase is a few list slices, not array work."""
     peers, targets = obs.uav_seen, obs.target_seen
     peer_ends = np.cumsum(peers.sum(axis=1)).tolist()
     target_ends = np.cumsum(targets.sum(axis=1)).tolist()
@@ -48,9 +52,8 @@ def listings(obs: Observation) -> list[dict[str, Any]]:
     out = []
     p0 = t0 = 0
     for episode, own_pos, p1, t1 in zip(obs.episode.tolist(), obs.own_pos.tolist(), peer_ends, target_ends):
-        out.append({"episode": episode, "own_pos": own_pos, "uav_ids": uav_ids[p0:p1], "uav_pos": uav_pos[p0:p1],
-                    "target_ids": target_ids[t0:t1], "target_pos": target_pos[t0:t1],
-                    "target_values": target_values[t0:t1]})
+        out.append((episode, own_pos, uav_ids[p0:p1], uav_pos[p0:p1], target_ids[t0:t1], target_pos[t0:t1],
+                    target_values[t0:t1]))
         p0, t0 = p1, t1
     return out
 
