@@ -7,6 +7,7 @@ different beacons, exactly as separate processes would).
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -57,34 +58,39 @@ class BeaconBook:
         if len(rows) == 1:
             return self._announced_alone(int(rows[0]), counted[0], own_pos[0], comm_range, n_targets)
         steps = self.heard[rows]
-        counts = np.zeros((len(rows), n_targets), dtype=np.int64)
-        for step in np.unique(steps[counted]):
-            chosen = counted & (steps == step)
-            peers = [int(k) for k in np.flatnonzero(chosen.any(axis=0)) if step in self._kept.get(int(k), {})]
+        values = steps[counted]
+        lo = int(values.min()) if values.size else 0
+        cycles = (np.flatnonzero(np.bincount(values - lo)) + lo).tolist()     # the distinct steps, in O(A N)
+        every = np.zeros(n_targets, dtype=np.int64)        # over the beacons some UAV of `rows` counts
+        unheard: list[tuple[np.ndarray, np.ndarray]] = []  # (row, target) of each one a UAV does not count
+        kept = self._kept
+        for step in cycles:
+            chosen = counted if len(cycles) == 1 else counted & (steps == step)
+            peers = [k for k in np.flatnonzero(chosen.any(axis=0)).tolist() if step in kept.get(k, ())]
             if not peers:
                 continue
-            beacons = [self._kept[k][step] for k in peers]
+            beacons = [kept[k][step] for k in peers]
             hears = chosen[:, peers]
             if np.isfinite(comm_range):
                 pos = np.array([b.pos for b in beacons])
                 hears &= np.hypot(pos[None, :, 0] - own_pos[:, None, 0], pos[None, :, 1] - own_pos[:, None, 1]) \
                     <= comm_range
-            tracked = [np.asarray(b.tracked, dtype=np.int64) for b in beacons]
-            lengths = np.array([len(t) for t in tracked])
+            lengths = np.fromiter((len(b.tracked) for b in beacons), dtype=np.int64, count=len(beacons))
             if not lengths.sum():
                 continue
-            flat = np.concatenate(tracked)
+            flat = np.fromiter(itertools.chain.from_iterable(b.tracked for b in beacons), dtype=np.int64,
+                               count=int(lengths.sum()))
             heard_by_any = hears.any(axis=0)
-            every = np.bincount(flat[np.repeat(heard_by_any, lengths)], minlength=n_targets)
-            counts += every
+            every += np.bincount(flat[np.repeat(heard_by_any, lengths)], minlength=n_targets)
             row, peer = np.nonzero(~hears & heard_by_any)          # counted by some, not by this UAV
             if len(row):
                 reps = lengths[peer]
                 starts = np.cumsum(lengths) - lengths
                 within = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
-                targets = flat[np.repeat(starts[peer], reps) + within]
-                counts -= np.bincount(np.repeat(row, reps) * n_targets + targets,
-                                      minlength=counts.size).reshape(counts.shape)
+                unheard.append((np.repeat(row, reps), flat[np.repeat(starts[peer], reps) + within]))
+        counts = np.tile(every, (len(rows), 1))         # one pass over the (G, T) counts, then a few corrections
+        for row, targets in unheard:
+            np.subtract.at(counts, (row, targets), 1)
         return counts
 
     def announced_in(self, rows: np.ndarray, own: np.ndarray, step: int, own_pos: np.ndarray, comm_range: float,
