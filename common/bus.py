@@ -577,11 +577,11 @@ class Node:
         """Publish NodeStats; its `sent` counts the messages put on each key before this one. `also`: a node whose
         received, dropped and lost counts are added (the subscriptions an agent host shares among its UAVs)."""
         extra = (also.msgs_in, also.dropped, also.link_lost) if also is not None else (0, 0, 0)
-        self.publish(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, role=self.role,
-                     state=state, msgs_in=self.msgs_in + extra[0], msgs_out=self.msgs_out,
-                     dropped=self.dropped + extra[1], link_lost=self.link_lost + extra[2],
-                     steps_per_s=max(steps_per_s, 0.0), reward=reward if reward == reward else 0.0,
-                     sent=dict(self.sent), policy_errors=policy_errors)
+        self.publish_plain(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, {
+            "role": self.role, "state": state, "msgs_in": self.msgs_in + extra[0], "msgs_out": self.msgs_out,
+            "dropped": self.dropped + extra[1], "link_lost": self.link_lost + extra[2],
+            "steps_per_s": float(max(steps_per_s, 0.0)), "reward": float(reward) if reward == reward else 0.0,
+            "sent": self.sent, "policy_errors": policy_errors})       # encoded at once: `sent` needs no copy
 
     def close(self, linger: bool = True) -> None:
         """Give the last puts time to leave, undeclare everything, then close the session if this node owns it
