@@ -10,7 +10,9 @@ tests/test_mcap_writer.py checks the output is byte for byte the library's for t
 from __future__ import annotations
 
 import struct
+import sys
 import zlib
+from array import array
 from collections import defaultdict
 from typing import IO
 
@@ -36,6 +38,15 @@ from mcap.writer import MCAP0_MAGIC
 
 _MESSAGE = struct.Struct("<BQHIQQ").pack         # opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
+_INDEX_HEAD = struct.Struct("<BQHI").pack         # opcode, record length, channel, records' length in bytes
+
+
+def _u64_le(values: list[int]) -> bytes:
+    """Unsigned 64-bit little-endian integers, packed in C."""
+    packed = array("Q", values)
+    if sys.byteorder != "little":
+        packed.byteswap()
+    return packed.tobytes()
 
 
 class Writer:
@@ -56,6 +67,7 @@ class Writer:
         self.chunk_messages = 0
         self.chunk_start = self.chunk_end = 0
         self.message_index: dict[int, list[int]] = {}      # channel -> [log time, offset in the chunk, ...]
+        self._zstd = zstandard.ZstdCompressor()            # the library's zstandard.compress, its context kept
 
     def start(self, profile: str, library: str) -> None:
         self.stream.write(MCAP0_MAGIC)
@@ -163,7 +175,7 @@ class Writer:
         for channel_id, records in self.message_index.items():
             stats.channel_message_counts[channel_id] += len(records) // 2
         data = bytes(self.chunk)
-        compressed = zstandard.compress(data)
+        compressed = self._zstd.compress(data)
         chunk_start = self.stream.tell()
         chunk_length = self._write(Chunk(message_start_time=self.chunk_start, message_end_time=self.chunk_end,
                                          uncompressed_size=len(data), uncompressed_crc=zlib.crc32(data),
@@ -171,10 +183,11 @@ class Writer:
         index_start = self.stream.tell()
         offsets: dict[int, int] = {}
         indexes = bytearray()
-        for channel_id, records in self.message_index.items():
+        for channel_id, records in self.message_index.items():    # hundreds a chunk: no format built per channel
             offsets[channel_id] = index_start + len(indexes)
             size = 8 * len(records)
-            indexes += struct.pack(f"<BQHI{len(records)}Q", Opcode.MESSAGE_INDEX, 6 + size, channel_id, size, *records)
+            indexes += _INDEX_HEAD(Opcode.MESSAGE_INDEX, 6 + size, channel_id, size)
+            indexes += _u64_le(records)
         self.stream.write(indexes)
         self.chunk_indexes.append(ChunkIndex(
             message_start_time=self.chunk_start, message_end_time=self.chunk_end, chunk_start_offset=chunk_start,
