@@ -46,7 +46,7 @@ from common.messages import (
 )
 from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version, utc_stamp
 from prl.recording.channels import TO_JSON, message_type, schema_bytes
-from prl.recording.derived import derived_from
+from prl.recording.derived import CHANNELS, DerivedChannel, derived_from
 from prl.recording.intake import ALIVE_EVENT, Intake
 from prl.recording.writer import McapSequence, Split
 from prl.runtime.lifecycle import DRAIN_LIMIT_S, lower_thread_priority
@@ -61,6 +61,24 @@ INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
 WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
+@dataclass(frozen=True)
+class TypePlan:
+    """How the recorder writes one message type: its channel's schema, the channels derived from it, and whether a
+    message object is made (for those channels, and for stats and status, which the recorder reads)."""
+
+    schema_name: str
+    schema: bytes
+    derived: list[DerivedChannel]
+    builds_message: bool
+    channels_seen: int          # derived channels registered when it was made: one registered since remakes it
+
+
+def plan_of(cls: type) -> TypePlan:
+    name = f"prl.{cls.TYPE}"
+    derived = derived_from(cls)
+    return TypePlan(name, schema_bytes(name), derived, bool(derived) or cls in (NodeStats, Status), len(CHANNELS))
+
+
 @dataclass
 class ChannelTally:
     """What arrived on one key: count, sequence gaps and repeats, and when it last arrived."""
@@ -95,6 +113,7 @@ class Recorder:
         self.mcap = McapSequence(path, live, split)
         self.limits = Limits.of(scenario)
         self.tally: dict[str, ChannelTally] = defaultdict(ChannelTally)
+        self.plans: dict[type, TypePlan] = {}
         self.reported: dict[str, dict[str, int]] = {}      # sender incarnation -> its last `sent`
         self.incarnation: dict[str, int] = defaultdict(int)
         self.last_stats: dict[str, NodeStats] = {}
@@ -241,7 +260,7 @@ class Recorder:
             self._record(*item)
 
     def _log_time(self, sim_time: float) -> int:
-        return int(round(((self.start_time or self.started) + sim_time) * 1e9))
+        return round(((self.start_time or self.started) + sim_time) * 1e9)
 
     def _record(self, key: str, payload: bytes, arrival: float) -> None:
         if key == ALIVE_EVENT:
@@ -260,15 +279,18 @@ class Recorder:
             return
         self.tally[key].see(wire.seq, time.monotonic())
         self.recorded += 1
-        self.sim_time = max(self.sim_time, wire.sim_time)
-        log_time, publish_time = self._log_time(wire.sim_time), int(wire.wall_time * 1e9)
-        self.mcap.write(key, f"prl.{cls.TYPE}", schema_bytes(f"prl.{cls.TYPE}"), TO_JSON(wire), log_time,
-                        publish_time, wire.seq)
-        channels = derived_from(cls)
-        if not channels and cls not in (NodeStats, Status):
+        sim_time = wire.sim_time
+        if sim_time > self.sim_time:
+            self.sim_time = sim_time
+        log_time, publish_time = self._log_time(sim_time), int(wire.wall_time * 1e9)
+        plan = self.plans.get(cls)
+        if plan is None or plan.channels_seen != len(CHANNELS):
+            plan = self.plans[cls] = plan_of(cls)
+        self.mcap.write(key, plan.schema_name, plan.schema, TO_JSON(wire), log_time, publish_time, wire.seq)
+        if not plan.builds_message:
             return                       # most messages: no message object is built at all
         msg = cls.of_wire(wire, self.limits)
-        for channel in channels:
+        for channel in plan.derived:
             out = channel.derive(key, msg, log_time, self.scenario)
             if out is not None:
                 self.mcap.write(out[0], channel.schema_name, schema_bytes(channel.schema_name), out[1], log_time,

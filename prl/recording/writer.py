@@ -54,20 +54,22 @@ class McapLog:
         self.first_log_time: int | None = None
 
     def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
-        if topic not in self.channels:
+        channel = self.channels.get(topic)
+        if channel is None:
             if schema_name not in self.schemas:
                 self.schemas[schema_name] = self.writer.register_schema(schema_name, "jsonschema", schema)
-            self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
-        return self.channels[topic]
+            channel = self.channels[topic] = self.writer.register_channel(topic, "json", self.schemas[schema_name])
+        return channel
 
     def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
               publish_time: int, sequence: int | None = None) -> None:
         """Write one message: `content` as a dict, or already encoded as JSON bytes."""
         channel = self.channel(topic, schema_name, schema)
-        seq = self.sequence[topic] if sequence is None else sequence
-        self.sequence[topic] += 1
+        if sequence is None:                 # counted here for the channels whose messages carry none
+            sequence = self.sequence[topic]
+            self.sequence[topic] = sequence + 1
         data = content if isinstance(content, bytes) else orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY)
-        self.writer.add_message(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
+        self.writer.add_message(channel, log_time, data, publish_time, sequence & 0xFFFFFFFF)
         if self.first_log_time is None:
             self.first_log_time = log_time
         if self.live is not None:
