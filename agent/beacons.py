@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from common.observation import EMPTY
+
 KEEP_CYCLES = 8       # beacons kept per peer (a UAV counts a beacon at most a couple of cycles old)
 Beacon = Any
 """A checked Beacon as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
@@ -47,22 +49,26 @@ class BeaconBook:
         self.version += 1
 
     def announced(self, rows: np.ndarray, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
-                  n_targets: int) -> np.ndarray:
-        """(G, n_targets) how many of the beacons each hosted UAV of `rows` heard announce each target: those of the
-        peers `counted` (G, n + 1) marks, within `comm_range` of its location `own_pos` (G, 2).
+                  target_ids: np.ndarray) -> np.ndarray:
+        """(G, K) how many of the beacons each hosted UAV of `rows` heard announce the target in each of its slots
+        `target_ids` (G, K; EMPTY: no target, count 0): those of the peers `counted` (G, n + 1) marks, within
+        `comm_range` of its location `own_pos` (G, 2).
 
         Counted per cycle of the beacons: the counts of every beacon some UAV of `rows` counts, less, for each UAV,
         those of the beacons it does not count (usually only its own), so a host of A UAVs in a team of N does
-        O(A + N) work per cycle, not O(A N). A lone UAV's few beacons are counted one by one (`_announced_alone`:
-        the same counts without the array calls, which cost a lone agent more than its beacons do)."""
+        O(A N) array work in C and O(A + N) in Python per cycle, and nothing of size A x T. A lone UAV's few beacons
+        are counted one by one (`_announced_alone`: the same counts without the array calls, which cost a lone agent
+        more than its beacons do)."""
+        slots = np.maximum(target_ids, 0)
         if len(rows) == 1:
-            return self._announced_alone(int(rows[0]), counted[0], own_pos[0], comm_range, n_targets)
+            alone = self._announced_alone(int(rows[0]), counted[0], own_pos[0], comm_range)
+            return np.where(target_ids != EMPTY, [[alone.get(t, 0) for t in slots[0].tolist()]], 0)
         steps = self.heard[rows]
         values = steps[counted]
-        lo = int(values.min()) if values.size else 0
-        cycles = (np.flatnonzero(np.bincount(values - lo)) + lo).tolist()     # the distinct steps, in O(A N)
-        every = np.zeros(n_targets, dtype=np.int64)        # over the beacons some UAV of `rows` counts
-        unheard: list[tuple[np.ndarray, np.ndarray]] = []  # (row, target) of each one a UAV does not count
+        lo, hi = (int(values.min()), int(values.max())) if values.size else (0, -1)
+        cycles = [lo] if lo == hi else (np.flatnonzero(np.bincount(values - lo)) + lo).tolist()  # distinct, O(A N)
+        every = np.zeros(int(slots.max(initial=0)) + 1, dtype=np.int64)     # by target, over the beacons counted
+        counts = np.zeros(target_ids.shape, dtype=np.int64)
         kept = self._kept
         for step in cycles:
             chosen = counted if len(cycles) == 1 else counted & (steps == step)
@@ -81,17 +87,18 @@ class BeaconBook:
             flat = np.fromiter(itertools.chain.from_iterable(b.tracked for b in beacons), dtype=np.int64,
                                count=int(lengths.sum()))
             heard_by_any = hears.any(axis=0)
-            every += np.bincount(flat[np.repeat(heard_by_any, lengths)], minlength=n_targets)
-            row, peer = np.nonzero(~hears & heard_by_any)          # counted by some, not by this UAV
+            announced = flat[np.repeat(heard_by_any, lengths)]
+            every += np.bincount(announced[announced < len(every)], minlength=len(every))
+            row, peer = np.divmod(np.flatnonzero(~hears & heard_by_any), len(peers))   # counted by some, not it
             if len(row):
                 reps = lengths[peer]
                 starts = np.cumsum(lengths) - lengths
                 within = np.arange(reps.sum()) - np.repeat(np.cumsum(reps) - reps, reps)
-                unheard.append((np.repeat(row, reps), flat[np.repeat(starts[peer], reps) + within]))
-        counts = np.tile(every, (len(rows), 1))         # one pass over the (G, T) counts, then a few corrections
-        for row, targets in unheard:
-            np.subtract.at(counts, (row, targets), 1)
-        return counts
+                row, target = np.repeat(row, reps), flat[np.repeat(starts[peer], reps) + within]
+                at_row, at_slot = np.nonzero(target_ids[row] == target[:, None])   # ids are unique in a row
+                np.subtract.at(counts, (row[at_row], at_slot), 1)
+        counts += every[slots]
+        return np.where(target_ids != EMPTY, counts, 0)
 
     def announced_in(self, rows: np.ndarray, own: np.ndarray, step: int, own_pos: np.ndarray, comm_range: float,
                      n_targets: int) -> np.ndarray:
@@ -113,11 +120,13 @@ class BeaconBook:
         return hears.astype(np.int64) @ announces
 
     def _announced_alone(self, row: int, counted: np.ndarray, own_pos: np.ndarray, comm_range: float,
-                         n_targets: int) -> np.ndarray:
-        counts = np.zeros((1, n_targets), dtype=np.int64)
+                         ) -> dict[int, int]:
+        """By target: how many of the beacons row heard from the peers `counted` marks announce it."""
+        counts: dict[int, int] = {}
         heard = self.heard[row]
         for k in np.flatnonzero(counted).tolist():
             beacon = self._kept.get(k, {}).get(int(heard[k]))
             if beacon is not None and np.hypot(*(beacon.pos - own_pos)) <= comm_range:
-                counts[0, beacon.tracked] += 1
+                for t in beacon.tracked:
+                    counts[t] = counts.get(t, 0) + 1
         return counts

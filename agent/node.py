@@ -46,7 +46,7 @@ from common.decision import Policy
 from common.errors import DISK_FULL, CheckpointError, MismatchError, PrlError, WorldLost
 from common.keys import uav_spec
 from common.messages import Beacon, Command, Learning, Limits, Sensors, Status
-from common.observation import ALIGN, MOVE, Observation, sensed, single, slot_counts
+from common.observation import ALIGN, MOVE, Observation, sensed, single
 from common.rng import make_rng
 from common.transport import Transport
 
@@ -362,11 +362,11 @@ class AgentHost:
         that are within radio range of this cycle's location, as the in-process runner counts them."""
         rows = np.array([i for i, _ in batch])
         own_pos = np.array([m.own_pos for _, m in batch])
-        announced = self.book.announced(rows, counted, own_pos, self.scenario.link.comm_range,
-                                        self.scenario.world.n_targets)
         every = self.scenario.run.checkpoint_every
         for _, sub, where in self._by_mode(batch):
-            rewards = sub.end_cycle(slot_counts(sub.target_ids, announced[where])).tolist()
+            peers = self.book.announced(rows[where], counted[where], own_pos[where], self.scenario.link.comm_range,
+                                        sub.target_ids)
+            rewards = sub.end_cycle(peers).tolist()
             learned = zip(rewards, sub.epsilon.tolist(), sub.sensor.q.tolist(), sub.motion.q.tolist(),
                           sub.sensor.last_delta.tolist(), sub.motion.last_delta.tolist())
             messages = []

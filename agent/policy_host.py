@@ -147,13 +147,17 @@ class PolicyHost(AgentHost):
         rows = np.array([i for i, _ in batch])
         own_pos = np.array([m.own_pos for _, m in batch])
         s, m_ = self.scenario, self.scenario.model
-        announced = self.book.announced(rows, counted, own_pos, s.link.comm_range, s.world.n_targets)
+        held = [self.held.pop(i, None) for i, _ in batch]      # None: no align of this cycle here (nothing tracked)
+        slots = np.full((len(batch), max((len(h[0]) for h in held if h is not None), default=1)), EMPTY)
+        for b, h in enumerate(held):
+            if h is not None:
+                slots[b, :len(h[0])] = h[0]
+        announced = self.book.announced(rows, counted, own_pos, s.link.comm_range, slots)
         rewards = np.zeros(len(batch))
         for b, (i, msg) in enumerate(batch):
-            held = self.held.pop(i, None)           # None: no align of this cycle here (nothing tracked)
-            if held is not None:
-                target_ids, tracked, dist, values = held
-                peers = slot_counts(target_ids[None], announced[[b]])[0]
+            if held[b] is not None:
+                target_ids, tracked, dist, values = held[b]
+                peers = announced[b, :len(target_ids)]
                 rewards[b] = reward(tracked, dist, values, tracked.astype(np.int64) + peers, m_.d_floor,
                                     m_.reward_exponent)
             h = self.uavs[i]

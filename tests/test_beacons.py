@@ -8,6 +8,7 @@ import pytest
 
 from agent.beacons import BeaconBook
 from common.messages import Beacon
+from common.observation import EMPTY
 
 
 def beacon(k: int, step: int, rng: np.random.Generator, n_targets: int) -> Beacon:
@@ -36,13 +37,19 @@ def test_counts_equal_each_uav_counting_its_own_beacons(seed, comm_range, hosted
     counted = (book.heard >= 1) & (rng.random(book.heard.shape) < 0.8)   # some peers left out, as a clock may
     counted[rows, hosted] = False
     own = rng.uniform(0, 3, (len(hosted), 2))
-    got = book.announced(rows, counted, own, comm_range, n_targets)
+    every_target = book.announced(rows, counted, own, comm_range, np.tile(np.arange(n_targets), (len(hosted), 1)))
+    slots = np.full((len(hosted), 5), EMPTY)             # the targets a UAV senses, ascending, padded
+    for i in rows:
+        sensed = np.sort(rng.choice(n_targets, size=rng.integers(0, 6), replace=False))
+        slots[i, :len(sensed)] = sensed
+    in_slots = book.announced(rows, counted, own, comm_range, slots)
     for i in rows:
         expected = np.zeros(n_targets, dtype=np.int64)
         for k, msg in lone[i].items():
             if counted[i, k] and np.hypot(*(msg.pos - own[i])) <= comm_range:
                 expected[msg.tracked] += 1
-        assert np.array_equal(got[i], expected), f"UAV {hosted[i]}"
+        assert np.array_equal(every_target[i], expected), f"UAV {hosted[i]}"
+        assert np.array_equal(in_slots[i], np.where(slots[i] != EMPTY, expected[np.maximum(slots[i], 0)], 0))
 
 
 def test_a_beacon_sent_again_after_the_world_went_back_is_kept_and_counted():
@@ -59,5 +66,5 @@ def test_a_beacon_sent_again_after_the_world_went_back_is_kept_and_counted():
     book.keep(2, again)
     book.hear(0, 2, 100)
     counted = book.heard == 100
-    counts = book.announced(np.array([0]), counted, np.ones((1, 2)), np.inf, 6)
-    assert counts.tolist() == [[0, 1, 0, 0, 1, 0]]
+    counts = book.announced(np.array([0]), counted, np.ones((1, 2)), np.inf, np.array([[0, 1, 2, 3, 4, 5, EMPTY]]))
+    assert counts.tolist() == [[0, 1, 0, 0, 1, 0, 0]]
