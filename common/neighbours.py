@@ -36,6 +36,22 @@ def within(centres: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray
     return _pack((np.repeat(np.arange(b * q), lengths), flat), b * q)
 
 
+def within_lists(centres: np.ndarray, points: np.ndarray, radius: float) -> list[list[int]]:
+    """`within` for one run, as lists: per centre (Q, 2), the indices of the points (P, 2) within `radius`,
+    ascending, unpadded (the same sets, decided the same way)."""
+    q, p = len(centres), len(points)
+    if math.isinf(radius):
+        every = list(range(p))
+        return [every] * q
+    if q * p <= BRUTE_FORCE_PAIRS:
+        inside = squared_distances(centres[None], points[None])[0] <= radius * radius    # (Q, P)
+        row, index = np.nonzero(inside)
+        ends = np.cumsum(np.bincount(row, minlength=q)).tolist()
+        flat = index.tolist()
+        return [flat[a:b] for a, b in zip([0, *ends[:-1]], ends)]
+    return cKDTree(points).query_ball_point(centres, radius, return_sorted=True).tolist()
+
+
 def nearest(points: np.ndarray, sources: np.ndarray) -> np.ndarray:
     """Index of the nearest source (B, S, 2) to each point (B, P, 2) of each of B runs: (B, P)."""
     if points.shape[-2] * sources.shape[-2] <= BRUTE_FORCE_PAIRS:

@@ -101,13 +101,14 @@ def test_the_bundle_of_the_bundle_benchmark_carries_every_row_and_is_checked_as_
     from common.rng import make_rng
     from prl.bench.bundle import RUN, bundle_of, check_bundle
     from world.dynamics import World
-    from world.sensors import listings, observe
+    from world.sensors import LISTED, listings, observe
 
     s = load_scenario("team30")
-    obs = observe(World(s.world, s.model.move_step, [make_rng(3, "world")]), MOVE)
+    world = World(s.world, s.model.move_step, [make_rng(3, "world")])
+    obs = observe(world, MOVE)
     header, limits, k = (RUN, "world", 1, 0, 1.2, 0.0), Limits.of(s), 20
     payload = bundle_of(obs, k, header)
-    got, rows = check_bundle(payload, limits, RUN), listings(obs)[:k]
+    got, rows = check_bundle(payload, limits, RUN), [dict(zip(LISTED, row)) for row in listings(world)[:k]]
     peer_ends, target_ends = np.cumsum(got["uav_counts"]), np.cumsum(got["target_counts"])
     for i, row in enumerate(rows):
         p, t = slice(peer_ends[i] - got["uav_counts"][i], peer_ends[i]), slice(target_ends[i] - got["target_counts"][i],

@@ -2,6 +2,7 @@
 and runs batched side by side equal the same runs computed alone (one model, any batch shape)."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -95,14 +96,14 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         obs = observe(world, MOVE)
         destinations = team.agents.decide_move(obs)
         for k, pair in enumerate(alone):
-            assert np.array_equal(pair.decide_move(single(MOVE, obs.step, **received(listings(obs)[k])))[0], destinations[k])
+            assert np.array_equal(pair.decide_move(single(MOVE, obs.step, **received(listings(world)[k])))[0], destinations[k])
         world.move(destinations.reshape(1, n, 2))
         obs = observe(world, ALIGN)
         aims = team.agents.decide_align(obs)
         empty_rows += int((~obs.target_seen).all(axis=1).sum())
         padded_rows += int((~obs.target_seen).any(axis=1).sum())
         for k, pair in enumerate(alone):
-            assert pair.decide_align(single(ALIGN, obs.step, **received(listings(obs)[k])))[0] == aims[k]
+            assert pair.decide_align(single(ALIGN, obs.step, **received(listings(world)[k])))[0] == aims[k]
         rewards = team.agents.end_cycle(peer_counts(team.agents, s, 1, n, world.state.uav_pos))
         beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
         for k, pair in enumerate(alone):
@@ -184,3 +185,22 @@ def test_the_worlds_listing_rows_are_the_sensors_fields_in_their_declared_order(
     """The world sends a listing as a row (`Node.prepare_row`): phase, mode, the listing, then absent."""
     from common.messages import Sensors
     assert tuple(Sensors.own_specs()) == ("phase", "mode", *LISTED, "absent")
+
+
+@pytest.mark.parametrize("name,overrides", [("paper", {}), ("team10", {"world.sensing_range": 0.9, "world.camera_range": 0.7}),
+                                            ("team300", {}), ("team1000", {})])
+def test_the_worlds_listings_are_its_observation_of_every_uav(name, overrides):
+    """`listings` (the world's sensor messages, from the neighbour query's lists) carries exactly what `observe`
+    (the in-process model's padded arrays) holds in each UAV's filled slots, in the same order, the same floats:
+    unlimited sensing (paper), brute force (team10) and the k-d tree (team300, team1000), over several cycles."""
+    s = load_scenario(name, overrides)
+    world = RunBatch(s, load_labels(s), [4], [0.0]).world
+    for _ in range(3):
+        world.begin_cycle()
+        obs = observe(world, MOVE)
+        peers, targets = obs.uav_seen, obs.target_seen
+        for k, row in enumerate(listings(world)):
+            assert row == (int(obs.episode[k]), obs.own_pos[k].tolist(), obs.uav_ids[k][peers[k]].tolist(),
+                           obs.uav_pos[k][peers[k]].tolist(), obs.target_ids[k][targets[k]].tolist(),
+                           obs.target_pos[k][targets[k]].tolist(), obs.target_values[k][targets[k]].tolist()), k
+        world.move(world.state.uav_pos + 0.05, np.ones((1, s.world.n_uavs), dtype=bool))

@@ -37,7 +37,7 @@ from common.rng import make_rng
 from world.attendance import Attendance
 from world.clocks import CLOCKS
 from world.dynamics import World
-from world.sensors import ground_truth, listings, observe
+from world.sensors import ground_truth, listings
 
 STATS_INTERVAL_S = 1.0
 STATUS_INTERVAL_S = 1.0
@@ -222,7 +222,7 @@ class WorldNode:
         absent = encoded_once([k - 1 for k in range(1, self.n + 1) if k not in team])   # the same in every message
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
         put_all([self.node.prepare_row(keys.sensors(run, k), Sensors, t, sim_time, (phase, self.mode, *row, absent),
-                                       now) for k, row in enumerate(listings(observe(self.world, phase)), 1)])
+                                       now) for k, row in enumerate(listings(self.world), 1)])
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])

@@ -14,7 +14,7 @@ import numpy as np
 
 from common.config import Scenario
 from common.geometry import distances, fov_sets, reward
-from common.neighbours import within
+from common.neighbours import within, within_lists
 from common.observation import EMPTY, Observation, by_index
 from world.dynamics import World
 
@@ -39,22 +39,23 @@ LISTED = ("episode", "own_pos", "uav_ids", "uav_pos", "target_ids", "target_pos"
 """The fields of a listing, in the order of the Sensors message's own (after phase and mode)."""
 
 
-def listings(obs: Observation) -> list[tuple[Any, ...]]:
-    """What each UAV's sensor message carries from its row of a batched observation (the filled slots only), the
-    fields of LISTED in order, for every row at once, as plain Python values: one pass over the batch, so the
-    world's per-UAV cost per phase is a few list slices, not array work."""
-    peers, targets = obs.uav_seen, obs.target_seen
-    peer_ends = np.cumsum(peers.sum(axis=1)).tolist()
-    target_ends = np.cumsum(targets.sum(axis=1)).tolist()
-    uav_ids, uav_pos = obs.uav_ids[peers].tolist(), obs.uav_pos[peers].tolist()
-    target_ids, target_pos = obs.target_ids[targets].tolist(), obs.target_pos[targets].tolist()
-    target_values = obs.target_values[targets].tolist()
+def listings(world: World) -> list[tuple[Any, ...]]:
+    """What each UAV's sensor message carries of the world's current state (one run): the fields of LISTED in
+    order, as plain Python values, the peers and targets `observe` lists (the same sets from the same neighbour
+    query, the same floats), made from the query's lists with no padded arrays between: the world's per-UAV cost
+    per phase is a few list operations."""
+    if world.batch != 1:
+        raise ValueError(f"listings are of one run; this world holds {world.batch}")
+    s, r = world.state, world.config.sensing_range
+    peers = within_lists(s.uav_pos[0], s.uav_pos[0], r)
+    sensed = within_lists(s.uav_pos[0], s.target_pos[0], r)
+    own, targets, values = s.uav_pos[0].tolist(), s.target_pos[0].tolist(), world.target_values.tolist()
+    episode = int(s.episode[0])
     out = []
-    p0 = t0 = 0
-    for episode, own_pos, p1, t1 in zip(obs.episode.tolist(), obs.own_pos.tolist(), peer_ends, target_ends):
-        out.append((episode, own_pos, uav_ids[p0:p1], uav_pos[p0:p1], target_ids[t0:t1], target_pos[t0:t1],
-                    target_values[t0:t1]))
-        p0, t0 = p1, t1
+    for k, (me, near, seen) in enumerate(zip(own, peers, sensed)):
+        near = [j for j in near if j != k]                      # never the UAV itself
+        out.append((episode, me, near, [own[j] for j in near], seen, [targets[j] for j in seen],
+                    [values[j] for j in seen]))
     return out
 
 

@@ -175,7 +175,7 @@ def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int =
         raise ValueError(f"--uavs {k}: expected 1..{s.world.n_uavs}")
     world = World(s.world, s.model.move_step, [make_rng(s.run.seed, "world")])
     obs = observe(world, MOVE)
-    rows = listings(obs)[:k]
+    rows = listings(world)[:k]
     absent = encoded_once([])
     figures: dict[str, float] = {}
     with bench_router() as router:
@@ -192,9 +192,8 @@ def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int =
 
             def per_uav_burst() -> None:
                 now = time.time()
-                for pub, fields in zip(pubs, rows):
-                    pub.put(Sensors.encode_plain((RUN, "world", 1, 0, 1.2, now),
-                                                 {"phase": MOVE, "mode": "train", **fields, "absent": absent}))
+                for pub, row in zip(pubs, rows):       # as the world makes them (WorldNode.publish_sensors)
+                    pub.put(Sensors.encode_row((RUN, "world", 1, 0, 1.2, now), (MOVE, "train", *row, absent)))
 
             def bundle_burst() -> None:
                 bundle_pub.put(bundle_of(obs, k, (RUN, "world", 1, 0, 1.2, time.time())))
@@ -214,8 +213,8 @@ def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int =
     receive_one, receive_whole = got["per_uav_cpu_s"] / bursts, got["bundle_cpu_s"] / bursts
     figures.update({
         "uavs_per_phase": k, "bundle_bytes": len(bundle_of(obs, k, (RUN, "world", 1, 0, 1.2, 0.0))),
-        "per_uav_bytes": float(np.mean([len(Sensors.encode_plain((RUN, "world", 1, 0, 1.2, 0.0), {
-            "phase": MOVE, "mode": "train", **f, "absent": absent})) for f in rows])),
+        "per_uav_bytes": float(np.mean([len(Sensors.encode_row((RUN, "world", 1, 0, 1.2, 0.0),
+                                                               (MOVE, "train", *row, absent))) for row in rows])),
         "per_uav_send_cpu_us": 1e6 * send_one, "bundle_send_cpu_us": 1e6 * send_whole,
         "per_uav_router_cpu_us": 1e6 * route_one, "bundle_router_cpu_us": 1e6 * route_whole,
         "per_uav_receive_cpu_us": 1e6 * receive_one, "bundle_receive_cpu_us": 1e6 * receive_whole,
