@@ -209,3 +209,13 @@ def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
                     "--out", str(out), "--dry-run").stdout
     assert "uses the running router tcp/127.0.0.1:7999" in connected and "  agent-2:" in connected
     assert "  router:" not in connected and "  world:" not in connected and "  recorder:" not in connected
+
+
+def test_a_node_process_runs_with_the_nodes_gc_thresholds():
+    """Every node (`_node_main`) sets the thresholds that BENCHMARKS.md measured, before its body runs (in a
+    process of its own: a node's main also takes over SIGINT and SIGTERM)."""
+    from prl.runtime.lifecycle import GC_THRESHOLDS
+    code = ("import gc; from prl.cli.mission import _node_main; "
+            "print(_node_main('test', lambda stop, log: list(gc.get_threshold())))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == str(list(GC_THRESHOLDS)), out

@@ -31,9 +31,10 @@ def add_commands(sub: Any) -> None:
 
 
 def _node_main(name: str, body: Any) -> int:
-    """Run a node's main with logging set up and a stop event wired to SIGINT/SIGTERM."""
-    from prl.runtime.lifecycle import setup_logging, stop_on_signals
+    """Run a node's main with logging set up, a stop event wired to SIGINT/SIGTERM and the nodes' GC thresholds."""
+    from prl.runtime.lifecycle import setup_logging, stop_on_signals, tune_gc
 
+    tune_gc()
     log = setup_logging(name)
     return body(stop_on_signals(), log)
 

@@ -1,14 +1,27 @@
 """What every node process does the same way: logging to stderr, a stop event set by SIGINT/SIGTERM, dying with
-the supervisor, a lower thread priority, and the limits of supervised processes (restarts, the recorder's drain)."""
+the supervisor, a lower thread priority, its garbage collector's thresholds, and the limits of supervised processes
+(restarts, the recorder's drain)."""
 
 from __future__ import annotations
 
 import _thread
+import gc
 import logging
 import os
 import signal
 import sys
 import threading
+
+GC_THRESHOLDS = (100_000, 50, 100)
+"""A node's garbage collector thresholds. Python's default, (700, 10, 10), runs a young collection every 700
+container allocations, and a node makes a few containers per message (a decoded message's lists), thousands of
+messages a cycle. At 1000 UAVs these thresholds took 7-12 % off the world's, the hosts' and the recorder's CPU
+(`prl bench lockstep team1000 --record`, BENCHMARKS.md). Reference counting still frees at once everything that
+is not in a cycle; only cyclic garbage waits longer."""
+
+
+def tune_gc() -> None:
+    gc.set_threshold(*GC_THRESHOLDS)
 
 
 def setup_logging(name: str, level: int = logging.INFO) -> logging.Logger:
