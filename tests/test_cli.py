@@ -211,6 +211,7 @@ def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
     assert "  router:" not in connected and "  world:" not in connected and "  recorder:" not in connected
 
 
+@pytest.mark.processes
 def test_a_node_process_runs_with_the_nodes_gc_thresholds():
     """Every node (`_node_main`) sets the thresholds that BENCHMARKS.md measured, before its body runs (in a
     process of its own: a node's main also takes over SIGINT and SIGTERM)."""
