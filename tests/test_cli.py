@@ -132,6 +132,7 @@ def test_scenario_listing_and_show():
     (["train", "--set", "run.clock=\"lockstep\""], "run.clock: `prl train` cannot honour this field"),
     (["calibrate", "--set", "learning.alpha=0.5"], "learning.alpha: `prl calibrate` cannot honour this field"),
     (["bench", "core", "--set", "run.train_steps=5"], "run.train_steps: `prl bench core` cannot honour"),
+    (["bench", "bundle", "paper", "--uavs", "4"], "--uavs 4: paper has 3 UAVs"),
     (["up", "--policy", "3=nosuch.mod:Policy", "--dry-run"], "policy nosuch.mod:Policy: cannot import it"),
     (["up", "--policy", "greedy", "--policy-state", "s.json", "--dry-run"], "flies 0 outside policies"),
     (["agent", "--uav", "3", "--policy", "3=greedy", "--checkpoint-dir", "ck"], "writes no checkpoint"),

@@ -31,6 +31,7 @@ import zenoh
 from common import keys
 from common.bus import load_config, open_session
 from common.config import load_scenario
+from common.errors import ScenarioError
 from common.messages import VERSION, Limits, MessageError, Sensors, encoded_once
 from common.observation import MOVE
 from common.rng import make_rng
@@ -172,7 +173,7 @@ def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int =
     s = load_scenario(scenario)
     k = k or max(1, s.world.n_uavs // 2)
     if not 1 <= k <= s.world.n_uavs:
-        raise ValueError(f"--uavs {k}: expected 1..{s.world.n_uavs}")
+        raise ScenarioError(f"--uavs {k}: {scenario} has {s.world.n_uavs} UAVs")
     world = World(s.world, s.model.move_step, [make_rng(s.run.seed, "world")])
     obs = observe(world, MOVE)
     rows = listings(world)[:k]

@@ -61,6 +61,8 @@ INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
 WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
+
+
 @dataclass(frozen=True)
 class TypePlan:
     """How the recorder writes one message type: its channel's schema, the channels derived from it, and whether a
