@@ -408,7 +408,7 @@ class Node:
         return msg
 
     def publish_plain(self, key: str, cls: type[Message], step: int, sim_time: float, fields: dict[str, Any]) -> None:
-        """`publish` with the fields already plain Python values (lists, not arrays; `Message.encode_plain`): the
+        """`publish` with the fields already plain Python values (lists, not arrays; `Message.encode_row`): the
         same bytes, for nodes that make many messages at once from arrays."""
         put_all([self.prepare(key, cls, step, sim_time, fields)])
 

@@ -168,8 +168,7 @@ def test_a_host_reads_its_sensor_structs_as_the_singles_of_their_listings_withou
                  "target_ids": [], "target_pos": [], "target_values": []},                      # lists UAV 2 itself
                 {"episode": 0, "own_pos": [1.8, 1.0], "uav_ids": [], "uav_pos": [], "target_ids": [5],
                  "target_pos": [[1.9, 1.0]], "target_values": [1.0]}]
-    structs = [Sensors.wire(Sensors.encode_plain(("r", "world", 3, 0, 3.6, 0.0), {"phase": MOVE, "mode": "train",
-                                                                                  **f, "absent": []}),
+    structs = [Sensors.wire(Sensors.encode_row(("r", "world", 3, 0, 3.6, 0.0), [MOVE, "train", *f.values(), []]),
                             Limits.of(paper)) for f in listings]
     singles = []
     for k, f in enumerate(listings, 1):

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common import keys
+from common.contract import VARIABLE
 from common.messages import (
     HEADER,
     MESSAGE_TYPES,
@@ -97,10 +98,10 @@ def test_round_trip_is_exact_and_validates_against_its_schema(msg):
 @settings(max_examples=200, deadline=None)
 @given(any_message)
 def test_the_batch_path_encodes_the_same_bytes(msg):
-    """`encode_plain` (the world's and agent hosts' batch path, no message object) gives `encode`'s bytes."""
+    """`encode_row` (the world's and agent hosts' batch path, no message object) gives `encode`'s bytes."""
     plain = msg.to_dict()
     header = tuple(plain[name] for name in HEADER)
-    assert type(msg).encode_plain(header, {k: v for k, v in plain.items() if k not in HEADER}) == msg.encode()
+    assert type(msg).encode_row(header, [plain[name] for name in type(msg).own_specs()]) == msg.encode()
     assert msg.encode() == msgpack.packb(plain, use_bin_type=True)       # the wire stays plain msgpack maps
 
 
@@ -131,17 +132,17 @@ def valid_command(**changes):
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"v": 1}, "Command.v"),
-    ({"destination": [1.0, 2.5]}, "out of range"),
-    ({"destination": [1.0]}, "length 2"),
-    ({"destination": [1.0, math.nan]}, "finite"),
-    ({"aim": 6}, "out of range"),
-    ({"aim": 1.5}, "integer"),
-    ({"phase": "jump"}, "one of move, align"),
-    ({"step": -1}, "out of range"),
-    ({"step": True}, "integer"),
-    ({"extra": 1}, "unknown field"),
-    ({"run": 7}, "string"),
+    ({"v": 1}, r"Command\.v: this code speaks schema version 6, got 1"),
+    ({"destination": [1.0, 2.5]}, r"Command\.destination\[1\]: expected float <= 2\.0, got 2\.5"),
+    ({"destination": [1.0]}, r"Command\.destination: expected array of length >= 2, got \[1\.0\]"),
+    ({"destination": [1.0, math.nan]}, r"Command\.destination\[1\]: .*got nan"),
+    ({"aim": 6}, r"Command\.aim: expected int <= 5, got 6"),
+    ({"aim": 1.5}, r"Command\.aim: expected int, got float 1\.5"),
+    ({"phase": "jump"}, r"Command\.phase: invalid enum value 'jump'"),
+    ({"step": -1}, r"Command\.step: expected int >= 0, got -1"),
+    ({"step": True}, r"Command\.step: expected int, got bool True"),
+    ({"extra": 1}, r"Command: object contains unknown field extra"),
+    ({"run": 7}, r"Command\.run: expected str, got int"),
 ])
 def test_wrong_messages_are_rejected_with_a_reason(changes, message):
     with pytest.raises(MessageError, match=message):
@@ -158,13 +159,13 @@ def valid_sensors(**changes):
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"uav_ids": [2, 0]}, "strictly increasing"),
-    ({"target_ids": [1, 1, 5]}, "strictly increasing"),
-    ({"uav_ids": [0, 1, 2, 2]}, "at most 3"),
-    ({"uav_pos": [[1.0, 1.0]]}, "uav_pos: expected a list of length 2"),
-    ({"target_values": [1.0, 1.0]}, "length 3"),
-    ({"target_ids": [1, 4, 6]}, "out of range"),
-    ({"uav_ids": [-1, 0]}, "out of range"),
+    ({"uav_ids": [2, 0]}, r"Sensors\.uav_ids: ids must be strictly increasing, got \[2, 0\]"),
+    ({"target_ids": [1, 1, 5]}, r"Sensors\.target_ids: ids must be strictly increasing"),
+    ({"uav_ids": [0, 1, 2, 2]}, r"Sensors\.uav_ids: expected array of length <= 3"),
+    ({"uav_pos": [[1.0, 1.0]]}, r"Sensors\.uav_pos: expected a list of length 2 \(as uav_ids\), got length 1"),
+    ({"target_values": [1.0, 1.0]}, r"Sensors\.target_values: expected a list of length 3 \(as target_ids\)"),
+    ({"target_ids": [1, 4, 6]}, r"Sensors\.target_ids\[2\]: expected int <= 5, got 6"),
+    ({"uav_ids": [-1, 0]}, r"Sensors\.uav_ids\[0\]: expected int >= 0, got -1"),
 ])
 def test_wrong_sensor_listings_are_rejected(changes, message):
     with pytest.raises(MessageError, match=message):
@@ -179,7 +180,7 @@ def test_an_empty_listing_is_valid():
 def test_missing_field_and_oversized_payloads():
     data = msgpack.unpackb(valid_command())
     del data["aim"]
-    with pytest.raises(MessageError, match="missing field 'aim'"):
+    with pytest.raises(MessageError, match="Command: object missing required field aim"):
         Command.decode(msgpack.packb(data), LIMITS)
     with pytest.raises(MessageError, match="byte limit"):
         Command.decode(b"\x00" * (2 << 20), LIMITS)
@@ -222,7 +223,7 @@ def test_a_field_is_declared_once_and_the_codec_checker_schema_and_contract_all_
     back = BatteryBeacon.decode(msg.encode(), limits)
     assert back.battery == 0.5 and back.aim == 0
     with pytest.raises(MessageError, match="BatteryBeacon.battery"):
-        BatteryBeacon.from_dict({**msg.to_dict(), "battery": 2.0}, limits)
+        BatteryBeacon.decode(msgpack.packb({**msg.to_dict(), "battery": 2.0}), limits)
     schema = BatteryBeacon.json_schema()
     assert schema["properties"]["battery"] == {"type": "number", "minimum": 0.0, "maximum": 1.0,
                                                "description": "remaining battery (fraction)"}
@@ -234,19 +235,38 @@ def test_a_field_encoded_once_gives_the_same_bytes():
     from common.messages import encoded_once
     plain = EXAMPLES["Sensors"].to_dict()
     header = tuple(plain[name] for name in HEADER)
-    fields = {k: v for k, v in plain.items() if k not in HEADER}
-    assert Sensors.encode_plain(header, {**fields, "absent": encoded_once(fields["absent"])}) == \
-        Sensors.encode_plain(header, fields) == msgpack.packb(plain, use_bin_type=True)
+    row = [plain[name] for name in Sensors.own_specs()]
+    assert Sensors.encode_row(header, [*row[:-1], encoded_once(row[-1])]) == Sensors.encode_row(header, row) == \
+        msgpack.packb(plain, use_bin_type=True)
 
 
-def reference_decode(cls, payload):
-    """The reference checker alone (pure Python), without the compiled codec."""
-    return cls.from_dict(cls.unpack(payload), LIMITS)
+def fits(msg, limits=LIMITS):
+    """An accepted message fits its declarations (an oracle on the output, independent of the codec): every field
+    of its kind, shape and range, fields sharing a variable length of one length, id lists strictly increasing."""
+    lengths = {}
+    for name, spec in type(msg).specs().items():
+        value = msg.to_dict()[name]
+        if spec.kind == "counts":
+            assert all(type(k) is str and type(v) is int and v >= 0 for k, v in value.items()), name
+            continue
+        flat = [value]
+        for d in spec.shape:
+            size = lengths.setdefault(d, len(value)) if d in VARIABLE else limits.size(d) if isinstance(d, str) else d
+            assert all(type(x) is list and len(x) == size for x in flat), (name, size)
+            flat = [x for row in flat for x in row]
+        kinds = {"int": (int,), "float": (float,), "bool": (bool,), "str": (str,)}[spec.kind]
+        assert all(type(x) in kinds for x in flat), name
+        lo, hi = spec.bounds(limits)
+        assert all((lo is None or x >= lo) and (hi is None or x <= hi) for x in flat if spec.kind in ("int", "float"))
+        assert spec.kind != "float" or all(math.isfinite(x) for x in flat), name
+        assert not spec.choices or all(x in spec.choices for x in flat), name
+        assert not spec.increasing or all(a < b for a, b in zip(flat, flat[1:])), name
+    return True
 
 
-def outcome(decode, cls, payload):
+def outcome(cls, payload):
     try:
-        return "ok", decode(cls, payload).to_dict()
+        return "ok", cls.decode(payload, LIMITS)
     except MessageError as exc:
         return "refused", str(exc)
 
@@ -260,14 +280,20 @@ hostile_value = st.one_of(
     st.dictionaries(st.text(max_size=5), st.one_of(st.integers(-2, 9), st.booleans()), max_size=3))
 
 
+def names_what_is_wrong(cls, reason, changed):
+    """A refusal names the message type and one of the fields changed (or speaks of the whole map)."""
+    return reason.startswith(f"{cls.TYPE}: ") or any(reason.startswith(f"{cls.TYPE}.{name}") for name in changed)
+
+
 @settings(max_examples=600, deadline=None)
 @given(any_message, st.data())
-def test_the_compiled_codec_accepts_and_refuses_exactly_what_the_reference_checker_does(msg, data):
+def test_hostile_fields_are_refused_naming_the_field_or_accepted_only_when_they_fit(msg, data):
     """One to three fields of a valid message replaced by anything (right or wrong kind, shape, length, range),
-    fields dropped or added: both decoders accept it with the same values, or refuse it for the same reason."""
+    fields dropped or added: the codec refuses it naming the field, or accepts a message that fits."""
     plain = msg.to_dict()
     names = sorted(plain)
-    for name in data.draw(st.lists(st.sampled_from(names), min_size=1, max_size=3, unique=True)):
+    changed = data.draw(st.lists(st.sampled_from(names), min_size=1, max_size=3, unique=True))
+    for name in changed:
         change = data.draw(st.sampled_from(["replace", "replace", "replace", "drop"]))
         if change == "drop":
             del plain[name]
@@ -275,22 +301,12 @@ def test_the_compiled_codec_accepts_and_refuses_exactly_what_the_reference_check
             plain[name] = data.draw(hostile_value)
     if data.draw(st.booleans()):
         plain[data.draw(st.text(max_size=8))] = 1
-    payload = msgpack.packb(plain, use_bin_type=True)
     cls = type(msg)
-    assert outcome(lambda c, p: c.decode(p, LIMITS), cls, payload) == outcome(reference_decode, cls, payload)
-
-
-@settings(max_examples=300, deadline=None)
-@given(any_message)
-def test_the_compiled_codec_decodes_every_valid_message_as_the_reference_does(msg):
-    payload = msg.encode()
-    fast, slow = type(msg).decode(payload, LIMITS), reference_decode(type(msg), payload)
-    for name in type(msg).field_names():
-        a, b = getattr(fast, name), getattr(slow, name)
-        if isinstance(b, np.ndarray):
-            assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), name
-        else:
-            assert type(a) is type(b) and a == b, name
+    verdict, result = outcome(cls, msgpack.packb(plain, use_bin_type=True))
+    if verdict == "ok":
+        assert fits(result)
+    else:
+        assert names_what_is_wrong(cls, result, set(changed) | {"v"}), result
 
 
 HEAD = dict(run="r1", sender="world", step=3, seq=4, sim_time=3.6, wall_time=1.7e9)
@@ -319,18 +335,36 @@ CORPUS = [None, True, False, 0, 1, -1, 2, 5, 6, 2**63, 2**64 - 1, 0.0, 1.5, -0.5
 
 
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
-def test_the_compiled_codec_agrees_with_the_reference_on_every_field_and_hostile_value(cls):
+def test_every_field_set_to_each_hostile_value_is_refused_naming_it_or_fits(cls):
     """Every field of a valid message set, in turn, to each value of a corpus of right and wrong kinds, shapes,
-    lengths (shared with other fields or not), orders and ranges: the same outcome either way."""
+    lengths (shared with other fields or not), orders and ranges: refused naming that field (or a field sharing
+    its length), or accepted as a message that fits and keeps the value."""
     base = EXAMPLES[cls.TYPE].to_dict()
-    disagreements = []
+    wrong = []
     for name in base:
+        sharing = {other for other, spec in cls.specs().items()
+                   if spec.shape and cls.specs()[name].shape and spec.shape[0] == cls.specs()[name].shape[0]
+                   and spec.shape[0] in VARIABLE}
         for value in CORPUS:
-            payload = msgpack.packb({**base, name: value}, use_bin_type=True)
-            fast, slow = outcome(lambda c, p: c.decode(p, LIMITS), cls, payload), outcome(reference_decode, cls, payload)
-            if fast != slow and not (fast[0] == slow[0] == "ok" and value != value):
-                disagreements.append((name, value, fast, slow))
-    assert not disagreements, disagreements[:5]
+            verdict, result = outcome(cls, msgpack.packb({**base, name: value}, use_bin_type=True))
+            if verdict == "ok":
+                kept = result.to_dict()[name]
+                if not (fits(result) and (value != value or kept == value or kept == float(value))):
+                    wrong.append((name, value, "accepted", kept))
+            elif not names_what_is_wrong(cls, result, {name, *sharing}) or "got" not in result:
+                wrong.append((name, value, result))
+    assert not wrong, wrong[:5]
+
+
+def test_refusals_of_a_fixed_corpus_read_as_before():
+    """Each kind of refusal, once, in full: the texts operators see in a node's log."""
+    cases = [(Command, {"destination": [1.0, 2.5]}, "Command.destination[1]: expected float <= 2.0, got 2.5"),
+             (Command, {"aim": "x"}, "Command.aim: expected int, got str 'x'"),
+             (Sensors, {"uav_ids": [2, 0]}, "Sensors.uav_ids: ids must be strictly increasing, got [2, 0]"),
+             (Beacon, {"tracked": [0, 9]}, "Beacon.tracked[1]: expected int <= 5, got 9"),
+             (NodeStats, {"sent": {"k": -1}}, "NodeStats.sent: expected int >= 0, got {'k': -1}")]
+    for cls, change, text in cases:
+        assert outcome(cls, msgpack.packb({**EXAMPLES[cls.TYPE].to_dict(), **change}))[1] == text
 
 
 def test_v4_and_v5_messages_are_read_as_v6_and_other_versions_are_refused():

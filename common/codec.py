@@ -1,0 +1,254 @@
+"""The message declarations compiled: the one checker of every received message, the encoder, the JSON schemas.
+
+Per message type and run (its `Limits`), a msgspec Struct whose field types carry every kind, exact type, shape
+and bound, so msgspec decodes and checks a payload in C. What a type annotation cannot say (fields sharing a
+variable length, increasing ids) is checked right after, in one pass. A refusal raises `MessageError` naming the
+message type, the field (with its index) and the value: `Command.destination[1]: expected float <= 2.0, got 2.5`.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import operator
+import re
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+import msgspec
+import numpy as np
+
+from common.contract import MAX_COUNTS, MAX_KEY_LEN, MAX_MESSAGE_BYTES, VARIABLE, VERSION, Limits, MessageError, Spec
+
+if TYPE_CHECKING:
+    from common.messages import Message
+
+HEADER = ("run", "sender", "step", "seq", "sim_time", "wall_time")
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+_DOUBLE = sys.float_info.max  # a float within +-this is finite: NaN fails both bounds
+_DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
+_ENCODE = msgspec.msgpack.Encoder().encode
+"""msgpack, the same bytes as msgpack.packb(use_bin_type=True) gives (tested), about 3x faster."""
+
+
+# ---- decoding: the one checker ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Codec:
+    decoder: msgspec.msgpack.Decoder
+    arrays: tuple[tuple[str, Any, int], ...]                 # (field, numpy dtype, trailing fixed size or 0)
+    letters: tuple[tuple[str, ...], ...]                     # groups of fields sharing a variable length
+    lengths: tuple[Callable[[Any], tuple], ...]              # per group: its fields' values
+    increasing: tuple[str, ...]                              # fields of strictly increasing ids
+    increasing_values: Callable[[Any], tuple]
+
+
+def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
+    """The payload decoded and fully checked, as the compiled codec's struct (plain lists, no arrays); raises
+    MessageError naming the field and the value that do not fit."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"{cls.TYPE}: {len(payload)} bytes is over the {MAX_MESSAGE_BYTES} byte limit")
+    codec = _codec(cls, limits)
+    try:
+        struct = codec.decoder.decode(payload)
+    except msgspec.ValidationError as exc:
+        raise MessageError(_refusal(cls.TYPE, payload, str(exc))) from None
+    except msgspec.DecodeError as exc:
+        raise MessageError(f"{cls.TYPE}: not a msgpack map ({exc})") from None
+    for names, values in zip(codec.letters, codec.lengths):
+        sizes = list(map(len, values(struct)))
+        if len(set(sizes)) != 1:
+            raise MessageError(_length_refusal(cls.TYPE, names, sizes))
+    for name, ids in zip(codec.increasing, codec.increasing_values(struct)):
+        if not all(map(operator.lt, ids, ids[1:])):
+            raise MessageError(f"{cls.TYPE}.{name}: ids must be strictly increasing, got {_short(ids)}")
+    return struct
+
+
+def message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
+    """The message object of a checked struct, its array fields as numpy arrays."""
+    values = msgspec.structs.asdict(struct)
+    del values["v"]
+    for name, dtype, inner in _codec(cls, limits).arrays:
+        value = values[name]
+        if inner:                                # rows of checked length: flattened in C
+            values[name] = np.fromiter(itertools.chain.from_iterable(value), dtype=dtype,
+                                       count=len(value) * inner).reshape(len(value), inner)
+        elif dtype is np.bool_:                  # checked bools: one byte each
+            values[name] = np.frombuffer(bytearray(value), dtype=np.bool_)
+        else:                                    # checked numbers of one type
+            values[name] = np.array(value, dtype=dtype)
+    msg = object.__new__(cls)                    # every field checked: filled in directly (a frozen init costs a
+    msg.__dict__.update(values)                  # setattr per field; decoding is the hot path of every node)
+    return msg
+
+
+def _length_refusal(type_name: str, names: tuple[str, ...], sizes: list[int]) -> str:
+    first = names[0]
+    other = next(i for i, size in enumerate(sizes) if size != sizes[0])
+    return (f"{type_name}.{names[other]}: expected a list of length {sizes[0]} (as {first}), "
+            f"got length {sizes[other]}")
+
+
+_AT = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
+_STEP = re.compile(r"\.(\w+)|\[(\d+)\]")
+
+
+def _refusal(type_name: str, payload: bytes, text: str) -> str:
+    """msgspec's reason (`Expected `float` <= 2.0 - at `$.destination[1]``) as ours: the field, the reason, the value."""
+    match = _AT.match(text)
+    reason, path = (match.group("reason"), match.group("path")) if match else (text, None)
+    reason = reason.replace("`", "")
+    if path is None:                      # about the whole map: a field missing, unknown, or not a map at all
+        return f"{type_name}: {reason[0].lower()}{reason[1:]}"
+    steps: list[str | int] = [name if name else int(index) for name, index in _STEP.findall(path)]
+    where = type_name + "".join(f".{s}" if isinstance(s, str) else f"[{s}]" for s in steps)
+    value = _value_at(payload, steps)
+    if steps == ["v"]:
+        return f"{where}: this code speaks schema version {VERSION}, got {_short(value)}"
+    got = " " if ", got " in reason else ", got "         # msgspec's "expected int, got float": add the value
+    return f"{where}: {reason[0].lower()}{reason[1:]}{got}{_short(value)}"
+
+
+def _value_at(payload: bytes, steps: list[str | int]) -> Any:
+    try:
+        value = msgspec.msgpack.decode(payload)
+        for step in steps:
+            value = value[step]
+        return value
+    except (msgspec.DecodeError, KeyError, IndexError, TypeError):
+        return "?"
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _wire_type(spec: Spec, limits: Limits) -> Any:
+    """The msgspec type of one field: kind, exact element type, shape and bounds, resolved for `limits`."""
+    if spec.kind == "counts":
+        key = Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
+        return Annotated[dict[key, Annotated[int, msgspec.Meta(ge=0)]], msgspec.Meta(max_length=MAX_COUNTS)]
+    lo, hi = spec.bounds(limits)
+    if spec.kind == "str":
+        item: Any = Literal[spec.choices] if spec.choices else Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
+    elif spec.kind == "bool":
+        item = bool
+    elif spec.kind == "int":
+        floor, ceiling = _INT64 if spec.shape else (None, None)     # array elements must fit int64
+        item = Annotated[int, msgspec.Meta(ge=floor if lo is None else lo, le=ceiling if hi is None else hi)]
+    elif spec.kind == "float":
+        item = Annotated[float, msgspec.Meta(ge=-_DOUBLE if lo is None else lo, le=_DOUBLE if hi is None else hi)]
+    else:
+        raise ValueError(f"unsupported field kind {spec.kind!r}")
+    for d in reversed(spec.shape):
+        if isinstance(d, str) and d in VARIABLE:
+            item = Annotated[list[item], msgspec.Meta(max_length=limits.size(VARIABLE[d]))]
+        else:
+            n = limits.size(d) if isinstance(d, str) else int(d)
+            item = Annotated[list[item], msgspec.Meta(min_length=n, max_length=n)]
+    return item
+
+
+@functools.cache
+def _codec(cls: type[Message], limits: Limits) -> _Codec:
+    specs = cls.specs()
+    struct = msgspec.defstruct(f"{cls.TYPE}Wire", [(name, _wire_type(spec, limits)) for name, spec in specs.items()],
+                               forbid_unknown_fields=True)
+    letters: dict[str, list[str]] = {}
+    for name, spec in specs.items():
+        if spec.shape and spec.shape[0] in VARIABLE:
+            letters.setdefault(str(spec.shape[0]), []).append(name)
+    groups = tuple(tuple(g) for g in letters.values() if len(g) > 1)
+    arrays = tuple((name, _DTYPES[spec.kind], int(spec.shape[1]) if len(spec.shape) > 1 else 0)
+                   for name, spec in specs.items() if spec.shape)
+    increasing = tuple(name for name, spec in specs.items() if spec.increasing)
+    return _Codec(msgspec.msgpack.Decoder(struct), arrays, groups, tuple(_getter(list(g)) for g in groups),
+                  increasing, _getter(list(increasing)))
+
+
+def _getter(names: list[str]) -> Callable[[Any], tuple]:
+    """The values of fields `names` of a struct, as a tuple (operator.attrgetter gives a bare value for one name)."""
+    if len(names) > 1:
+        return operator.attrgetter(*names)
+    if names:
+        one = operator.attrgetter(names[0])
+        return lambda struct: (one(struct),)
+    return lambda struct: ()
+
+
+# ---- encoding ---------------------------------------------------------------------------------------------------
+
+def encode_row(cls: type[Message], header: tuple[str, str, int, int, float, float], values: Sequence[Any]) -> bytes:
+    """The bytes of a message of `cls` with this header (run, sender, step, seq, sim_time, wall_time) and its own
+    fields as plain values (lists, not arrays) in their declared order: no message object, no dict."""
+    return _ENCODE(_out_struct(cls)(VERSION, *header, *values))
+
+
+def encode_map(content: dict[str, Any]) -> bytes:
+    """A message's plain map (`Message.to_dict`) as msgpack."""
+    return _ENCODE(content)
+
+
+def encoded_once(value: Any) -> msgspec.Raw:
+    """A plain field value encoded once, for `encode_row` to put as it is into many messages (the same bytes
+    as the value itself: a team-wide list need not be encoded once per message)."""
+    return msgspec.Raw(_ENCODE(value))
+
+
+@functools.cache
+def _out_struct(cls: type[Message]) -> type:
+    """A struct of the message's fields in wire order, untyped: msgspec encodes it as the map `encode` writes
+    (the same bytes), with no dict built per message."""
+    return msgspec.defstruct(f"{cls.TYPE}Out", [(name, Any) for name in ("v", *HEADER, *cls.own_specs())])
+
+
+def plain(value: Any) -> Any:
+    """A field's value as plain Python (lists, not arrays), the form sent as msgpack and recorded as JSON."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, tuple):
+        return [plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    return value
+
+
+# ---- the JSON schema --------------------------------------------------------------------------------------------
+
+def json_schema(cls: type[Message]) -> dict[str, Any]:
+    """The JSON schema of a message type as the recorder writes it (JSON encoding of `to_dict`)."""
+    props = {name: _schema(spec) for name, spec in cls.specs().items()}
+    for name, spec in cls.specs().items():
+        if spec.doc:
+            props[name]["description"] = spec.doc + (f" ({spec.unit})" if spec.unit else "")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"prl.{cls.TYPE}",
+            "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
+
+
+def _schema(spec: Spec) -> dict[str, Any]:
+    if spec.kind == "counts":
+        return {"type": "object", "additionalProperties": {"type": "integer", "minimum": 0}}
+    item: dict[str, Any] = {"int": {"type": "integer"}, "float": {"type": "number"}, "bool": {"type": "boolean"},
+                            "str": {"type": "string"}}[spec.kind].copy()
+    if spec.choices:
+        item["enum"] = list(spec.choices)
+    if isinstance(spec.lo, (int, float)):
+        item["minimum"] = spec.lo
+    if isinstance(spec.hi, (int, float)):
+        item["maximum"] = spec.hi
+    for d in reversed(spec.shape):
+        arr: dict[str, Any] = {"type": "array", "items": item}
+        if isinstance(d, int):
+            arr["minItems"] = arr["maxItems"] = d
+        item = arr
+    return item
