@@ -1,7 +1,7 @@
 """TD(lambda) Q-learning of the consequents q1..q4 of one rule base, batched over A UAVs.
 
     delta = r + gamma * max_a' Q(s', a') - Q(s, a)
-    e     <- gamma * lambda * e + phi(s, a)      (accumulating traces, MODEL.md)
+    e     <- gamma * lambda * e + phi(s, a)      (accumulating traces, docs/model.md)
     e     <- max(gamma * lambda * e, phi(s, a))  (replacing traces, the scenario option)
     q     <- q + alpha * delta * e
 Traces are reset when the world re-randomises (a new episode).

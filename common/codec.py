@@ -11,7 +11,6 @@ from __future__ import annotations
 import functools
 import itertools
 import operator
-import re
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import msgspec
 import numpy as np
 
 from common.contract import MAX_COUNTS, MAX_KEY_LEN, MAX_MESSAGE_BYTES, VARIABLE, VERSION, Limits, MessageError, Spec
+from common.validation import explain, short
 
 if TYPE_CHECKING:
     from common.messages import Message
@@ -54,7 +54,7 @@ def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
     try:
         struct = codec.decoder.decode(payload)
     except msgspec.ValidationError as exc:
-        raise MessageError(_refusal(cls.TYPE, payload, str(exc))) from None
+        raise MessageError(_refusal(cls.TYPE, cls.specs(), payload, str(exc))) from None
     except msgspec.DecodeError as exc:
         raise MessageError(f"{cls.TYPE}: not a msgpack map ({exc})") from None
     for names, values in zip(codec.letters, codec.lengths):
@@ -63,7 +63,7 @@ def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
             raise MessageError(_length_refusal(cls.TYPE, names, sizes))
     for name, ids in zip(codec.increasing, codec.increasing_values(struct)):
         if not all(map(operator.lt, ids, ids[1:])):
-            raise MessageError(f"{cls.TYPE}.{name}: ids must be strictly increasing, got {_short(ids)}")
+            raise MessageError(f"{cls.TYPE}.{name}: ids must be strictly increasing, got {short(ids)}")
     return struct
 
 
@@ -92,39 +92,20 @@ def _length_refusal(type_name: str, names: tuple[str, ...], sizes: list[int]) ->
             f"got length {sizes[other]}")
 
 
-_AT = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
-_STEP = re.compile(r"\.(\w+)|\[(\d+)\]")
-
-
-def _refusal(type_name: str, payload: bytes, text: str) -> str:
-    """msgspec's reason (`Expected `float` <= 2.0 - at `$.destination[1]``) as ours: the field, the reason, the value."""
-    match = _AT.match(text)
-    reason, path = (match.group("reason"), match.group("path")) if match else (text, None)
-    reason = reason.replace("`", "")
-    if path is None:                      # about the whole map: a field missing, unknown, or not a map at all
-        return f"{type_name}: {reason[0].lower()}{reason[1:]}"
-    steps: list[str | int] = [name if name else int(index) for name, index in _STEP.findall(path)]
-    where = type_name + "".join(f".{s}" if isinstance(s, str) else f"[{s}]" for s in steps)
-    value = _value_at(payload, steps)
-    if steps == ["v"]:
-        return f"{where}: this code speaks schema version {VERSION}, got {_short(value)}"
-    got = " " if ", got " in reason else ", got "         # msgspec's "expected int, got float": add the value
-    return f"{where}: {reason[0].lower()}{reason[1:]}{got}{_short(value)}"
-
-
-def _value_at(payload: bytes, steps: list[str | int]) -> Any:
+def _refusal(type_name: str, specs: dict[str, Spec], payload: bytes, text: str) -> str:
+    """msgspec's reason as ours: `Command.destination[1]: expected float <= 2.0, got 2.5`."""
     try:
-        value = msgspec.msgpack.decode(payload)
-        for step in steps:
-            value = value[step]
-        return value
-    except (msgspec.DecodeError, KeyError, IndexError, TypeError):
-        return "?"
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+        data = msgspec.msgpack.decode(payload)
+    except msgspec.DecodeError:
+        data = "?"
+    refusal = explain(text, data)
+    if not refusal.path:                  # about the whole map: a field missing, unknown, or not a map at all
+        return f"{type_name}: {refusal.reason}"
+    if refusal.path == ("v",):
+        return f"{type_name}.v: this code speaks schema version {VERSION}, got {short(refusal.value)}"
+    spec = specs.get(str(refusal.path[0]))
+    among = f" (expected one of {', '.join(spec.choices)})" if spec is not None and spec.choices else ""
+    return f"{refusal.where(type_name)}: {refusal.got()}{among}"
 
 
 def _wire_type(spec: Spec, limits: Limits) -> Any:

@@ -1,7 +1,7 @@
 """Scenario files (TOML) loaded into frozen dataclasses, with a doc and a valid range for every field.
 
 A scenario has five sections, `[world]`, `[model]`, `[learning]`, `[run]` and `[link]`. Every field has a
-default (the paper's setting or our reconstruction of it, see MODEL.md), so a file only needs the
+default (the paper's setting or our reconstruction of it, see docs/model.md), so a file only needs the
 fields it changes. Errors name the file, the field and what is wrong.
 """
 
@@ -11,15 +11,19 @@ import dataclasses
 import functools
 import hashlib
 import math
+import sys
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 from common.errors import MismatchError, ScenarioError
 from common.policy_spec import team_policies
+from common.validation import explain
 
 BUILTIN_PACKAGE = "common.scenarios"
 DEFAULT_SCENARIO = "paper"
@@ -103,7 +107,7 @@ class LearningConfig:
     alpha: float = _f(0.75, "learning rate of both policies", 0.0, 1.0)
     gamma: float = _f(0.9, "discount factor", 0.0, 1.0)
     td_lambda: float = _f(0.0, "trace decay lambda of TD(lambda)", 0.0, 1.0)
-    traces: str = _f("accumulating", "eligibility traces: accumulating (MODEL.md) or replacing (bounded; our deviation)",
+    traces: str = _f("accumulating", "eligibility traces: accumulating (the paper) or replacing (bounded; our deviation)",
                      choices=("accumulating", "replacing"))
     epsilon_start: float = _f(1.0, "initial exploration probability", 0.0, 1.0)
     epsilon_decay: float = _f(0.998, "exploration probability is multiplied by this every cycle", 0.0, 1.0)
@@ -384,47 +388,43 @@ def _build(data: dict[str, Any], name: str, source: str, text: str, origin: str 
 
 
 def _build_section(cls: type, values: dict[str, Any], section: str, where: str) -> Any:
+    """One section checked by msgspec against its declared fields (`_section_type`); errors name the field."""
+    try:
+        checked = msgspec.convert(values, _section_type(cls), strict=True)
+    except msgspec.ValidationError as exc:
+        refusal = explain(str(exc), values)
+        if not refusal.path:              # an unknown field
+            known = ", ".join(f.name for f in dataclasses.fields(cls))
+            raise ScenarioError(f"{where}: {section}.{refusal.field}: unknown field (known: {known})") from None
+        choices = next((f.metadata["choices"] for f in dataclasses.fields(cls) if (f.name,) == refusal.path), None)
+        among = f" (expected one of {', '.join(choices)})" if choices else ""
+        raise ScenarioError(f"{refusal.where(f'{where}: {section}')}: {refusal.got()}{among}") from None
+    return cls(**{name: getattr(checked, name) for name in values})
+
+
+@functools.cache
+def _section_type(cls: type) -> type:
+    """A section's fields as a msgspec Struct: each field's type with its range and choices (`_f`), no other."""
     hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in dataclasses.fields(cls)}
-    for key in values:
-        if key not in known:
-            raise ScenarioError(f"{where}: {section}.{key}: unknown field (known: {', '.join(known)})")
-    kwargs = {}
-    for key, value in values.items():
-        kwargs[key] = _check_value(value, hints[key], known[key].metadata, f"{where}: {section}.{key}")
-    return cls(**kwargs)
+    fields = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        fields.append((f.name, _field_type(hints[f.name], meta["lo"], meta["hi"], meta["lo_open"], meta["choices"]),
+                       f.default))
+    return msgspec.defstruct(f"{cls.__name__}Fields", fields, forbid_unknown_fields=True)
 
 
-def _check_value(value: Any, hint: Any, meta: dict[str, Any], label: str) -> Any:
+def _field_type(hint: Any, lo: float | None, hi: float | None, lo_open: bool, choices: tuple[str, ...] | None) -> Any:
     if typing.get_origin(hint) is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ScenarioError(f"{label}: must be a list of numbers, got {value!r}")
-        return tuple(_check_value(v, float, meta, f"{label}[{i}]") for i, v in enumerate(value))
+        return tuple[_field_type(float, lo, hi, lo_open, None), ...]
+    if hint is str:
+        return Literal[choices] if choices else str
     if hint is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{label}: must be true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{label}: must be an integer, got {value!r}")
-    elif hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{label}: must be a number, got {value!r}")
-        value = float(value)
-        if math.isnan(value):
-            raise ScenarioError(f"{label}: must be a number, got nan")
-    elif hint is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{label}: must be a string, got {value!r}")
-        if meta["choices"] and value not in meta["choices"]:
-            raise ScenarioError(f"{label}: must be one of {', '.join(meta['choices'])}, got {value!r}")
-        return value
-    lo, hi = meta["lo"], meta["hi"]
-    if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
-        raise ScenarioError(f"{label}: must be {'>' if meta['lo_open'] else '>='} {lo}, got {value!r}")
-    if hi is not None and value > hi:
-        raise ScenarioError(f"{label}: must be <= {hi}, got {value!r}")
-    return value
+        return bool
+    low = {"gt" if lo_open else "ge": lo} if lo is not None else {}
+    if hint is float and lo is None:
+        low = {"ge": -sys.float_info.max}       # NaN fails every bound; inf needs an open top
+    return Annotated[hint, msgspec.Meta(**low, **({"le": hi} if hi is not None else {}))]
 
 
 def _check_consistency(s: Scenario, where: str) -> None:

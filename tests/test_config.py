@@ -23,7 +23,7 @@ def test_overrides_apply_and_validate(paper):
     assert s.world.flee_distance == 0.4 and s.learning.alpha == 0.5
     assert parse_override("run.clock=lockstep") == ("run.clock", "lockstep")
     assert parse_override("world.target_values=[1, 2]") == ("world.target_values", [1, 2])
-    with pytest.raises(ScenarioError, match="learning.alpha: must be <= 1.0"):
+    with pytest.raises(ScenarioError, match="learning.alpha: expected float <= 1.0, got 1.5"):
         paper.replace(**{"alpha": 1.5})
     with pytest.raises(ScenarioError, match="nosuch: unknown field"):
         paper.replace(nosuch=1)
@@ -31,12 +31,12 @@ def test_overrides_apply_and_validate(paper):
 
 @pytest.mark.parametrize("text,message", [
     ("[world]\nn_uavz = 3\n", "world.n_uavz: unknown field"),
-    ("[world]\nn_uavs = 2.5\n", "world.n_uavs: must be an integer"),
-    ("[world]\nn_uavs = true\n", "world.n_uavs: must be an integer"),
-    ("[learning]\ngamma = -0.1\n", "learning.gamma: must be >= 0.0"),
-    ("[world]\nstep_s = 0\n", "world.step_s: must be > 0.0"),
-    ("[run]\nclock = \"fast\"\n", "run.clock: must be one of lockstep, async"),
-    ("[world]\ntarget_values = [3, \"x\"]\n", r"world.target_values\[1\]: must be a number"),
+    ("[world]\nn_uavs = 2.5\n", "world.n_uavs: expected int, got float 2.5"),
+    ("[world]\nn_uavs = true\n", "world.n_uavs: expected int, got bool True"),
+    ("[learning]\ngamma = -0.1\n", "learning.gamma: expected float >= 0.0, got -0.1"),
+    ("[world]\nstep_s = 0\n", "world.step_s: expected float > 0.0, got 0"),
+    ("[run]\nclock = \"fast\"\n", r"run.clock: not an allowed value, got 'fast' \(expected one of lockstep, async\)"),
+    ("[world]\ntarget_values = [3, \"x\"]\n", r"world.target_values\[1\]: expected float, got str 'x'"),
     ("[word]\n", r"unknown section \[word\]"),
     ("[world\n", "not valid TOML"),
     ("[world]\nn_uavs = 2\nuav_values = [1, 1, 1]\n", "world.uav_values: has 3 entries"),

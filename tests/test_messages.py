@@ -138,7 +138,7 @@ def valid_command(**changes):
     ({"destination": [1.0, math.nan]}, r"Command\.destination\[1\]: .*got nan"),
     ({"aim": 6}, r"Command\.aim: expected int <= 5, got 6"),
     ({"aim": 1.5}, r"Command\.aim: expected int, got float 1\.5"),
-    ({"phase": "jump"}, r"Command\.phase: invalid enum value 'jump'"),
+    ({"phase": "jump"}, r"Command\.phase: not an allowed value, got 'jump' \(expected one of move, align\)"),
     ({"step": -1}, r"Command\.step: expected int >= 0, got -1"),
     ({"step": True}, r"Command\.step: expected int, got bool True"),
     ({"extra": 1}, r"Command: object contains unknown field extra"),

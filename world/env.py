@@ -1,6 +1,6 @@
 """The world seen by a trainer: a PettingZoo `ParallelEnv` over the paper's two-phase cycle (`prl.env`).
 
-One `step` is one phase of a cycle (MODEL.md): first every UAV picks one of the 8 candidate moves, then, at the
+One `step` is one phase of a cycle (docs/model.md): first every UAV picks one of the 8 candidate moves, then, at the
 new location and with the new sensing, one of its K target slots to align its camera with. The reward, the
 paper's common reward of each UAV (the world's ground truth: true M_n), comes on the align step; the move step
 gives 0. The world re-places everything every `world.rerandomize_s` inside an episode (`infos[a]["rerandomized"]`);
