@@ -14,11 +14,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from agent.beacons import BeaconBook
+from agent.brain import Batch, SensorStruct
 from common.config import Scenario
 from common.keys import uav_spec
 from common.observation import MOVE
@@ -27,13 +28,9 @@ MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeepi
 ASYNC_BEACON_MAX_AGE = 2        # cycles: an older peer beacon no longer counts towards M_n
 MAX_LISTED = 10                 # peers named in one warning
 
-Sensors = Any
-"""A checked Sensors message as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
-Batch = list[tuple[int, Sensors]]
-"""Hosted UAVs (by row) ready for the same step, each with its sensor message: what the host decides together."""
 
 
-class HostedUav(Protocol):
+class ClockedUav(Protocol):
     """What a clock reads of one hosted UAV."""
 
     k: int                          # its id
@@ -49,14 +46,14 @@ class ClockedHost(Protocol):
     stop: threading.Event
     log: logging.Logger
     n: int                          # the team's size
-    uavs: Sequence[HostedUav]       # by row
+    uavs: Sequence[ClockedUav]       # by row
     book: BeaconBook                # peers' beacons: the newest cycle heard of each, per hosted UAV
     alive: np.ndarray               # (n + 1,) bool: the agents' liveliness, by UAV id
     alive_version: int              # counts liveliness changes
     own: np.ndarray                 # (rows, n + 1) bool: each row's own UAV id
     decision_delay_s: float
 
-    def sense(self, row: int, msg: Sensors) -> None: ...
+    def sense(self, row: int, msg: SensorStruct) -> None: ...
 
     def decide_move(self, batch: Batch) -> None: ...
 
@@ -65,22 +62,22 @@ class ClockedHost(Protocol):
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None: ...
 
 
-class LockstepClock:
+class AgentLockstepClock:
     """Per hosted UAV: move on the move-phase sensors; on the align-phase sensors align, then wait for this cycle's
     beacon from every live peer of the cycle's team (or `run.lockstep_timeout_s`) before the reward closes the
     cycle. Sensor messages that come while it waits are taken in order after."""
 
     def __init__(self, host: ClockedHost):
         self.h = host
-        self.queues: list[deque[Sensors]] = [deque() for _ in host.uavs]
-        self.open: dict[int, tuple[Sensors, float]] = {}       # row -> (align message, beacon deadline)
+        self.queues: list[deque[SensorStruct]] = [deque() for _ in host.uavs]
+        self.open: dict[int, tuple[SensorStruct, float]] = {}       # row -> (align message, beacon deadline)
         self.needs = np.zeros((len(host.uavs), host.n + 1), dtype=bool)    # the peers of each open cycle's team
         self.need_count = np.zeros(len(host.uavs), dtype=np.int64)    # of them, those alive when last counted
         self._counted_alive = -1                                           # the liveliness they were counted with
         self._checked: tuple[int, int] | None = None     # the beacons and liveliness the last check saw
         self._deadline = np.inf                                # the first wait to run out
 
-    def on_sensors(self, row: int, msg: Sensors) -> None:
+    def on_sensors(self, row: int, msg: SensorStruct) -> None:
         self.queues[row].append(msg)
 
     @property
@@ -193,16 +190,16 @@ class LockstepClock:
         self._finish(np.array(sorted(self.open), dtype=np.int64))
 
 
-class AsyncClock:
+class AgentAsyncClock:
     """Per hosted UAV, act on its newest sensor message only: it closes the previous cycle (align at the new
     location, reward from the beacons heard in the last few cycles) and starts the next one (move)."""
 
     def __init__(self, host: ClockedHost):
         self.h = host
-        self.latest: dict[int, Sensors] = {}
+        self.latest: dict[int, SensorStruct] = {}
         self.idle = True
 
-    def on_sensors(self, row: int, msg: Sensors) -> None:
+    def on_sensors(self, row: int, msg: SensorStruct) -> None:
         self.latest[row] = msg
 
     def wait_s(self) -> float:
@@ -235,4 +232,4 @@ class AsyncClock:
         """Nothing is open between sensor messages."""
 
 
-CLOCKS = {"lockstep": LockstepClock, "async": AsyncClock}
+AGENT_CLOCKS = {"lockstep": AgentLockstepClock, "async": AgentAsyncClock}

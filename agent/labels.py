@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.fuzzy import Labels
-from agent.policy import PolicyLabels
+from agent.fuzzy_pair import PolicyLabels
 from common.config import Scenario
 from common.errors import CalibrationError
 

@@ -8,7 +8,7 @@
   share is largest.
 - `module:Class`: an outside class, made with no arguments and given its saved state (`load`) if there is one.
 
-`fuzzy` is not made here: it is the agent node's own learner (agent.policy.PolicyPair), with its checkpoints and
+`fuzzy` is not made here: it is the agent node's own learner (agent.fuzzy_pair.PolicyPair), with its checkpoints and
 its Learning messages. The oracle baseline needs the whole world, which no UAV has, so it is not a policy.
 """
 
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.policy import NOISE_PER_CYCLE, select
+from agent.fuzzy_pair import NOISE_PER_CYCLE, select
 from common.config import Scenario
 from common.decision import Decision, Policy
 from common.errors import PrlError, ScenarioError

@@ -14,7 +14,7 @@ import operator
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal, Protocol
 
 import msgspec
 import numpy as np
@@ -22,15 +22,24 @@ import numpy as np
 from common.contract import MAX_COUNTS, MAX_KEY_LEN, MAX_MESSAGE_BYTES, VARIABLE, VERSION, Limits, MessageError, Spec
 from common.validation import explain, short
 
-if TYPE_CHECKING:
-    from common.messages import Message
-
 HEADER = ("run", "sender", "step", "seq", "sim_time", "wall_time")
 _INT64 = (-(1 << 63), (1 << 63) - 1)
 _DOUBLE = sys.float_info.max  # a float within +-this is finite: NaN fails both bounds
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
 _ENCODE = msgspec.msgpack.Encoder().encode
 """msgpack, the same bytes as msgpack.packb(use_bin_type=True) gives (tested), about 3x faster."""
+
+
+class Message(Protocol):
+    """What the codec needs of a message type (common.messages.Message): its name and its fields' specs."""
+
+    TYPE: ClassVar[str]
+
+    @classmethod
+    def specs(cls) -> dict[str, Spec]: ...
+
+    @classmethod
+    def own_specs(cls) -> dict[str, Spec]: ...
 
 
 # ---- decoding: the one checker ---------------------------------------------------------------------------------

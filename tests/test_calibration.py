@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from agent.policy import tied
+from agent.fuzzy_pair import tied
 from common.config import builtin_names, load_scenario
 from common.errors import ScenarioError
 from prl.experiments.calibrate import calibrate

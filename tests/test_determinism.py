@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agent.fuzzy_pair import PolicyPair
 from agent.labels import load_labels
-from agent.policy import PolicyPair
 from common.config import load_scenario
 from common.observation import ALIGN, EMPTY, MOVE, sensed, single, slot_counts
 from common.rng import make_rng
@@ -158,7 +158,7 @@ def assert_observation_equals(obs, expected: list[np.ndarray]) -> None:
 def test_a_host_reads_its_sensor_structs_as_the_singles_of_their_listings_without_the_uav_itself():
     """A host takes sensor messages as the codec's structs (lists): alone or batched, each row is the `single` of
     its message, a listing of the UAV itself (which the world never sends) left out."""
-    from agent.node import observations
+    from agent.brain import observations
     from common.messages import Limits, Sensors
 
     paper = load_scenario()

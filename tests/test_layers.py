@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-MODEL = ("agent.fuzzy", "agent.learner", "agent.policy", "world.dynamics", "world.sensors", "common.geometry",
+MODEL = ("agent.fuzzy", "agent.learner", "agent.fuzzy_pair", "world.dynamics", "world.sensors", "common.geometry",
          "common.config")
 ZENOH_ALLOWED = {"common/bus.py",        # and the benches that measure zenoh itself:
                  "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py", "prl/bench/bundle.py"}
@@ -131,6 +131,54 @@ def test_nothing_imports_the_cli_and_the_model_names_no_prl_module_even_in_a_str
 
 def test_the_public_env_imports_only_common_and_world():
     assert _imports(ROOT / "prl" / "env.py") <= {"__future__", "typing", "pettingzoo", "common", "world"}
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Every module of ours and the modules of ours it imports (anywhere in it, a function's body too)."""
+    modules = {}
+    for package in ("common", "world", "agent", "prl"):
+        for p in (ROOT / package).rglob("*.py"):
+            parts = p.relative_to(ROOT).with_suffix("").parts
+            modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    graph = {}
+    for name, path in modules.items():
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found |= {f"{node.module}.{a.name}" for a in node.names} & modules.keys() or {node.module}
+        graph[name] = {m for m in found if m in modules and m != name}
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles of `graph`, each as the modules around it (depth-first search, one circle per back edge)."""
+    circles, state, path = [], dict.fromkeys(graph, 0), []       # 0 unseen, 1 on the path, 2 done
+
+    def visit(module: str) -> None:
+        state[module] = 1
+        path.append(module)
+        for dep in sorted(graph[module]):
+            if state[dep] == 1:
+                circles.append(path[path.index(dep):] + [dep])
+            elif state[dep] == 0:
+                visit(dep)
+        path.pop()
+        state[module] = 2
+
+    for module in sorted(graph):
+        if state[module] == 0:
+            visit(module)
+    return circles
+
+
+def test_no_module_imports_itself_through_others():
+    assert import_circles(_module_graph()) == []
+
+
+def test_the_circle_finder_finds_a_circle():
+    assert import_circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
 
 
 def _members(protocol: type) -> set[str]:

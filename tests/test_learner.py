@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from agent.fuzzy_pair import select
 from agent.learner import TDLambda
-from agent.policy import select
 from common.observation import ALIGN, MOVE
 from prl.experiments.runner import RunBatch
 from world.sensors import observe

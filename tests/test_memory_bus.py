@@ -13,13 +13,21 @@ import time
 import pytest
 
 from agent.checkpoint import load_checkpoint
-from agent.node import agent_node, load_resumes, run_host
+from agent.node import load_resumes, run_host
 from common import keys
-from common.messages import WorldState
+from common.bus import Node
+from common.messages import Limits, WorldState
+from common.rng import make_rng
 from common.transport import MemoryHub, MemoryTransport, matches
 from world.node import read_world_checkpoint, run_world, world_node
 
 RUN = "mem"
+
+
+def listener(hub, scenario, k):
+    """A plain listener on the hub, publishing as agent k with its link model (what an agent's node would be)."""
+    return Node(MemoryTransport(hub), RUN, "agent", k, Limits.of(scenario), scenario.link,
+                make_rng(scenario.run.seed, "link", k))
 
 
 class Mission:
@@ -131,9 +139,9 @@ def test_a_lockstep_mission_without_a_router_equals_the_in_process_runner(missio
 def test_a_silent_agent_is_held_still_and_the_mission_goes_on(mission):
     m = mission(**{"run.train_steps": 15, "run.lockstep_timeout_s": 0.05})
     states = []
-    watcher = agent_node(MemoryTransport(m.hub), m.scenario, RUN, 9)   # a plain listener of the world's states
+    watcher = listener(m.hub, m.scenario, 9)   # a plain listener of the world's states
     watcher.subscribe(keys.world_state(RUN), WorldState)
-    silent = agent_node(MemoryTransport(m.hub), m.scenario, RUN, 3)
+    silent = listener(m.hub, m.scenario, 3)
     silent.announce()                                   # alive, but it never answers
     m.world()
     m.agent(1)
@@ -221,7 +229,7 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     labels = load_labels(scenario)
     m = Mission(scenario, labels, tmp_path)
     try:
-        watcher = agent_node(MemoryTransport(m.hub), scenario, RUN, 1)   # a plain listener
+        watcher = listener(m.hub, scenario, 1)   # a plain listener
         watcher.subscribe(keys.world_state(RUN), WorldState)
         watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
         m.world()
@@ -258,7 +266,7 @@ def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path
                                         "link.delay_s": 0.005, "link.jitter_s": 0.002})
     m = Mission(scenario, load_labels(scenario), tmp_path)
     try:
-        watcher = agent_node(MemoryTransport(m.hub), load_scenario("team10"), RUN, 1)     # an unimpaired listener
+        watcher = listener(m.hub, load_scenario("team10"), 1)     # an unimpaired listener
         watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
         watcher.subscribe(keys.all_stats(RUN), NodeStats)
         m.world()

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from agent.policy import PolicyPair
+from agent.fuzzy_pair import PolicyPair
 from common.observation import ALIGN, Observation
 from common.rng import make_rng
 

@@ -2,7 +2,7 @@
 
 A clock starts a cycle (`begin`), takes the commands the loop reads from the inbox (`on_command`), tells the loop
 how long it may block on the inbox (`wait_s`) and says when the cycle is over (`finished`, which also advances
-the cycle's phases). `LockstepClock` waits for every live agent's command in each phase; `AsyncClock` ticks
+the cycle's phases). `WorldLockstepClock` waits for every live agent's command in each phase; `WorldAsyncClock` ticks
 every step_s / time_scale wall seconds and applies the latest command of each UAV.
 """
 
@@ -49,7 +49,7 @@ class ClockedWorld(Protocol):
     def publish_state(self, t: int) -> None: ...
 
 
-class LockstepClock:
+class WorldLockstepClock:
     """Each phase waits for the command of every agent alive at the cycle's start and still alive; silent ones
     are held still (move) or aim at nothing (align) after `run.lockstep_timeout_s`. Deterministic: equal to the
     in-process runner. A stop request does not cut a cycle short, so a stopped mission ends at a cycle boundary."""
@@ -130,7 +130,7 @@ class LockstepClock:
         return {"lockstep_phase_us": self.times.means_us()} if self.times.cycles else {}
 
 
-class AsyncClock:
+class WorldAsyncClock:
     """One tick per step_s / time_scale wall seconds: sense, take commands for the tick's duration, apply the
     latest ones. Commands decided before a re-placement of the world are stale and ignored. A stop request ends
     the tick at once."""
@@ -219,4 +219,4 @@ class PhaseTimes:
         return {part: 1e6 * total / self.cycles for part, total in self.sums.items()}
 
 
-CLOCKS = {"lockstep": LockstepClock, "async": AsyncClock}
+WORLD_CLOCKS = {"lockstep": WorldLockstepClock, "async": WorldAsyncClock}

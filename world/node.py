@@ -35,7 +35,7 @@ from common.keys import uav_spec
 from common.messages import Command, Limits, Sensors, Status, WorldState, encoded_once
 from common.rng import make_rng
 from world.attendance import Attendance
-from world.clocks import CLOCKS
+from world.clocks import WORLD_CLOCKS
 from world.dynamics import World
 from world.sensors import ground_truth, listings
 
@@ -59,7 +59,7 @@ class WorldNode:
         self.world = self._new_world("world")
         self.mode = "train"
         self.aims = np.full(self.n, -1, dtype=np.int64)
-        self.clock = CLOCKS[scenario.run.clock](self)
+        self.clock = WORLD_CLOCKS[scenario.run.clock](self)
         self.reward_sums = {"train": ExactSum(), "test": ExactSum()}   # every UAV-cycle reward, exactly
         self.reward_counts = {"train": 0, "test": 0}
         self._last_stats = self._last_status = 0.0

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.fuzzy_pair import PolicyPair
 from agent.labels import load_labels
 from agent.node import run_host
 from agent.policies import make_policy
-from agent.policy import PolicyPair
 from common.config import Scenario, load_scenario
 from common.rng import make_rng
 from common.transport import MemoryHub, MemoryTransport

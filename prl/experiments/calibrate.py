@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from agent.fuzzy import Labels, firing_strengths
+from agent.fuzzy_pair import PolicyLabels
 from agent.labels import INPUTS, labels_to_dict
-from agent.policy import PolicyLabels
 from common.config import Scenario
 from prl.experiments.runner import ProgressFn, RunBatch, greedy_team
 

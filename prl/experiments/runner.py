@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.policy import PolicyLabels, PolicyPair
+from agent.fuzzy_pair import PolicyLabels, PolicyPair
 from common.config import Scenario
 from common.observation import ALIGN, EMPTY, MOVE
 from common.rng import make_rng

@@ -20,8 +20,8 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from agent.fuzzy_pair import PolicyLabels, PolicyPair
 from agent.policies import make_policy
-from agent.policy import PolicyLabels, PolicyPair
 from common.decision import Policy
 from common.geometry import N_MOVES, distances
 from common.observation import EMPTY, MOVE
