@@ -16,8 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from agent.beacons import BeaconBook
-from common.bus import Node
 from common.config import Scenario
+from common.node import Node
 from common.observation import Observation, sensed, single
 
 SensorStruct = Any

@@ -16,9 +16,9 @@ from agent.brain import Batch, BrainHost, observations
 from agent.checkpoint import Checkpoint, load_checkpoint, previous_path, save_checkpoint
 from agent.fuzzy_pair import PolicyLabels, PolicyPair
 from common import keys
-from common.bus import put_all
 from common.errors import DISK_FULL
 from common.messages import Beacon, Command, Learning
+from common.node import put_all
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
 

@@ -41,15 +41,18 @@ from agent.fuzzy_pair import PolicyLabels
 from agent.labels import load_labels
 from agent.policy_brain import PolicyBrain
 from common import keys
-from common.bus import Inbox, Node, Received, Source, ZenohTransport, close_all, load_config, open_session
 from common.config import Scenario, check_world_info
 from common.decision import Policy
 from common.errors import CheckpointError, MismatchError, PrlError, WorldLost
+from common.inbox import Inbox, Received, Source
 from common.keys import uav_spec
 from common.messages import Beacon, Limits, Sensors, Status
+from common.node import Node, close_all
 from common.observation import MOVE
 from common.rng import make_rng
 from common.transport import Transport
+from common.zenoh_config import load_config
+from common.zenoh_session import ZenohTransport, open_session
 
 STATS_INTERVAL_S = 1.0
 WORLD_INFO_TIMEOUT_S = 0.5

@@ -20,10 +20,10 @@ import numpy as np
 
 from agent.brain import Batch, BrainHost, observations
 from common import keys
-from common.bus import put_all
 from common.decision import Decision, Policy, action_masks, flat_observations
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, reward
 from common.messages import Beacon, Command
+from common.node import put_all
 from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 
 ERROR_LOG_EVERY = 100          # a failing policy is logged on its first failure and every this many after

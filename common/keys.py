@@ -157,6 +157,13 @@ def everything(run: str) -> str:
 
 
 @functools.lru_cache(maxsize=KEYS_CACHED)
+def published_by_agent(k: int) -> list[str]:
+    """The key expressions (any run) the process carrying UAV k may put or declare a token on: UAV k's keys that
+    its agent publishes, and its node's stats and liveliness (the router's access control)."""
+    out = [key(t.name, "*", k=k) for t in TOPICS if t.publisher == "agent"]
+    return out + [key(t.name, "*", role="agent", ident=k) for t in TOPICS if t.publisher == "node"]
+
+
 def parse(key_str: str) -> KeyParts | None:
     """The parts of one of our keys, or None if it is not one (keys repeat, so results are cached)."""
     parts = key_str.split("/")

@@ -1,6 +1,6 @@
 """What a node needs of its pub/sub layer, and an in-memory one that needs no router.
 
-`Transport` is the interface `common.bus.Node` runs on: zenoh's (`common.bus.ZenohTransport`) in every process,
+`Transport` is the interface `common.node.Node` runs on: zenoh's (`common.zenoh_session.ZenohTransport`) in every process,
 or `MemoryTransport` on a `MemoryHub` shared by nodes in one process, so the world's and the agents' clocks can
 be run and tested without a router (tests/test_memory_bus.py). Key expressions follow zenoh's: chunks split by
 "/", `*` one chunk, `**` any number of chunks.

@@ -11,7 +11,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from common.bus import load_config
+from common.zenoh_config import load_config
 from prl.runtime.launch import free_port, launch, prl_command, stop_all, wait_router
 
 PRL = prl_command()

@@ -12,9 +12,11 @@ import pytest
 import zenoh
 
 from common import keys
-from common.bus import RING_CAP_S, Node
+from common.inbox import RING_CAP_S
 from common.messages import Command, Limits
+from common.node import Node
 from common.transport import MemoryHub, MemoryTransport
+from common.zenoh_session import ZenohTransport
 
 pytestmark = pytest.mark.zenoh
 
@@ -22,12 +24,12 @@ RUN = "r1"
 
 
 def isolated_session():
-    """A zenoh peer that listens and connects nowhere (scouting off): local puts reach local subscribers only."""
+    """The transport of a zenoh peer that listens and connects nowhere (scouting off): local puts reach local subscribers only."""
     config = zenoh.Config()
     for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False), ("scouting/gossip/enabled", False),
                        ("listen/endpoints", []), ("connect/endpoints", [])):
         config.insert_json5(key, json.dumps(value))
-    return zenoh.open(config)
+    return ZenohTransport(zenoh.open(config))
 
 
 @pytest.fixture(params=["zenoh", "memory"])

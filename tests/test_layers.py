@@ -1,5 +1,5 @@
 """The layers, enforced: the model is pure (no zenoh, msgpack or mcap when it is imported), and zenoh is imported
-only at the edge (common/bus.py) and by the benchmarks that measure it raw."""
+only at the edge (common/zenoh_config.py, common/zenoh_session.py) and by the benchmarks that measure it raw."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ("agent.fuzzy", "agent.learner", "agent.fuzzy_pair", "world.dynamics", "world.sensors", "common.geometry",
          "common.config")
-ZENOH_ALLOWED = {"common/bus.py",        # and the benches that measure zenoh itself:
+ZENOH_ALLOWED = {"common/zenoh_config.py", "common/zenoh_session.py",   # and the benches that measure zenoh itself:
                  "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py", "prl/bench/bundle.py"}
 
 

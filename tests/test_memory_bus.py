@@ -15,8 +15,8 @@ import pytest
 from agent.checkpoint import load_checkpoint
 from agent.node import load_resumes, run_host
 from common import keys
-from common.bus import Node
 from common.messages import Limits, WorldState
+from common.node import Node
 from common.rng import make_rng
 from common.transport import MemoryHub, MemoryTransport, matches
 from world.node import read_world_checkpoint, run_world, world_node

@@ -16,11 +16,11 @@ from agent.labels import load_labels
 from agent.node import run_host
 from agent.policies import GreedyPolicy, PolicyError, make_policy, policy_of_process
 from common import keys
-from common.bus import Node
 from common.config import load_scenario
 from common.errors import ScenarioError
 from common.exact_sum import exact_mean
 from common.messages import Limits, NodeStats, WorldState
+from common.node import Node
 from common.policy_spec import check_policy_state, spec_of, team_policies
 from common.transport import MemoryHub, MemoryTransport
 from prl.env import parallel_env

@@ -22,8 +22,8 @@ import zenoh
 from cluster import PRL, cluster, free_endpoint
 
 from common import keys
-from common.bus import load_config
 from common.messages import Command, Limits, Sensors
+from common.zenoh_config import load_config
 from prl.experiments.runner import RunBatch
 
 pytestmark = pytest.mark.processes

@@ -22,18 +22,21 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from common import keys, provenance
-from common.bus import Node, Received, load_config, open_session, put_all
 from common.config import Scenario, scenario_problems
 from common.errors import DISK_FULL, EXIT_INCOMPLETE, CheckpointError
 from common.exact_sum import ExactSum, exact_mean
+from common.inbox import Received
 from common.keys import uav_spec
 from common.messages import Command, Limits, Sensors, Status, WorldState, encoded_once
+from common.node import Node, put_all
 from common.rng import make_rng
+from common.transport import Transport
+from common.zenoh_config import load_config
+from common.zenoh_session import ZenohTransport, open_session
 from world.attendance import Attendance
 from world.clocks import WORLD_CLOCKS
 from world.dynamics import World
@@ -313,13 +316,13 @@ def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: thr
     resume = read_world_checkpoint(checkpoint, scenario, run) if checkpoint is not None and checkpoint.is_file() \
         else None
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
-    with world_node(session, scenario, run) as node:
+    with world_node(ZenohTransport(session), scenario, run) as node:
         outcome = run_world(scenario, node, stop, log, out, checkpoint, resume)
     return EXIT_INCOMPLETE if outcome == "incomplete" else 0
 
 
-def world_node(transport: Any, scenario: Scenario, run: str) -> Node:
-    """The world's node on a zenoh session or any Transport (common.transport.MemoryTransport: no router)."""
+def world_node(transport: Transport, scenario: Scenario, run: str) -> Node:
+    """The world's node on any Transport (zenoh's, or common.transport.MemoryTransport: no router)."""
     return Node(transport, run, "world", 0, Limits.of(scenario), scenario.link, make_rng(scenario.run.seed, "link", 0))
 
 

@@ -29,12 +29,13 @@ import numpy as np
 import zenoh
 
 from common import keys
-from common.bus import load_config, open_session
 from common.config import load_scenario
 from common.errors import ScenarioError
 from common.messages import VERSION, Limits, MessageError, Sensors, encoded_once
 from common.observation import MOVE
 from common.rng import make_rng
+from common.zenoh_config import load_config
+from common.zenoh_session import open_session
 from prl.bench.cpu import cpu_s, drain_timed, stat_file
 from prl.bench.report import report
 from prl.runtime.launch import launch, stop_all, wait_alive
@@ -167,7 +168,7 @@ def _send(bursts: int, put_burst: Any, router_stat: str) -> tuple[float, float]:
 def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int = 30) -> dict[str, float]:
     """Per phase of K UAVs (default half the team: one of two hosts): sender, router and receiver CPU for K
     per-UAV Sensors messages and for one bundle of the same rows, and their ratios."""
-    from common.bus import ZenohTransport
+    from common.zenoh_session import ZenohTransport
     from prl.bench.distributed import bench_router
 
     s = load_scenario(scenario)

@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from common.bus import direct, load_config
 from common.config import load_scenario
 from common.keys import uav_spec
+from common.zenoh_config import load_config
+from common.zenoh_session import direct
 from prl.bench.cpu import CpuSampler, stat_file
 from prl.bench.report import report
 from prl.mission.plan import agent_groups, default_per_process

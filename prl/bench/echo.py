@@ -10,7 +10,8 @@ import time
 
 import zenoh
 
-from common.bus import direct, load_config, open_session
+from common.zenoh_config import load_config
+from common.zenoh_session import direct, open_session
 from prl.runtime.lifecycle import stop_on_signals
 
 

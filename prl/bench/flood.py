@@ -9,15 +9,17 @@ import threading
 import numpy as np
 
 from common import keys
-from common.bus import Node, load_config, open_session
 from common.config import load_scenario
 from common.messages import Learning, Limits
+from common.node import Node
+from common.zenoh_config import load_config
+from common.zenoh_session import ZenohTransport, open_session
 
 
 def main(endpoint: str, run: str, count: int) -> int:
     scenario = load_scenario()
     session = open_session(load_config("client", connect=[endpoint]), "flood", threading.Event())
-    node = Node(session, run, "agent", 1, Limits.of(scenario))
+    node = Node(ZenohTransport(session), run, "agent", 1, Limits.of(scenario))
     q = np.array([1.0, 2.0, 3.0, 4.0])
     key = keys.learning(run, 1)
     for i in range(count):

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import zenoh
 
-from common.bus import declare_blocking_publisher, load_config, open_session
+from common.zenoh_config import load_config
+from common.zenoh_session import declare_blocking_publisher, open_session
 from prl.bench.cpu import drain_timed
 
 RECEIVE_TIMEOUT_S = 30.0

@@ -7,10 +7,10 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from common.bus import DEFAULT_ENDPOINT
 from common.config import Scenario, load_scenario, parse_override, resolve_field
 from common.errors import ScenarioError
 from common.scope import Runner
+from common.zenoh_config import DEFAULT_ENDPOINT
 
 if TYPE_CHECKING:
     from prl.recording.writer import Split

@@ -8,9 +8,9 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from common.bus import DEFAULT_ENDPOINT
 from common.errors import ScenarioError
 from common.scope import Runner
+from common.zenoh_config import DEFAULT_ENDPOINT
 from prl.cli.args import (
     at_least_one,
     certs_of,
@@ -79,8 +79,8 @@ def add_up(sub: Any) -> None:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from agent.policies import check_team
-    from common.bus import check_endpoint
     from common.keys import check_run, parse_uav_ids
+    from common.zenoh_config import check_endpoint
     from prl.mission.folder import claim
     from prl.mission.options import UpOptions
     from prl.mission.plan import default_per_process
@@ -127,7 +127,7 @@ def add_router(sub: Any) -> None:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from common.bus import check_endpoint
+    from common.zenoh_config import check_endpoint
     from prl.runtime import router
 
     certs = certs_of(args)
@@ -146,8 +146,8 @@ def add_world(sub: Any) -> None:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from common.bus import check_endpoint
     from common.keys import check_run
+    from common.zenoh_config import check_endpoint
     from world import node
 
     scenario = load(args, Runner.MISSION)
@@ -176,8 +176,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agent import node
     from agent.checkpoint import checkpoint_name
     from agent.policies import policy_of_process
-    from common.bus import check_endpoint
     from common.keys import check_run, identity_of, parse_uav_ids
+    from common.zenoh_config import check_endpoint
 
     scenario = load(args, Runner.MISSION)
     uavs = parse_uav_ids(args.uav, scenario.world.n_uavs)
@@ -218,8 +218,8 @@ def add_record(sub: Any) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from common.bus import check_endpoint
     from common.keys import check_run
+    from common.zenoh_config import check_endpoint
     from prl.recording import recorder
 
     scenario = load(args, Runner.MISSION)

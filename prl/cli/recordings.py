@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from common.bus import DEFAULT_ENDPOINT
+from common.zenoh_config import DEFAULT_ENDPOINT
 
 
 def add_commands(sub: Any) -> None:
@@ -102,8 +102,9 @@ def add_replay(sub: Any) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from common.bus import check_endpoint, load_config, open_session
     from common.keys import check_run
+    from common.zenoh_config import check_endpoint, load_config
+    from common.zenoh_session import open_session
     from prl.recording.inspect import replay
     from prl.recording.reading import read_mcap
     from prl.runtime.lifecycle import stop_on_signals

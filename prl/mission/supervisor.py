@@ -35,7 +35,6 @@ from rich.live import Live
 from rich.table import Table
 
 from common import keys
-from common.bus import Node, load_config, open_session, try_open
 from common.config import Scenario
 from common.errors import (
     EXIT_BAD_INPUT,
@@ -47,8 +46,11 @@ from common.errors import (
 )
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
+from common.node import Node
 from common.policy_spec import team_policies
 from common.provenance import utc_stamp
+from common.zenoh_config import load_config
+from common.zenoh_session import ZenohTransport, open_session, try_open
 from prl.mission import status, summary
 from prl.mission.folder import recording_pattern
 from prl.mission.options import UpOptions
@@ -151,7 +153,7 @@ class Supervisor:
                     raise RuntimeFailure(f"router not ready after {READY_TIMEOUT_S:.0f} s:\n{router.tail()}")
                 if self.stop_event.wait(0.1):
                     return None
-        node = Node(session, self.opt.run, "supervisor", 0, Limits.of(self.scenario))
+        node = Node(ZenohTransport(session), self.opt.run, "supervisor", 0, Limits.of(self.scenario))
         node.subscribe(keys.all_stats(self.opt.run), NodeStats)
         node.subscribe(keys.world_status(self.opt.run), Status)
         node.subscribe(keys.all_uavs(self.opt.run, "learning"), Learning, structs=True)     # read at the end only

@@ -201,7 +201,7 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
     new run's keys): the original publishers' counts would name messages the recording never held, or keys of
     the old run, and make a complete replay look incomplete. The original recorder's own stats are left out: the
     recorder of the replay publishes its own on that key."""
-    from common.bus import declare_blocking_publisher
+    from common.zenoh_session import declare_blocking_publisher
 
     ours = [m for m in contents.messages if message_type(contents.topic(m)) is not None
             and not _recorder_stats(contents.topic(m))]

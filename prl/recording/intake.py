@@ -9,7 +9,7 @@ import time
 from collections.abc import Iterator
 
 from common import keys
-from common.bus import Node
+from common.node import Node
 
 ALIVE_EVENT = "<liveliness>"  # queue marker: not a key, a liveliness change to record
 FIFO_CAPACITY = 1 << 20       # samples zenoh queues for the recorder before it holds back their senders

@@ -34,7 +34,6 @@ from typing import Any
 
 from agent.labels import calibration_path
 from common import keys
-from common.bus import Node, load_config, open_session
 from common.config import Scenario, check_world_info
 from common.errors import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, PrlError
 from common.messages import (
@@ -44,7 +43,10 @@ from common.messages import (
     Status,
     sent_counting_itself,
 )
+from common.node import Node
 from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version, utc_stamp
+from common.zenoh_config import load_config
+from common.zenoh_session import ZenohTransport, open_session
 from prl.recording.channels import TO_JSON, message_type, schema_bytes
 from prl.recording.derived import CHANNELS, DerivedChannel, derived_from
 from prl.recording.intake import ALIVE_EVENT, Intake
@@ -377,7 +379,7 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="recorder"), "recorder",
                            stop)
     lower_thread_priority(priority)   # this thread records; zenoh's threads, already started, keep the lease alive
-    node = Node(session, run, "recorder", 0, Limits.of(scenario))
+    node = Node(ZenohTransport(session), run, "recorder", 0, Limits.of(scenario))
     path = default_path(out, run)
     live = None
     if live_host is not None:

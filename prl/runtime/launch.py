@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 from typing import IO
 
-from common.bus import load_config, try_open
+from common.zenoh_config import load_config
+from common.zenoh_session import try_open
 
 STOP_TIMEOUT_S = 5.0
 

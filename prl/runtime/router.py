@@ -10,7 +10,8 @@ import logging
 import threading
 from pathlib import Path
 
-from common.bus import load_config, open_session
+from common.zenoh_config import load_config
+from common.zenoh_session import open_session
 
 
 def main(listen: list[str], connect: list[str], stop: threading.Event, log: logging.Logger, certs: Path | None = None) -> int:
