@@ -1,6 +1,9 @@
-"""Shared fixtures: the paper scenario and its calibrated labels; Ctrl-C restored for the processes tests start."""
+"""The lanes, by folder: each test is marked with its folder's lane (unit, inprocess, processes), so a lane is chosen
+with `-m` and never by marking tests by hand. Shared fixtures: the paper scenario and its calibrated labels; Ctrl-C
+restored for the processes tests start."""
 
 import signal
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +19,18 @@ def paper():
 @pytest.fixture(scope="session")
 def labels(paper):
     return load_labels(paper)
+
+
+LANES = ("unit", "inprocess", "processes")
+HERE = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        lane = Path(item.fspath).resolve().relative_to(HERE).parts[0]
+        if lane not in LANES:
+            raise pytest.UsageError(f"{item.nodeid}: a test lives in one of tests/{{{','.join(LANES)}}}/")
+        item.add_marker(getattr(pytest.mark, lane))
 
 
 def pytest_configure(config):

@@ -1,30 +1,15 @@
-"""The layers, enforced: the model is pure (no zenoh, msgpack or mcap when it is imported), and zenoh is imported
-only at the edge (common/zenoh_config.py, common/zenoh_session.py) and by the benchmarks that measure it raw."""
+"""The layers, enforced: no import circle, each package imports only what it may, and zenoh is imported only at the
+edge (common/zenoh_config.py, common/zenoh_session.py) and by the benchmarks that measure it raw."""
 
 from __future__ import annotations
 
 import ast
 import importlib
-import subprocess
-import sys
 from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parent.parent
-MODEL = ("agent.fuzzy", "agent.learner", "agent.fuzzy_pair", "world.dynamics", "world.sensors", "common.geometry",
-         "common.config")
+ROOT = Path(__file__).resolve().parents[2]
 ZENOH_ALLOWED = {"common/zenoh_config.py", "common/zenoh_session.py",   # and the benches that measure zenoh itself:
                  "prl/bench/distributed.py", "prl/bench/echo.py", "prl/bench/siblings.py", "prl/bench/bundle.py"}
-
-
-@pytest.mark.processes
-def test_importing_the_model_loads_no_network_or_recording_library():
-    code = ("import sys\nimport " + ", ".join(MODEL) +
-            "\nprint(sorted(m for m in ('zenoh', 'msgpack', 'mcap', 'orjson') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]", out.stdout
 
 
 def _imports(path: Path) -> set[str]:

@@ -8,10 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 
-import pytest
-from cluster import PRL, free_endpoint, stop_all
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, free_endpoint, stop_all
 
 STEPS, TEST_STEPS, SEED = 200, 20, 0
 

@@ -21,7 +21,6 @@ def prl(*args, cwd=None, check=True):
     return result
 
 
-@pytest.mark.processes
 def test_train_writes_summary_metrics_checkpoints_and_plots(tmp_path):
     out = tmp_path / "train"
     prl("train", "--seed", "4", "--lambda", "0.5", "--steps", "120", "--set", "run.test_steps=40", "--out", str(out))
@@ -41,7 +40,6 @@ def test_train_writes_summary_metrics_checkpoints_and_plots(tmp_path):
         assert (out / png).stat().st_size > 1000
 
 
-@pytest.mark.processes
 def test_calibrate_writes_labels_and_firing_shares(tmp_path):
     out = tmp_path / "cal.json"
     result = prl("calibrate", "--set", "model.calibration_steps=60", "--set", "model.calibration_runs=4",
@@ -52,7 +50,6 @@ def test_calibrate_writes_labels_and_firing_shares(tmp_path):
     assert "cumulative firing share" in result.stdout
 
 
-@pytest.mark.processes
 def test_tiny_table1(tmp_path):
     out = tmp_path / "t1"
     prl("experiment", "table1", "--runs", "2", "--set", "run.train_steps=100", "--jobs", "2", "--set",
@@ -67,7 +64,6 @@ def test_tiny_table1(tmp_path):
         assert (out / png).stat().st_size > 1000
 
 
-@pytest.mark.processes
 def test_tiny_baselines_random_equals_table1s_before_column_on_the_same_seeds(tmp_path):
     from agent.labels import load_labels
     from common.config import load_scenario
@@ -89,7 +85,6 @@ def test_tiny_baselines_random_equals_table1s_before_column_on_the_same_seeds(tm
     assert (out / "baselines.png").stat().st_size > 1000
 
 
-@pytest.mark.processes
 def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[learning]\nalpha = 'fast'\n")
@@ -103,7 +98,6 @@ def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
     assert override.returncode == 2 and "world.n_uavs: must be >= 1" in override.stderr
 
 
-@pytest.mark.processes
 def test_messages_prints_the_contract_from_the_code():
     from common.keys import TOPICS
     from common.messages import MESSAGE_TYPES
@@ -112,7 +106,6 @@ def test_messages_prints_the_contract_from_the_code():
     assert all(f"{cls.TYPE}:" in out and all(name in out for name in cls.own_specs()) for cls in MESSAGE_TYPES)
 
 
-@pytest.mark.processes
 def test_scenario_listing_and_show():
     assert "paper" in prl("scenarios").stdout
     shown = prl("scenario", "show", "paper").stdout
@@ -122,7 +115,6 @@ def test_scenario_listing_and_show():
     assert "Traceback" not in missing.stderr
 
 
-@pytest.mark.processes
 @pytest.mark.parametrize("args, message", [
     (["experiment", "table1", "--steps", "10", "--set", "run.train_steps=20"],
      "run.train_steps: --set run.train_steps=20 and --steps 10 disagree"),
@@ -144,7 +136,6 @@ def test_an_override_a_command_cannot_honour_or_given_twice_exits_2(args, messag
     assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
-@pytest.mark.processes
 def test_broken_calibration_and_checkpoint_files_exit_2_naming_the_file(tmp_path):
     cal = tmp_path / "broken.calibration.json"
     cal.write_text('{"labels": {"motion": {"x1": {"a": "low"}}}}')
@@ -152,26 +143,11 @@ def test_broken_calibration_and_checkpoint_files_exit_2_naming_the_file(tmp_path
     assert result.returncode == 2 and str(cal) in result.stderr and "malformed calibration" in result.stderr
     ckpt = tmp_path / "uav-1.ckpt.json"
     ckpt.write_text('{"format": "prl-checkpoint", "version": 1, "uav": 1, "q_motion": [1, 2]}')
-    from cluster import free_endpoint
+    from tests.support.cluster import free_endpoint
     result = prl("agent", "--uav", "1", "--checkpoint", str(ckpt), "--connect", free_endpoint(), check=False)
     assert result.returncode == 2 and str(ckpt) in result.stderr and "Traceback" not in result.stderr
 
 
-def test_uav_lists_ranges_and_identities():
-    from common.keys import KeyExpressionError, identity_of, parse_uav_ids, uav_spec, uavs_of_identity
-
-    assert parse_uav_ids("3", 10) == [3] and parse_uav_ids("1,4,7-9", 10) == [1, 4, 7, 8, 9]
-    assert parse_uav_ids("2-4,3", 10) == [2, 3, 4]
-    for bad in ("0", "11", "5-2", "a", "1-", ""):
-        with pytest.raises(KeyExpressionError):
-            parse_uav_ids(bad, 10)
-    assert uav_spec([1, 4, 7, 8, 9]) == "1,4,7-9" and identity_of([1, 4, 7, 8, 9]) == "host-1_4_7-9"
-    assert identity_of([5]) == "agent-5" and uavs_of_identity("host-1_4_7-9", 10) == [1, 4, 7, 8, 9]
-    assert uavs_of_identity("world", 10) is None and uavs_of_identity("host-x", 10) is None
-    assert uavs_of_identity("agent-1-3", 10) is None and uavs_of_identity("host-5", 10) is None
-
-
-@pytest.mark.processes
 @pytest.mark.parametrize("args, message", [
     (["--uav", "0-3"], "is not within the scenario's UAVs 1..3"),
     (["--uav", "1,x"], "expected UAV ids like 3, 1-100 or 1,4,7-9"),
@@ -183,17 +159,6 @@ def test_a_bad_agent_host_spec_exits_2(args, message):
     assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
-def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_for_large_ones():
-    from prl.mission.plan import agent_groups, default_per_process
-
-    assert default_per_process(3, cores=2) == 1 and default_per_process(10, cores=2) == 1
-    assert default_per_process(30, cores=2) == 15 and default_per_process(300, cores=8) == 38
-    assert agent_groups(list(range(1, 11)), 4) == {"host-1-4": [1, 2, 3, 4], "host-5-8": [5, 6, 7, 8],
-                                                   "host-9-10": [9, 10]}
-    assert agent_groups([1, 2], 1) == {"agent-1": [1], "agent-2": [2]}
-
-
-@pytest.mark.processes
 def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
     out = tmp_path / "mission"
     result = prl("up", "team10", "--agents-per-process", "5", "--clock", "lockstep", "--run", "dry", "--out", str(out),
@@ -212,7 +177,6 @@ def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
     assert "  router:" not in connected and "  world:" not in connected and "  recorder:" not in connected
 
 
-@pytest.mark.processes
 def test_a_node_process_runs_with_the_nodes_gc_thresholds():
     """Every node (`_node_main`) sets the thresholds that BENCHMARKS.md measured, before its body runs (in a
     process of its own: a node's main also takes over SIGINT and SIGTERM)."""

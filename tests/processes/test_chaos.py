@@ -12,12 +12,8 @@ import signal
 import time
 from pathlib import Path
 
-import pytest
-from cluster import reap, start_up, world_cycle
-
 from common.errors import EXIT_INCOMPLETE
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import reap, start_up, world_cycle
 
 SEED = 20
 STEPS = 1500

@@ -16,10 +16,9 @@ import json
 import time
 
 import pytest
-from cluster import world_cycle
-from netns import addr, check_ip, make_hosts
 
-pytestmark = pytest.mark.processes
+from tests.support.cluster import world_cycle
+from tests.support.netns import addr, check_ip, make_hosts
 
 PORT = 7447
 LINK = ("a", "va", "10.213.7.1/30", "b", "vb", "10.213.7.2/30")

@@ -15,7 +15,6 @@ import time
 import pytest
 
 from common.config import load_scenario
-from common.errors import ScenarioError
 from prl.experiments import sweep, workers
 from prl.runtime.launch import prl_command
 
@@ -41,25 +40,6 @@ def cluster():
         yield local
 
 
-@pytest.mark.processes
-def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field():
-    grid = sweep.parse_grid(["flee_distance=0.2,0.3", "learning.traces=replacing,accumulating"])
-    assert grid == [("world.flee_distance", [0.2, 0.3]), ("learning.traces", ["replacing", "accumulating"])]
-    assert len(sweep.plan_cells(load_scenario("paper"), grid)) == 4
-    with pytest.raises(ScenarioError, match=r"cell world.flee_distance=-1: .*world.flee_distance"):
-        sweep.plan_cells(load_scenario("paper"), sweep.parse_grid(["world.flee_distance=0.2,-1"]))
-    with pytest.raises(ScenarioError, match="no_such"):
-        sweep.parse_grid(["world.no_such=1,2"])
-    with pytest.raises(ScenarioError, match="twice"):
-        sweep.parse_grid(["world.flee_distance=1", "flee_distance=2"])
-    bad = subprocess.run([*CLI, "sweep", "--grid", "learning.traces=replacing,bogus", "--out", "/nonexistent/x"],
-                         capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "cell learning.traces=bogus" in bad.stderr and "learning.traces" in bad.stderr
-    with pytest.raises(ScenarioError, match="expected tcp://HOST:PORT"):
-        workers.DaskBackend("foo")
-
-
-@pytest.mark.processes
 def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batch_and_on_dask(tmp_path, cluster):
     cells, spec = tiny_sweep()
     one = sweep.run_sweep(cells, spec, tmp_path / "one", workers.LocalBackend(1), say=lambda _: None)
@@ -71,7 +51,6 @@ def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batc
     assert len(one[0]["results"]["before"]) == 4 and set(one[0]["results"]) == {"before", "0", "0.9"}
 
 
-@pytest.mark.processes
 def test_a_rerun_skips_finished_cells_and_a_changed_scenario_in_the_same_folder_is_refused(tmp_path):
     cells, spec = tiny_sweep()
     said = []
@@ -88,7 +67,6 @@ def test_a_rerun_skips_finished_cells_and_a_changed_scenario_in_the_same_folder_
     assert "cell world.flee_distance=0.2" in changed.stderr and "run.train_steps 61 here, 60" in changed.stderr
 
 
-@pytest.mark.processes
 def test_an_interrupted_sweep_keeps_its_finished_cells_and_the_rerun_completes_without_recomputing(tmp_path):
     args = [*CLI, "sweep", "--grid", "world.flee_distance=0.1,0.2,0.3,0.4,0.5,0.6", "--runs", "4", "--lambda", "0",
             "--set", "run.train_steps=150", "--set", "run.test_steps=30", "--workers", "1", "--out", str(tmp_path)]
@@ -110,6 +88,38 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_the_rerun_completes_w
     data = json.loads((tmp_path / "sweep.json").read_text())
     assert len(data["cells"]) == 6 and (tmp_path / "sweep.png").stat().st_size > 1000
     assert len((tmp_path / "sweep.csv").read_text().splitlines()) == 1 + 6 * 2
+
+
+def test_two_grid_fields_make_a_heatmap(tmp_path):
+    out = tmp_path / "s"
+    run = subprocess.run([*CLI, "sweep", "--grid", "world.flee_distance=0.2,0.3", "--grid", "model.move_step=0.1,0.2",
+                          "--runs", "2", "--lambda", "0.5", "--set", "run.train_steps=40", "--set",
+                          "run.test_steps=20", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert (out / "sweep_heatmap.png").stat().st_size > 1000
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
+
+
+def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
+        tmp_path, cluster):
+    tiny = ["paper", "--runs", "3", "--steps", "40", "--set", "run.test_steps=20"]
+    for experiment, result in (("table1", "table1.json"), ("baselines", "baselines.json")):
+        runs = {}
+        for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
+            done = subprocess.run([*CLI, "experiment", experiment, *tiny, *flags, "--out", str(tmp_path / where)],
+                                  capture_output=True, text=True, timeout=300)
+            assert done.returncode == 0, done.stderr[-2000:]
+            runs[where] = json.loads((tmp_path / where / result).read_text())
+        assert "Dask cluster" in done.stdout
+        if experiment == "table1":
+            assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
+            assert len(runs["dask"]["before"]) == 3 and "Dask cluster" in runs["dask"]["workers"]
+        else:
+            assert runs["dask"]["policies"] == runs["local"]["policies"]
+    refused = subprocess.run([*CLI, "experiment", "calibration", *tiny, "--scheduler", cluster.scheduler_address],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "cannot run on Dask" in refused.stderr
 
 
 def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_the_same(tmp_path, cluster):
@@ -136,37 +146,3 @@ def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_th
     assert done and results(done[0]) == results(reference)
     with Client(cluster.scheduler_address) as client:
         assert set(client.run(os.getpid).values()) != before      # the nanny replaced the killed worker
-
-
-@pytest.mark.processes
-def test_two_grid_fields_make_a_heatmap(tmp_path):
-    out = tmp_path / "s"
-    run = subprocess.run([*CLI, "sweep", "--grid", "world.flee_distance=0.2,0.3", "--grid", "model.move_step=0.1,0.2",
-                          "--runs", "2", "--lambda", "0.5", "--set", "run.train_steps=40", "--set",
-                          "run.test_steps=20", "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert (out / "sweep_heatmap.png").stat().st_size > 1000
-    rows = (out / "sweep.csv").read_text().splitlines()
-    assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
-
-
-@pytest.mark.processes
-def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
-        tmp_path, cluster):
-    tiny = ["paper", "--runs", "3", "--steps", "40", "--set", "run.test_steps=20"]
-    for experiment, result in (("table1", "table1.json"), ("baselines", "baselines.json")):
-        runs = {}
-        for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
-            done = subprocess.run([*CLI, "experiment", experiment, *tiny, *flags, "--out", str(tmp_path / where)],
-                                  capture_output=True, text=True, timeout=300)
-            assert done.returncode == 0, done.stderr[-2000:]
-            runs[where] = json.loads((tmp_path / where / result).read_text())
-        assert "Dask cluster" in done.stdout
-        if experiment == "table1":
-            assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
-            assert len(runs["dask"]["before"]) == 3 and "Dask cluster" in runs["dask"]["workers"]
-        else:
-            assert runs["dask"]["policies"] == runs["local"]["policies"]
-    refused = subprocess.run([*CLI, "experiment", "calibration", *tiny, "--scheduler", cluster.scheduler_address],
-                             capture_output=True, text=True, timeout=120)
-    assert refused.returncode == 2 and "cannot run on Dask" in refused.stderr

@@ -13,7 +13,8 @@ import uuid
 from pathlib import Path
 
 import pytest
-from cluster import PRL, stop_all
+
+from tests.support.cluster import PRL, stop_all
 
 
 def addr(cidr: str) -> str:

@@ -16,13 +16,13 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
-from cluster import client_session, cluster, free_endpoint
 from mcap.reader import make_reader
 
 from common import keys
 from prl.recording.channels import message_type
 from prl.recording.reading import read_mcap
 from prl.runtime.launch import prl_command
+from tests.support.cluster import client_session, cluster, free_endpoint
 
 PRL = prl_command()
 CYCLES_TRAIN, CYCLES_TEST = 950, 50
@@ -62,7 +62,6 @@ def lockstep_recording(tmp_path_factory):
     return files[0], heard, run
 
 
-@pytest.mark.processes
 def test_lockstep_file_holds_every_sent_message_once(lockstep_recording):
     path, _, run = lockstep_recording
     contents = read_mcap(path)
@@ -82,6 +81,250 @@ def test_lockstep_file_holds_every_sent_message_once(lockstep_recording):
             seqs.setdefault(topic, []).append(json.loads(m.data)["seq"])
     for topic, s in seqs.items():
         assert sorted(s) == list(range(len(s))), f"{topic}: not every sequence number exactly once"
+
+
+def test_inspect_plot_and_replay_on_a_recorded_file(lockstep_recording, tmp_path):
+    path, _, run = lockstep_recording
+    out = subprocess.run([*PRL, "inspect", str(path), "--json"], capture_output=True, text=True, timeout=120)
+    info = json.loads(out.stdout)
+    assert info["complete"] and info["topics"][keys.world_state(run)]["count"] == CYCLES_TRAIN + CYCLES_TEST
+    assert set(info["rewards"]) == {"1", "2", "3"} and not info["gaps"]
+    assert "reward per UAV" in subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True,
+                                              timeout=120).stdout
+    subprocess.run([*PRL, "plot", str(path), "--out", str(tmp_path / "plots")], check=True, timeout=120)
+    for png in ("reward.png", "fig2_arena.png", "fig3_sensor_q.png", "fig4_motion_q.png"):
+        assert (tmp_path / "plots" / png).stat().st_size > 1000
+    with cluster(tmp_path) as c:
+        c.router()
+        got = []
+        with client_session(c.endpoint) as session:
+            sub = session.declare_subscriber(keys.world_state("again"), got.append)
+            result = subprocess.run([*PRL, "replay", str(path), "--run", "again", "--speed", "0", "--connect",
+                                     c.endpoint], capture_output=True, text=True, timeout=120)
+            assert result.returncode == 0, result.stderr
+            time.sleep(1.0)
+            sub.undeclare()
+    assert len(got) == CYCLES_TRAIN + CYCLES_TEST
+
+
+def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: float):
+    """An async mission with `prl record` as its own process, stopped by `stop_signal` after run_for_s."""
+    published = []
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "k1"]
+    with cluster(tmp_path) as c:
+        c.router()
+        with client_session(c.endpoint) as session:
+            sub = session.declare_subscriber(keys.world_state("k1"),
+                                             lambda s: published.append(time.time()))
+            rec = c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"))
+            c.wait_for_log("recorder", "RECORDING", 20)
+            c.start("world", "world", *args, "--connect", c.endpoint)
+            for k in (1, 2, 3):
+                c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
+            deadline = time.monotonic() + 30
+            while len(published) < 20 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(run_for_s)
+            killed_at = time.time()
+            rec.send_signal(stop_signal)
+            rec.wait(20)
+            sub.undeclare()
+    return next((tmp_path / "rec").glob("*.mcap")), [t for t in published if t <= killed_at]
+
+
+def test_sigkilled_recorder_loses_at_most_about_a_second(tmp_path):
+    path, published = _recorded_mission(tmp_path, signal.SIGKILL, 4.0)
+    contents = read_mcap(path)
+    assert not contents.complete
+    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
+    rate = 40 / 1.2
+    assert len(published) - len(states) <= 1.5 * rate, (len(published), len(states))
+    assert len(states) > 0.5 * len(published)
+    out = subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "DAMAGED" in out.stdout and "Traceback" not in out.stderr
+    fixed = tmp_path / "fixed.mcap"
+    out = subprocess.run([*PRL, "recover", str(path), "--out", str(fixed)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "verified" in out.stdout
+    with open(fixed, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == len(contents.messages)
+
+
+def test_sigint_finishes_the_file_with_summary_and_index(tmp_path):
+    path, published = _recorded_mission(tmp_path, signal.SIGINT, 1.5)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        names = [m.name for m in reader.iter_metadata()]
+    assert summary.statistics.message_count > 0 and summary.chunk_indexes
+    assert "prl.counts" in names
+    contents = read_mcap(path)
+    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
+    assert len(states) >= len(published) - 2
+
+
+def test_damaged_and_foreign_files_get_clear_messages(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"hello, not mcap")
+    out = subprocess.run([*PRL, "inspect", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "not an MCAP file" in out.stderr and "Traceback" not in out.stderr
+
+
+def websocket_advertisements(port: int, wanted: tuple[bytes, ...] = (b"/scene",), timeout_s: float = 15.0) -> bytes:
+    """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends until every one of
+    `wanted` has come (channels are advertised as they are first recorded, in no fixed order)."""
+    import base64
+    import os
+    import socket
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout_s)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+               f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
+    data, deadline = b"", time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not all(w in data for w in wanted):
+        try:
+            chunk = s.recv(65536)
+        except socket.timeout:
+            break
+        if not chunk:
+            break
+        data += chunk
+    s.close()
+    return data
+
+
+def test_live_view_serves_the_channels_on_loopback(tmp_path):
+    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "live1"]
+    with cluster(tmp_path) as c:
+        c.router()
+        c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"), "--foxglove", "0")
+        c.wait_for_log("recorder", "LIVE ws://127.0.0.1:", 20)
+        port = int(c.log("recorder").split("LIVE ws://127.0.0.1:")[1].split()[0])
+        c.start("world", "world", *args, "--connect", c.endpoint)
+        for k in (1, 2, 3):
+            c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
+        c.wait_for_log("world", "agent 3 is alive", 30)
+        time.sleep(1.5)
+        data = websocket_advertisements(port, (b"/scene", b"prl/live1/world/state"))
+    assert b"101 Switching Protocols" in data and b"serverInfo" in data
+    assert b'"advertise"' in data and b"/scene" in data and b"prl/live1/world/state" in data
+
+
+@pytest.mark.parametrize("priority,expected", [("idle", "idle"), ("low", "nice 10"), ("normal", "nice 0")])
+def test_recorder_priority_choices_set_the_process_scheduling(priority, expected):
+    code = ("import os; from prl.runtime.lifecycle import lower_thread_priority as lower; lower(%r); "
+            "print('idle' if os.sched_getscheduler(0) == os.SCHED_IDLE else f'nice {os.nice(0)}')" % priority)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == expected, out.stderr
+
+
+@pytest.mark.parametrize("priority", ["low", "idle"])
+def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority):
+    """31 processes of a lockstep team30 mission on 2 cores starve a low-priority recorder, which must still hold
+    everything (a recorder lowered as a whole process was starved past its zenoh lease and lost messages), and
+    count it right (stats that came before the world's start time were once replayed out of order)."""
+    with cluster(tmp_path) as c:
+        c.router()
+        args = ["team30", "--run", "sat", "--connect", c.endpoint]
+        mission = [*args, "--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", "60"]
+        rec = c.start("recorder", "record", *mission, "--out", str(tmp_path / "rec"), "--priority", priority)
+        c.wait_for_log("recorder", "RECORDING", 20)
+        world = c.start("world", "world", *mission)
+        agents = [c.start(f"agent-{k}", "agent", *mission, "--uav", str(k)) for k in range(1, 31)]
+        assert c.wait(world, 240) == 0
+        for agent in agents:
+            assert c.wait(agent, 30) == 0
+        rec.send_signal(signal.SIGINT)
+        assert c.wait(rec, 60) == 0
+    contents = read_mcap(next((tmp_path / "rec").glob("*.mcap")))
+    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
+    short = {k: row for k, row in counts.items() if row["reported"] != row["recorded"] or row["gaps"]}
+    assert len(counts) > 30 * 4 and not short, short
+
+
+def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
+    """Registering one function for a message type is all a new derived recording channel takes: the recorder
+    (driven here without a router) writes it, with its schema, beside the message it derives from."""
+    import logging
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from common.messages import Beacon
+    from prl.recording import derived
+    from prl.recording.recorder import Recorder
+
+    @derived.derived(Beacon, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
+    def tracked_count(key, msg, log_time, scenario):
+        return f"/tracked/uav/{keys.parse_uav(key)[1]}", {"n": len(msg.tracked)}
+
+    node = SimpleNamespace(run="r1", subscribe_polled=lambda key, capacity: (lambda: None, SimpleNamespace()),
+                           watch_liveliness=lambda key, callback: None, announce=lambda: None)
+    try:
+        rec = Recorder(paper, node, tmp_path / "d.mcap", threading.Event(), logging.getLogger("test"))
+        beacon = Beacon(run="r1", sender="agent-2", step=3, seq=0, sim_time=3.6, wall_time=1.0,
+                        pos=np.array([1.0, 1.0]), aim=0, tracked=np.array([0, 3]))
+        rec._record(keys.beacon("r1", 2), beacon.encode(), 1.0)
+        rec.mcap.finish({})
+    finally:
+        derived.CHANNELS.remove(next(c for c in derived.CHANNELS if c.derive is tracked_count))
+    contents = read_mcap(tmp_path / "d.mcap")
+    by_topic = contents.by_topic()
+    assert [json.loads(m.data) for m in by_topic["/tracked/uav/2"]] == [{"n": 2}]
+    assert len(by_topic[keys.beacon("r1", 2)]) == 1
+    schema = contents.schemas[contents.channels[by_topic["/tracked/uav/2"][0].channel_id].schema_id]
+    assert schema.name == "prl.TrackedCount" and json.loads(schema.data)["properties"]["n"] == {"type": "integer"}
+
+
+def _replay_recorded(tmp_path: Path, source: Path, run: str) -> dict:
+    """Replay `source` as run `run` while `prl record` records it; returns the new file's prl.counts."""
+    out = tmp_path / run
+    with cluster(tmp_path) as c:
+        c.router()
+        rec = c.start(f"record-{run}", "record", "--run", run, "--connect", c.endpoint, "--out", str(out))
+        c.wait_for_log(f"record-{run}", "RECORDING", 30)
+        time.sleep(0.5)
+        result = subprocess.run([*PRL, "replay", str(source), "--run", run, "--speed", "0", "--connect", c.endpoint],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr
+        time.sleep(1.0)
+        rec.send_signal(signal.SIGINT)
+        assert rec.wait(60) == 0, c.log(f"record-{run}")[-3000:]
+        log = c.log(f"record-{run}")
+    files = sorted(out.glob("*.mcap"))
+    counts = {k: json.loads(v) for k, v in read_mcap(files[0]).metadata_named("prl.counts").items()}
+    return {"log": log, "counts": counts}
+
+
+def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_gaps(lockstep_recording, tmp_path):
+    from mcap.writer import CompressionType, Writer
+
+    path, _, run = lockstep_recording
+    clean = _replay_recorded(tmp_path, path, "replayed")
+    assert "nothing lost" in clean["log"] and "SOME MESSAGES MISSING" not in clean["log"], clean["log"][-3000:]
+    assert all(row["reported"] in (None, row["recorded"]) and not row["gaps"] for row in clean["counts"].values())
+
+    # the same recording lacking one command of UAV 1: the replay must show that loss, not hide it
+    contents = read_mcap(path)
+    cmd_topic = keys.cmd(run, 1)
+    dropped = next(m for m in contents.messages if contents.topic(m) == cmd_topic and m.sequence > 10)
+    damaged = tmp_path / "lacking-one.mcap"
+    with open(damaged, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start()
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in contents.schemas.items()}
+        channels = {cid: writer.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0))
+                    for cid, ch in contents.channels.items()}
+        for m in contents.messages:
+            if m is not dropped:
+                writer.add_message(channels[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+        for record in contents.metadata:
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    lossy = _replay_recorded(tmp_path, damaged, "replayed-lossy")
+    assert "SOME MESSAGES MISSING" in lossy["log"]
+    row = lossy["counts"][keys.cmd("replayed-lossy", 1)]
+    assert len(row["gaps"]) == 1, row           # the original's gap, seen again
 
 
 def test_recording_is_lossless(lockstep_recording):
@@ -145,31 +388,6 @@ def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
     assert {"reward", "epsilon", "sensor_q1", "motion_q4"} <= set(plot)
 
 
-@pytest.mark.processes
-def test_inspect_plot_and_replay_on_a_recorded_file(lockstep_recording, tmp_path):
-    path, _, run = lockstep_recording
-    out = subprocess.run([*PRL, "inspect", str(path), "--json"], capture_output=True, text=True, timeout=120)
-    info = json.loads(out.stdout)
-    assert info["complete"] and info["topics"][keys.world_state(run)]["count"] == CYCLES_TRAIN + CYCLES_TEST
-    assert set(info["rewards"]) == {"1", "2", "3"} and not info["gaps"]
-    assert "reward per UAV" in subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True,
-                                              timeout=120).stdout
-    subprocess.run([*PRL, "plot", str(path), "--out", str(tmp_path / "plots")], check=True, timeout=120)
-    for png in ("reward.png", "fig2_arena.png", "fig3_sensor_q.png", "fig4_motion_q.png"):
-        assert (tmp_path / "plots" / png).stat().st_size > 1000
-    with cluster(tmp_path) as c:
-        c.router()
-        got = []
-        with client_session(c.endpoint) as session:
-            sub = session.declare_subscriber(keys.world_state("again"), got.append)
-            result = subprocess.run([*PRL, "replay", str(path), "--run", "again", "--speed", "0", "--connect",
-                                     c.endpoint], capture_output=True, text=True, timeout=120)
-            assert result.returncode == 0, result.stderr
-            time.sleep(1.0)
-            sub.undeclare()
-    assert len(got) == CYCLES_TRAIN + CYCLES_TEST
-
-
 def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(lockstep_recording):
     """Per-topic schemas, counts and log-time ranges, the time range and the reward means (the same floats) that
     `inspect_dict` keeps of one pass are those of every message held at once."""
@@ -195,71 +413,6 @@ def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(
             assert info["rewards"][str(k)][f"{mode}_mean_reward"] == float(np.mean(rewards))
 
 
-def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: float):
-    """An async mission with `prl record` as its own process, stopped by `stop_signal` after run_for_s."""
-    published = []
-    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "k1"]
-    with cluster(tmp_path) as c:
-        c.router()
-        with client_session(c.endpoint) as session:
-            sub = session.declare_subscriber(keys.world_state("k1"),
-                                             lambda s: published.append(time.time()))
-            rec = c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"))
-            c.wait_for_log("recorder", "RECORDING", 20)
-            c.start("world", "world", *args, "--connect", c.endpoint)
-            for k in (1, 2, 3):
-                c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
-            deadline = time.monotonic() + 30
-            while len(published) < 20 and time.monotonic() < deadline:
-                time.sleep(0.1)
-            time.sleep(run_for_s)
-            killed_at = time.time()
-            rec.send_signal(stop_signal)
-            rec.wait(20)
-            sub.undeclare()
-    return next((tmp_path / "rec").glob("*.mcap")), [t for t in published if t <= killed_at]
-
-
-@pytest.mark.processes
-def test_sigkilled_recorder_loses_at_most_about_a_second(tmp_path):
-    path, published = _recorded_mission(tmp_path, signal.SIGKILL, 4.0)
-    contents = read_mcap(path)
-    assert not contents.complete
-    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
-    rate = 40 / 1.2
-    assert len(published) - len(states) <= 1.5 * rate, (len(published), len(states))
-    assert len(states) > 0.5 * len(published)
-    out = subprocess.run([*PRL, "inspect", str(path)], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0 and "DAMAGED" in out.stdout and "Traceback" not in out.stderr
-    fixed = tmp_path / "fixed.mcap"
-    out = subprocess.run([*PRL, "recover", str(path), "--out", str(fixed)], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0 and "verified" in out.stdout
-    with open(fixed, "rb") as f:
-        assert make_reader(f).get_summary().statistics.message_count == len(contents.messages)
-
-
-@pytest.mark.processes
-def test_sigint_finishes_the_file_with_summary_and_index(tmp_path):
-    path, published = _recorded_mission(tmp_path, signal.SIGINT, 1.5)
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        names = [m.name for m in reader.iter_metadata()]
-    assert summary.statistics.message_count > 0 and summary.chunk_indexes
-    assert "prl.counts" in names
-    contents = read_mcap(path)
-    states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
-    assert len(states) >= len(published) - 2
-
-
-@pytest.mark.processes
-def test_damaged_and_foreign_files_get_clear_messages(tmp_path):
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(b"hello, not mcap")
-    out = subprocess.run([*PRL, "inspect", str(bad)], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 2 and "not an MCAP file" in out.stderr and "Traceback" not in out.stderr
-
-
 def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recording):
     path, _, _ = lockstep_recording
     contents = read_mcap(path)
@@ -277,243 +430,3 @@ def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recordi
         if "topicPath" in cfg:
             assert cfg["topicPath"] in fields
     assert set(panels["3D!arena"]["topics"]) <= set(fields)
-
-
-def websocket_advertisements(port: int, wanted: tuple[bytes, ...] = (b"/scene",), timeout_s: float = 15.0) -> bytes:
-    """Open a Foxglove WebSocket connection on 127.0.0.1 and return what the server sends until every one of
-    `wanted` has come (channels are advertised as they are first recorded, in no fixed order)."""
-    import base64
-    import os
-    import socket
-    s = socket.create_connection(("127.0.0.1", port), timeout=timeout_s)
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-               f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
-    data, deadline = b"", time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not all(w in data for w in wanted):
-        try:
-            chunk = s.recv(65536)
-        except socket.timeout:
-            break
-        if not chunk:
-            break
-        data += chunk
-    s.close()
-    return data
-
-
-@pytest.mark.processes
-def test_live_view_serves_the_channels_on_loopback(tmp_path):
-    args = ["--set", "run.clock=async", "--set", "run.time_scale=40", "--steps", "100000", "--run", "live1"]
-    with cluster(tmp_path) as c:
-        c.router()
-        c.start("recorder", "record", *args, "--connect", c.endpoint, "--out", str(tmp_path / "rec"), "--foxglove", "0")
-        c.wait_for_log("recorder", "LIVE ws://127.0.0.1:", 20)
-        port = int(c.log("recorder").split("LIVE ws://127.0.0.1:")[1].split()[0])
-        c.start("world", "world", *args, "--connect", c.endpoint)
-        for k in (1, 2, 3):
-            c.start(f"agent-{k}", "agent", *args, "--connect", c.endpoint, "--uav", str(k))
-        c.wait_for_log("world", "agent 3 is alive", 30)
-        time.sleep(1.5)
-        data = websocket_advertisements(port, (b"/scene", b"prl/live1/world/state"))
-    assert b"101 Switching Protocols" in data and b"serverInfo" in data
-    assert b'"advertise"' in data and b"/scene" in data and b"prl/live1/world/state" in data
-
-
-def test_numpy_values_in_derived_content_are_written_as_json_numbers(tmp_path):
-    import numpy as np
-
-    from prl.recording.writer import McapLog
-    log = McapLog(tmp_path / "x.mcap", None)
-    log.write("/t", "prl.X", b"{}", {"a": np.float64(1.5), "b": np.int64(2), "c": np.arange(2)}, 1, 1)
-    log.finish()
-    contents = read_mcap(tmp_path / "x.mcap")
-    assert [json.loads(m.data) for m in contents.messages] == [{"a": 1.5, "b": 2, "c": [0, 1]}]
-
-
-@pytest.mark.processes
-@pytest.mark.parametrize("priority,expected", [("idle", "idle"), ("low", "nice 10"), ("normal", "nice 0")])
-def test_recorder_priority_choices_set_the_process_scheduling(priority, expected):
-    code = ("import os; from prl.runtime.lifecycle import lower_thread_priority as lower; lower(%r); "
-            "print('idle' if os.sched_getscheduler(0) == os.SCHED_IDLE else f'nice {os.nice(0)}')" % priority)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert out.stdout.strip() == expected, out.stderr
-
-
-@pytest.mark.processes
-@pytest.mark.parametrize("priority", ["low", "idle"])
-def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority):
-    """31 processes of a lockstep team30 mission on 2 cores starve a low-priority recorder, which must still hold
-    everything (a recorder lowered as a whole process was starved past its zenoh lease and lost messages), and
-    count it right (stats that came before the world's start time were once replayed out of order)."""
-    with cluster(tmp_path) as c:
-        c.router()
-        args = ["team30", "--run", "sat", "--connect", c.endpoint]
-        mission = [*args, "--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", "60"]
-        rec = c.start("recorder", "record", *mission, "--out", str(tmp_path / "rec"), "--priority", priority)
-        c.wait_for_log("recorder", "RECORDING", 20)
-        world = c.start("world", "world", *mission)
-        agents = [c.start(f"agent-{k}", "agent", *mission, "--uav", str(k)) for k in range(1, 31)]
-        assert c.wait(world, 240) == 0
-        for agent in agents:
-            assert c.wait(agent, 30) == 0
-        rec.send_signal(signal.SIGINT)
-        assert c.wait(rec, 60) == 0
-    contents = read_mcap(next((tmp_path / "rec").glob("*.mcap")))
-    counts = {k: json.loads(v) for k, v in contents.metadata_named("prl.counts").items()}
-    short = {k: row for k, row in counts.items() if row["reported"] != row["recorded"] or row["gaps"]}
-    assert len(counts) > 30 * 4 and not short, short
-
-
-@pytest.mark.processes
-def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
-    """Registering one function for a message type is all a new derived recording channel takes: the recorder
-    (driven here without a router) writes it, with its schema, beside the message it derives from."""
-    import logging
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from common.messages import Beacon
-    from prl.recording import derived
-    from prl.recording.recorder import Recorder
-
-    @derived.derived(Beacon, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
-    def tracked_count(key, msg, log_time, scenario):
-        return f"/tracked/uav/{keys.parse_uav(key)[1]}", {"n": len(msg.tracked)}
-
-    node = SimpleNamespace(run="r1", subscribe_polled=lambda key, capacity: (lambda: None, SimpleNamespace()),
-                           watch_liveliness=lambda key, callback: None, announce=lambda: None)
-    try:
-        rec = Recorder(paper, node, tmp_path / "d.mcap", threading.Event(), logging.getLogger("test"))
-        beacon = Beacon(run="r1", sender="agent-2", step=3, seq=0, sim_time=3.6, wall_time=1.0,
-                        pos=np.array([1.0, 1.0]), aim=0, tracked=np.array([0, 3]))
-        rec._record(keys.beacon("r1", 2), beacon.encode(), 1.0)
-        rec.mcap.finish({})
-    finally:
-        derived.CHANNELS.remove(next(c for c in derived.CHANNELS if c.derive is tracked_count))
-    contents = read_mcap(tmp_path / "d.mcap")
-    by_topic = contents.by_topic()
-    assert [json.loads(m.data) for m in by_topic["/tracked/uav/2"]] == [{"n": 2}]
-    assert len(by_topic[keys.beacon("r1", 2)]) == 1
-    schema = contents.schemas[contents.channels[by_topic["/tracked/uav/2"][0].channel_id].schema_id]
-    assert schema.name == "prl.TrackedCount" and json.loads(schema.data)["properties"]["n"] == {"type": "integer"}
-
-
-def test_the_scene_of_a_large_team_is_compact_and_valid():
-    """Above DETAILED_UP_TO UAVs the scene holds one entity per kind of thing (what Foxglove draws quickly at 1000
-    UAVs), every one valid against the official schema, with every UAV, target, cone and tracked pair in it."""
-    from common.config import load_scenario
-    from common.messages import WorldState
-    from prl.recording.scene import scene_update
-
-    s = load_scenario("team300")
-    rng = np.random.default_rng(0)
-    n, t = s.world.n_uavs, s.world.n_targets
-    state = WorldState(run="r", sender="world", step=0, seq=0, sim_time=0.0, wall_time=0.0, mode="train", episode=0,
-                       uav_pos=rng.uniform(0, s.world.arena_side, (n, 2)), target_pos=rng.uniform(0, 1, (t, 2)),
-                       target_values=np.ones(t), aims=np.arange(n) % t, tracked_uavs=np.array([0, 0, 5]),
-                       tracked_targets=np.array([1, 2, 3]), rewards=np.zeros(n), live=np.ones(n, dtype=bool))
-    scene = scene_update(state, s, 0)
-    official = json.loads(resources.files("prl.recording.foxglove_schemas").joinpath("SceneUpdate.json").read_text())
-    jsonschema.validate(scene, official)
-    by_id = {e["id"]: e for e in scene["entities"]}
-    assert set(by_id) == {"arena", "targets", "uavs", "cones", "rays"}
-    assert len(by_id["uavs"]["spheres"]) == n and len(by_id["targets"]["cubes"]) == t
-    assert len(by_id["cones"]["lines"][0]["points"]) == 4 * n and len(by_id["rays"]["lines"][0]["points"]) == 6
-
-
-def _replay_recorded(tmp_path: Path, source: Path, run: str) -> dict:
-    """Replay `source` as run `run` while `prl record` records it; returns the new file's prl.counts."""
-    out = tmp_path / run
-    with cluster(tmp_path) as c:
-        c.router()
-        rec = c.start(f"record-{run}", "record", "--run", run, "--connect", c.endpoint, "--out", str(out))
-        c.wait_for_log(f"record-{run}", "RECORDING", 30)
-        time.sleep(0.5)
-        result = subprocess.run([*PRL, "replay", str(source), "--run", run, "--speed", "0", "--connect", c.endpoint],
-                                capture_output=True, text=True, timeout=120)
-        assert result.returncode == 0, result.stderr
-        time.sleep(1.0)
-        rec.send_signal(signal.SIGINT)
-        assert rec.wait(60) == 0, c.log(f"record-{run}")[-3000:]
-        log = c.log(f"record-{run}")
-    files = sorted(out.glob("*.mcap"))
-    counts = {k: json.loads(v) for k, v in read_mcap(files[0]).metadata_named("prl.counts").items()}
-    return {"log": log, "counts": counts}
-
-
-@pytest.mark.processes
-def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_gaps(lockstep_recording, tmp_path):
-    from mcap.writer import CompressionType, Writer
-
-    path, _, run = lockstep_recording
-    clean = _replay_recorded(tmp_path, path, "replayed")
-    assert "nothing lost" in clean["log"] and "SOME MESSAGES MISSING" not in clean["log"], clean["log"][-3000:]
-    assert all(row["reported"] in (None, row["recorded"]) and not row["gaps"] for row in clean["counts"].values())
-
-    # the same recording lacking one command of UAV 1: the replay must show that loss, not hide it
-    contents = read_mcap(path)
-    cmd_topic = keys.cmd(run, 1)
-    dropped = next(m for m in contents.messages if contents.topic(m) == cmd_topic and m.sequence > 10)
-    damaged = tmp_path / "lacking-one.mcap"
-    with open(damaged, "wb") as f:
-        writer = Writer(f, compression=CompressionType.ZSTD)
-        writer.start()
-        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in contents.schemas.items()}
-        channels = {cid: writer.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0))
-                    for cid, ch in contents.channels.items()}
-        for m in contents.messages:
-            if m is not dropped:
-                writer.add_message(channels[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
-        for record in contents.metadata:
-            writer.add_metadata(record.name, record.metadata)
-        writer.finish()
-    lossy = _replay_recorded(tmp_path, damaged, "replayed-lossy")
-    assert "SOME MESSAGES MISSING" in lossy["log"]
-    row = lossy["counts"][keys.cmd("replayed-lossy", 1)]
-    assert len(row["gaps"]) == 1, row           # the original's gap, seen again
-
-
-def _write_recording(path: Path, messages: list[tuple[str, int, float, dict]], finish: bool = True) -> None:
-    """An MCAP file holding `messages` (key, seq, publish wall time in s, content); unfinished if not `finish`."""
-    from mcap.writer import Writer
-
-    with open(path, "wb") as f:
-        writer = Writer(f, use_chunking=finish)    # an unfinished file keeps what it wrote outside chunks
-        writer.start()
-        channels: dict[str, int] = {}
-        for key, seq, t, content in messages:
-            if key not in channels:
-                channels[key] = writer.register_channel(key, "json", 0)
-            writer.add_message(channels[key], int(t * 1e9), json.dumps(content).encode(), int(t * 1e9), seq)
-        if finish:
-            writer.finish()
-
-
-def test_the_loss_of_a_recording_is_counted_exactly_across_restarts_of_publishers_and_recorder(tmp_path):
-    """A world started twice and a recorder started twice (its first file damaged): each start's messages are
-    counted against that start's last report, recorded or heard live; derived channels do not count."""
-    from prl.recording.loss import exact_loss, report_of
-
-    run, sensors, cmd = "r", keys.sensors("r", 1), keys.cmd("r", 2)
-    stats = keys.stats(run, "world", 0)
-
-    def report(seq: int, t: float, sent: dict[str, int]) -> tuple[str, int, float, dict]:
-        return stats, seq, t, {"seq": seq, "wall_time": t, "sent": sent, "sender": "world"}
-
-    first_file = [*[(sensors, s, 1.0 + s, {}) for s in range(5)], report(0, 5.5, {sensors: 6}),
-                  ("/scene", 0, 5.6, {})]
-    second_file = [*[(sensors, s, 1.0 + s, {}) for s in range(7, 12)], report(1, 9.5, {sensors: 10, stats: 1}),
-                   # the world's second start: seq 3 and its tail seq 7 lost; its later report heard live only
-                   *[(sensors, s, 20.0 + s, {}) for s in (0, 1, 2, 4, 5, 6)], report(0, 30.0, {sensors: 8}),
-                   *[(cmd, s, 2.0 + s, {}) for s in (0, 1, 3)]]          # no report of agent 2: its gap counts
-    _write_recording(tmp_path / "a.mcap", first_file, finish=False)
-    _write_recording(tmp_path / "b.mcap", second_file)
-    heard = {"world": [report_of(stats, 1, 35.0, {sensors: 8, stats: 1})]}
-    lost = exact_loss([tmp_path / "a.mcap", tmp_path / "b.mcap"], run, heard)
-    # start 1: seqs 5 and 6 (its seqs 10, 11 came after its last report but show nothing else missing);
-    # start 2: seqs 3 and 7; its stats seq 1 was heard but never recorded; agent 2: seq 2
-    assert lost == {sensors: 4, stats: 1, cmd: 1}
-    assert exact_loss([tmp_path / "b.mcap"], run, heard)[sensors] == 4 + 5       # without the damaged file

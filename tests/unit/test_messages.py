@@ -280,9 +280,18 @@ hostile_value = st.one_of(
     st.dictionaries(st.text(max_size=5), st.one_of(st.integers(-2, 9), st.booleans()), max_size=3))
 
 
+def sharing(cls, name):
+    """The fields of `cls` whose length is the variable length of field `name` (its own included)."""
+    specs = cls.specs()
+    letter = specs[name].shape[0] if name in specs and specs[name].shape else None
+    return {other for other, spec in specs.items() if letter in VARIABLE and spec.shape and spec.shape[0] == letter}
+
+
 def names_what_is_wrong(cls, reason, changed):
-    """A refusal names the message type and one of the fields changed (or speaks of the whole map)."""
-    return reason.startswith(f"{cls.TYPE}: ") or any(reason.startswith(f"{cls.TYPE}.{name}") for name in changed)
+    """A refusal names the message type and one of the fields changed, or a field sharing its length (or speaks of
+    the whole map)."""
+    named = set(changed).union(*(sharing(cls, name) for name in changed))
+    return reason.startswith(f"{cls.TYPE}: ") or any(reason.startswith(f"{cls.TYPE}.{name}") for name in named)
 
 
 @settings(max_examples=600, deadline=None)
@@ -342,16 +351,13 @@ def test_every_field_set_to_each_hostile_value_is_refused_naming_it_or_fits(cls)
     base = EXAMPLES[cls.TYPE].to_dict()
     wrong = []
     for name in base:
-        sharing = {other for other, spec in cls.specs().items()
-                   if spec.shape and cls.specs()[name].shape and spec.shape[0] == cls.specs()[name].shape[0]
-                   and spec.shape[0] in VARIABLE}
         for value in CORPUS:
             verdict, result = outcome(cls, msgpack.packb({**base, name: value}, use_bin_type=True))
             if verdict == "ok":
                 kept = result.to_dict()[name]
                 if not (fits(result) and (value != value or kept == value or kept == float(value))):
                     wrong.append((name, value, "accepted", kept))
-            elif not names_what_is_wrong(cls, result, {name, *sharing}) or "got" not in result:
+            elif not names_what_is_wrong(cls, result, {name}) or "got" not in result:
                 wrong.append((name, value, result))
     assert not wrong, wrong[:5]
 

@@ -11,10 +11,7 @@ import signal
 import subprocess
 import time
 
-import pytest
-from cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, stop_up_after, wait_until
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, checkpoint_step, cluster, pids, reap, start_up, stop_up_after, wait_until
 
 LOCKSTEP = ["--clock", "lockstep", "--set", "run.checkpoint_every=10", "--set", "run.test_steps=20"]
 

@@ -10,10 +10,7 @@ import signal
 import subprocess
 import time
 
-import pytest
-from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, stop_up_after, wait_until
 
 
 def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):
@@ -139,7 +136,7 @@ def test_a_process_that_refuses_its_configuration_is_not_restarted_and_up_exits_
 
 
 def test_agent_without_a_router_says_so_and_retries(tmp_path):
-    from cluster import free_endpoint
+    from tests.support.cluster import free_endpoint
     log = tmp_path / "agent.log"
     proc = subprocess.Popen([*PRL, "agent", "--uav", "1", "--connect", free_endpoint()], stdout=open(log, "wb"),
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)

@@ -13,16 +13,13 @@ import time
 
 import msgpack
 import numpy as np
-import pytest
-from cluster import client_session, cluster
-from equality import assert_equals_runner
-from test_distributed import collect, flood, mission_args
 
 from common import keys
 from common.config import load_scenario
 from common.messages import Command, Limits, NodeStats, WorldState
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import client_session, cluster, mission_args
+from tests.support.equality import assert_equals_runner
+from tests.support.traffic import collect, flood
 
 RUN = "t1"
 
@@ -43,8 +40,8 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
         with client_session(c.endpoint) as session:
             subs = [collect(session, keys.world_state(RUN), WorldState, Limits.of(scenario), states, lock),
                     collect(session, keys.all_stats(RUN), NodeStats, Limits.of(scenario), stats, lock)]
-            world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
-            hosts = [c.start(name, "agent", *mission_args(c, *args, "--uav", uavs, "--checkpoint-dir",
+            world = c.start("world", "world", *mission_args(c, RUN, *args, "--out", str(tmp_path / "out")))
+            hosts = [c.start(name, "agent", *mission_args(c, RUN, *args, "--uav", uavs, "--checkpoint-dir",
                                                           str(tmp_path / "ckpt")))
                      for name, uavs in (("host-1-3", "1-3"), ("host-4-10", "4-10"))]
             for k in range(1, 11):          # both hosts' UAVs subscribed (each declares its token after that)
@@ -72,8 +69,8 @@ def test_a_hosted_uav_with_a_broken_checkpoint_is_left_out_and_the_others_run(tm
     (folder / "uav-2.ckpt.json").write_text("{ not a checkpoint")
     with cluster(tmp_path) as c:
         c.router()
-        world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
-        host = c.start("host", "agent", *mission_args(c, *args, "--uav", "1-3", "--checkpoint-dir", str(folder)))
+        world = c.start("world", "world", *mission_args(c, RUN, *args, "--out", str(tmp_path / "out")))
+        host = c.start("host", "agent", *mission_args(c, RUN, *args, "--uav", "1-3", "--checkpoint-dir", str(folder)))
         assert c.wait(world, 120) == 3           # incomplete: UAV 2 never came
         assert c.wait(host, 30) == 2             # it ran, and says a UAV of it could not
         log = c.log("host")

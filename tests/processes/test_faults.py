@@ -10,10 +10,7 @@ import signal
 import subprocess
 import time
 
-import pytest
-from cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, wait_until, world_cycle
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, assert_lost_and_back, checkpoint_step, pids, reap, start_up, wait_until, world_cycle
 
 ASYNC = ["--clock", "async", "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set",
          "run.checkpoint_every=10"]

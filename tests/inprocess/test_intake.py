@@ -18,8 +18,6 @@ from common.node import Node
 from common.transport import MemoryHub, MemoryTransport
 from common.zenoh_session import ZenohTransport
 
-pytestmark = pytest.mark.zenoh
-
 RUN = "r1"
 
 

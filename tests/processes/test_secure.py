@@ -19,14 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from cluster import PRL, cluster, free_endpoint
 
 from common import keys
 from common.messages import Command, Limits, Sensors
 from common.zenoh_config import load_config
 from prl.experiments.runner import RunBatch
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, cluster, free_endpoint
 
 RUN = "sec1"
 STEPS = 80

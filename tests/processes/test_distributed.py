@@ -13,7 +13,6 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from cluster import PRL, client_session, cluster
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -27,42 +26,16 @@ from common.messages import (
     WorldState,
 )
 from prl.experiments.runner import RunBatch, evaluate
-
-pytestmark = pytest.mark.processes
+from tests.support.cluster import PRL, client_session, cluster, mission_args
+from tests.support.traffic import collect, flood
 
 RUN = "t1"
 
 
-def collect(session, key_expr, cls, limits, into, lock):
-    def on_sample(sample):
-        try:
-            msg = cls.decode(sample.payload.to_bytes(), limits)
-        except MessageError:
-            return
-        with lock:
-            into.append((str(sample.key_expr), msg))
-    return session.declare_subscriber(key_expr, on_sample)
-
-
-def flood(session, world, keys_, payloads, seconds: float, most: int) -> int:
-    """Put `payloads` in turn on every key of `keys_` while the world runs: bounded to `seconds` and `most`
-    messages. Returns how many were put."""
-    sent, deadline = 0, time.monotonic() + seconds
-    while world.poll() is None and time.monotonic() < deadline and sent < most:
-        for key in keys_:
-            session.put(key, payloads[sent % len(payloads)])
-            sent += 1
-    return sent
-
-
-def mission_args(c, *extra):
-    return ["--run", RUN, "--connect", c.endpoint, *extra]
-
-
 def start_team(c, tmp_path, scenario_args, agent_extra=None):
     agent_extra = agent_extra or {}
-    world = c.start("world", "world", *mission_args(c, *scenario_args, "--out", str(tmp_path / "out")))
-    agents = {k: c.start(f"agent-{k}", "agent", *mission_args(c, *scenario_args, "--uav", str(k), "--checkpoint",
+    world = c.start("world", "world", *mission_args(c, RUN, *scenario_args, "--out", str(tmp_path / "out")))
+    agents = {k: c.start(f"agent-{k}", "agent", *mission_args(c, RUN, *scenario_args, "--uav", str(k), "--checkpoint",
                                                                 str(tmp_path / f"uav-{k}.json"), *agent_extra.get(k, [])))
               for k in (1, 2, 3)}
     return world, agents
@@ -248,11 +221,11 @@ def test_late_agent_joins_a_lockstep_mission_from_the_next_cycle(tmp_path):
             "--steps", str(steps)]      # long enough for agents 1 and 2 to start on a loaded machine (0.5 s was not)
     with cluster(tmp_path) as c:
         c.router()
-        world = c.start("world", "world", *mission_args(c, *args, "--out", str(tmp_path / "out")))
-        early = [c.start(f"agent-{k}", "agent", *mission_args(c, *args, "--uav", str(k), "--checkpoint",
+        world = c.start("world", "world", *mission_args(c, RUN, *args, "--out", str(tmp_path / "out")))
+        early = [c.start(f"agent-{k}", "agent", *mission_args(c, RUN, *args, "--uav", str(k), "--checkpoint",
                                                                str(tmp_path / f"uav-{k}.json"))) for k in (1, 2)]
         c.wait_for_log("world", "starting without agents [3]", 30)
-        late = c.start("agent-3", "agent", *mission_args(c, *args, "--uav", "3", "--checkpoint",
+        late = c.start("agent-3", "agent", *mission_args(c, RUN, *args, "--uav", "3", "--checkpoint",
                                                           str(tmp_path / "uav-3.json")))
         assert c.wait(world, 120) == 3           # incomplete: UAV 3 missed the first cycles
         for proc in [*early, late]:

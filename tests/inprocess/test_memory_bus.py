@@ -217,11 +217,10 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     """Hosts of many UAVs (even and uneven splits): positions and world rewards every cycle, every UAV's own reward
     and final q-values, and the mission's averages are those of the in-process runner (which lone agents equal,
     above): being in one process gives a UAV nothing its own messages do not."""
-    from equality import assert_equals_runner
-
     from agent.labels import load_labels
     from common.config import load_scenario
     from common.messages import Learning
+    from tests.support.equality import assert_equals_runner
 
     steps, test_steps = 40, 8
     scenario = load_scenario(team, {"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,

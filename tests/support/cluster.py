@@ -17,6 +17,11 @@ from prl.runtime.launch import free_port, launch, prl_command, stop_all, wait_ro
 PRL = prl_command()
 
 
+def mission_args(c: Cluster, run: str, *extra: str) -> list[str]:
+    """The arguments every process of a test's mission takes: its run and the test's router."""
+    return ["--run", run, "--connect", c.endpoint, *extra]
+
+
 def free_endpoint() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
 

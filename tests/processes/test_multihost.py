@@ -15,9 +15,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from netns import addr, ip, make_hosts, tx_bytes
 
-pytestmark = pytest.mark.processes
+from tests.support.netns import addr, ip, make_hosts, tx_bytes
 
 STEPS, TEST_STEPS, SEED, RUN = 150, 20, 7, "mh1"
 PORT = 7447

@@ -1,0 +1,42 @@
+"""The command line's pure parts: UAV lists, ranges and identities, and how `prl up` groups a team into processes."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+PRL = [shutil.which("prl", path=str(BIN))] if shutil.which("prl", path=str(BIN)) else [sys.executable, "-m", "prl.cli"]
+
+
+def prl(*args, cwd=None, check=True):
+    result = subprocess.run([*PRL, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    if check and result.returncode != 0:
+        pytest.fail(f"prl {' '.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+def test_uav_lists_ranges_and_identities():
+    from common.keys import KeyExpressionError, identity_of, parse_uav_ids, uav_spec, uavs_of_identity
+
+    assert parse_uav_ids("3", 10) == [3] and parse_uav_ids("1,4,7-9", 10) == [1, 4, 7, 8, 9]
+    assert parse_uav_ids("2-4,3", 10) == [2, 3, 4]
+    for bad in ("0", "11", "5-2", "a", "1-", ""):
+        with pytest.raises(KeyExpressionError):
+            parse_uav_ids(bad, 10)
+    assert uav_spec([1, 4, 7, 8, 9]) == "1,4,7-9" and identity_of([1, 4, 7, 8, 9]) == "host-1_4_7-9"
+    assert identity_of([5]) == "agent-5" and uavs_of_identity("host-1_4_7-9", 10) == [1, 4, 7, 8, 9]
+    assert uavs_of_identity("world", 10) is None and uavs_of_identity("host-x", 10) is None
+    assert uavs_of_identity("agent-1-3", 10) is None and uavs_of_identity("host-5", 10) is None
+
+
+def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_for_large_ones():
+    from prl.mission.plan import agent_groups, default_per_process
+
+    assert default_per_process(3, cores=2) == 1 and default_per_process(10, cores=2) == 1
+    assert default_per_process(30, cores=2) == 15 and default_per_process(300, cores=8) == 38
+    assert agent_groups(list(range(1, 11)), 4) == {"host-1-4": [1, 2, 3, 4], "host-5-8": [5, 6, 7, 8],
+                                                   "host-9-10": [9, 10]}
+    assert agent_groups([1, 2], 1) == {"agent-1": [1], "agent-2": [2]}
