@@ -43,7 +43,7 @@ from agent.policy_brain import PolicyBrain
 from common import keys
 from common.config import Scenario, check_world_info
 from common.decision import Policy
-from common.errors import CheckpointError, MismatchError, PrlError, WorldLost
+from common.errors import CheckpointError, ExitCode, MismatchError, PrlError, WorldLost
 from common.inbox import Inbox, Received, Source
 from common.keys import uav_spec
 from common.messages import Beacon, Limits, Sensors, Status
@@ -296,7 +296,7 @@ def main(scenario: Scenario, run: str, uavs: list[int], connect: str, checkpoint
     session = open_session(config, identity, stop)
     run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s,
              policy)
-    return 2 if refused else 0
+    return ExitCode.BAD_INPUT if refused else ExitCode.OK
 
 
 def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int], labels: PolicyLabels | None,

@@ -27,7 +27,7 @@ import numpy as np
 
 from common import keys, provenance
 from common.config import Scenario, scenario_problems
-from common.errors import DISK_FULL, EXIT_INCOMPLETE, CheckpointError
+from common.errors import DISK_FULL, CheckpointError, ExitCode
 from common.exact_sum import ExactSum, exact_mean
 from common.inbox import Received
 from common.keys import uav_spec
@@ -310,7 +310,7 @@ def read_world_checkpoint(path: Path, scenario: Scenario, run: str) -> dict:
 def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: threading.Event, log: logging.Logger,
          checkpoint: Path | None = None, certs: Path | None = None) -> int:
     """Open the session, run the mission, close everything: 0 when the mission completed with its whole team or
-    was stopped, 3 (EXIT_INCOMPLETE) when it ran to its end without part of its team (world-result.json says who
+    was stopped, 3 (ExitCode.INCOMPLETE) when it ran to its end without part of its team (world-result.json says who
     and for how long)."""
     # a bad checkpoint fails here, before the router is contacted
     resume = read_world_checkpoint(checkpoint, scenario, run) if checkpoint is not None and checkpoint.is_file() \
@@ -318,7 +318,7 @@ def main(scenario: Scenario, run: str, connect: str, out: Path | None, stop: thr
     session = open_session(load_config("client", connect=[connect], certs=certs, identity="world"), "world", stop)
     with world_node(ZenohTransport(session), scenario, run) as node:
         outcome = run_world(scenario, node, stop, log, out, checkpoint, resume)
-    return EXIT_INCOMPLETE if outcome == "incomplete" else 0
+    return ExitCode.INCOMPLETE if outcome == "incomplete" else ExitCode.OK
 
 
 def world_node(transport: Transport, scenario: Scenario, run: str) -> Node:

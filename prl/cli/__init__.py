@@ -2,10 +2,7 @@
 its body. Every command that runs a scenario takes an optional SCENARIO (a file path or a built-in name; default:
 the paper's) and `--set section.field=value` overrides.
 
-Exit status: 0 on success, 2 on bad input (a scenario, calibration, checkpoint, folder or argument that is
-broken or belongs to another mission), 1 on a failure while running (e.g. an unreachable router); `prl up` exits 3
-when the mission ran to its end incomplete; `prl record` also exits 3 (stopped at its drain limit) or 4 (a write
-error stopped the recording).
+Exit statuses (`prl --help` prints them): common.errors.ExitCode.
 """
 
 from __future__ import annotations
@@ -13,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from common.errors import PrlError
+from common.errors import ExitCode, PrlError
 from prl.cli import bench, experiments, mission, recordings, scenarios
 from prl.runtime.lifecycle import die_with_parent
 
@@ -21,7 +18,9 @@ GROUPS = (scenarios, experiments, mission, recordings, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="prl", description=__doc__.splitlines()[0],
+                                     epilog="exit status:\n" + ExitCode.table(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.add_commands(sub)
@@ -38,4 +37,4 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         print("prl: interrupted", file=sys.stderr)
-        return 130
+        return ExitCode.INTERRUPTED

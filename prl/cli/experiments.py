@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from common.config import load_scenario
-from common.errors import ScenarioError
+from common.errors import ExitCode, ScenarioError
 from common.scope import Runner
 from prl.cli.args import at_least_one, load, overrides_of, scenario_args, shortcut_args
 
@@ -207,7 +207,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             records = sweep.run_sweep(cells, spec, out, backend, advance, stderr.print, on_cell)
     except KeyboardInterrupt:
         stderr.print(f"prl sweep: stopped; the finished cells are in {out / 'cells'} and a rerun skips them")
-        return 130
+        return ExitCode.INTERRUPTED
     sweep.write_outputs(records, spec, base, out, time.perf_counter() - start, where)
     print((out / "sweep.md").read_text())
     print(f"wrote {out}/ (sweep.md, sweep.csv, sweep.json, plots; cells/)")

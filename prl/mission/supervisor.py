@@ -36,14 +36,7 @@ from rich.table import Table
 
 from common import keys
 from common.config import Scenario
-from common.errors import (
-    EXIT_BAD_INPUT,
-    EXIT_INCOMPLETE,
-    EXIT_RECORDING_INCOMPLETE,
-    EXIT_WRITE_FAILED,
-    PrlError,
-    RuntimeFailure,
-)
+from common.errors import ExitCode, PrlError, RuntimeFailure
 from common.keys import uav_spec
 from common.messages import Learning, Limits, NodeStats, Status
 from common.node import Node
@@ -89,13 +82,14 @@ class Supervisor:
         self.summary: dict | None = None
         self.alive: set[str] = set()
         self.world_state = "starting"
-        self.failed: str | None = None
-        self.exit_code = 0
+        self.failed: str | None = None                 # the process that failed for good, and how
+        self.failure = ExitCode.OK
+        self.recording_damaged = False                 # a recorder failed or its file had to be recovered
         self.endpoint = endpoint_of(options, free_port())
         self.policies = team_policies(scenario.run.policies, scenario.world.n_uavs)   # each UAV's, by id
 
     # -- running ----------------------------------------------------------------------------------
-    def run(self) -> int:
+    def run(self) -> ExitCode:
         if self.opt.certs is not None and self._missing_identities():
             self._make_certs()
         self.procs = plan(self.scenario, self.opt, self.endpoint)
@@ -115,7 +109,7 @@ class Supervisor:
         try:
             node = self._connect()
             if node is None:
-                return 130
+                return ExitCode.INTERRUPTED
             if "recorder" in self.procs:
                 self.procs["recorder"].start()
                 self._await_alive(self.procs["recorder"])
@@ -126,15 +120,15 @@ class Supervisor:
             if self._mission_complete():
                 self._await_final_learning(node)
                 self._write_summary([])          # before the recorder's drain, which may take long
-            elif self.exit_code == EXIT_INCOMPLETE and self.failed:     # an agent lost its world
+            elif self.failure == ExitCode.INCOMPLETE:      # an agent lost its world
                 self._write_summary([f"{self.failed}: {self.procs[self.failed].last_line()}"])
         finally:
             self._shutdown(node)
         if self.summary is not None and "recorder" in self.procs:
             summary.add_recording(self.summary, self._recording_loss(), self.opt.out)
-        if self.summary is not None and not self.summary["complete"]:
-            self.exit_code = self.exit_code or EXIT_INCOMPLETE
-        return self._report()
+        outcome = self._outcome()
+        self._report(outcome)
+        return outcome
 
     def _connect(self) -> Node | None:
         """Start the router (if this mission has its own) and open the supervisor's session: the router is ready
@@ -166,7 +160,7 @@ class Supervisor:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while proc.name not in self.alive and not self.stop_event.is_set():
             if (code := proc.poll()) is not None:
-                failure = PrlError if code == EXIT_BAD_INPUT else RuntimeFailure
+                failure = PrlError if code == ExitCode.BAD_INPUT else RuntimeFailure
                 raise failure(f"{proc.name} exited with {code} at start: {proc.last_line()}")
             if time.monotonic() > deadline:
                 raise RuntimeFailure(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
@@ -216,7 +210,7 @@ class Supervisor:
                 self._drain(node)
                 failure = self.manager.check(self.world_state == "done")
                 if failure is not None:
-                    self.failed, self.exit_code = failure
+                    self.failed, self.failure = failure
                 if self.failed or self._mission_complete():
                     break
                 if live:
@@ -257,7 +251,7 @@ class Supervisor:
         stop when the world says the mission is done; the summary then checks their q-values are final)."""
         world = self.procs.get("world")
         if world is not None:
-            return world.poll() in (0, EXIT_INCOMPLETE) and self.world_state == "done"
+            return world.poll() in (ExitCode.OK, ExitCode.INCOMPLETE) and self.world_state == "done"
         agents = self.manager.agents()
         return bool(agents) and all(p.state == "finished" for p in agents)
 
@@ -330,12 +324,11 @@ class Supervisor:
         if code is None:
             self.console.print(f"[red]prl up: recorder: {result}: it recorded nothing for "
                                f"{time.monotonic() - last_progress:.0f} s[/red]")
-        elif code == EXIT_WRITE_FAILED:
-            self.exit_code = self.exit_code or 1
-            self.recording_unwritable = True
+        elif code == ExitCode.WRITE_FAILED:
+            self.recording_damaged = self.recording_unwritable = True
             self.console.print(f"[red]prl up: the recording is incomplete: {proc.last_line()}[/red]")
             return      # its disk is full: recover it elsewhere, as the recorder's error says
-        elif code == EXIT_RECORDING_INCOMPLETE:
+        elif code == ExitCode.INCOMPLETE:
             self.console.print(f"[red]prl up: the recorder stopped at its drain limit "
                                f"({self.opt.drain_limit_s:.0f} s) before writing everything[/red]")
         else:
@@ -344,7 +337,7 @@ class Supervisor:
 
     def _recover_and_report(self) -> None:
         """Recover this session's damaged recordings and report what the whole recording lost (exit status 1)."""
-        self.exit_code = self.exit_code or 1
+        self.recording_damaged = True
         self.recording_lost = self._exact_loss()
 
     def _note_report(self, key: str, msg: NodeStats) -> None:
@@ -378,26 +371,36 @@ class Supervisor:
         return lost
 
     # -- the outcome --------------------------------------------------------------------------------
-    def _report(self) -> int:
+    def _outcome(self) -> ExitCode:
+        """The mission's exit status, decided here only: a process that failed for good says how (it refused its
+        configuration, lost its world, or kept crashing), else a damaged recording fails the mission, else an
+        incomplete summary makes it incomplete."""
+        if self.failed:
+            return self.failure
+        if self.recording_damaged:
+            return ExitCode.FAILED
+        if self.summary is not None and not self.summary["complete"]:
+            return ExitCode.INCOMPLETE
+        return ExitCode.OK
+
+    def _report(self, outcome: ExitCode) -> None:
         if self.failed:
             proc = self.procs[self.failed]
-            if self.exit_code == EXIT_INCOMPLETE:
+            if outcome == ExitCode.INCOMPLETE:
                 self.console.print(f"[red]prl up: {self.failed} heard nothing from its world, so the mission ended "
-                                   f"here INCOMPLETE (exit {EXIT_INCOMPLETE})[/red]: {proc.last_line()}")
+                                   f"here INCOMPLETE (exit {outcome.value})[/red]: {proc.last_line()}")
                 if self.summary is not None:
                     self._print_summary()
-            elif self.exit_code == EXIT_BAD_INPUT:
-                self.console.print(f"[red]prl up: {self.failed} refused to run (exit {EXIT_BAD_INPUT}), so the mission "
+            elif outcome == ExitCode.BAD_INPUT:
+                self.console.print(f"[red]prl up: {self.failed} refused to run (exit {outcome.value}), so the mission "
                                    f"stopped[/red]: {proc.last_line()}")
             else:
                 self.console.print(f"[red]prl up: {self.failed} failed permanently[/red]; its log ({proc.log_path}) "
                                    f"ends with:\n{proc.tail()}")
-            return self.exit_code
-        if self.summary is not None:
+        elif self.summary is not None:
             self._print_summary()
         else:
             self.console.print("prl up: stopped before the mission finished")
-        return self.exit_code
 
     def _write_summary(self, incomplete: list[str]) -> None:
         uavs = self._learners()

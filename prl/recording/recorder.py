@@ -35,7 +35,7 @@ from typing import Any
 from agent.labels import calibration_path
 from common import keys
 from common.config import Scenario, check_world_info
-from common.errors import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, PrlError
+from common.errors import ExitCode, PrlError
 from common.messages import (
     Limits,
     MessageError,
@@ -401,8 +401,8 @@ def main(scenario: Scenario, run: str, connect: str, out: Path, stop: threading.
     if recorder.mcap.error is not None:
         log.error("the recording stopped at a %s; %d messages after it were not written", recorder.mcap.error,
                   recorder.mcap.unwritten)
-        return EXIT_WRITE_FAILED
+        return ExitCode.WRITE_FAILED
     clean = print_comparison(comparison, Console(stderr=True, width=160))
     files = ", ".join(map(str, recorder.mcap.paths))
     log.info("wrote %s (%s)", files, "nothing lost" if clean else "SOME MESSAGES MISSING, see the table")
-    return 0 if drained else EXIT_RECORDING_INCOMPLETE
+    return ExitCode.OK if drained else ExitCode.INCOMPLETE

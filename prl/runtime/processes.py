@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from common.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, EXIT_WORLD_LOST
+from common.errors import ExitCode
 from prl.runtime.launch import launch
 from prl.runtime.lifecycle import PARENT_ENV
 
@@ -117,7 +117,7 @@ class ProcessManager:
     def agents(self) -> list[Proc]:
         return [p for n, p in self.procs.items() if is_agent_process(n)]
 
-    def check(self, mission_done: bool) -> tuple[str, int] | None:
+    def check(self, mission_done: bool) -> tuple[str, ExitCode] | None:
         """Restart the crashed processes whose backoff is over and schedule the newly crashed; returns (name,
         exit status for `prl up`) of one that failed for good: it refused its configuration (exit 2, never
         restarted) or crashed `max_restarts` times (1)."""
@@ -133,22 +133,22 @@ class ProcessManager:
             if code == 0 and (is_agent_process(name) or mission_done):
                 proc.state = "finished"     # an agent exits 0 when the mission is done or it was told to stop
                 continue
-            if code == EXIT_INCOMPLETE and name == "world" and mission_done:
+            if code == ExitCode.INCOMPLETE and name == "world" and mission_done:
                 proc.state = "finished"     # to its end, without part of its team: the summary says who
                 continue
-            if code == EXIT_WORLD_LOST and is_agent_process(name):
+            if code == ExitCode.WORLD_LOST and is_agent_process(name):
                 proc.state = "world lost"   # restarting it would not bring its world back
                 self.say(f"[red]prl up: {name} lost its world[/red]: {proc.last_line()}")
-                return name, EXIT_INCOMPLETE
+                return name, ExitCode.INCOMPLETE
             if code == 0:                   # a world stopped from outside before the end: it resumes when restarted
                 self.say("[yellow]prl up: the world exited before the mission was done[/yellow]")
-            if code == EXIT_BAD_INPUT:
+            if code == ExitCode.BAD_INPUT:
                 proc.state = "refused"
-                return name, EXIT_BAD_INPUT
+                return name, ExitCode.BAD_INPUT
             self.say(f"[yellow]prl up: {name} (pid {proc.pid}) exited with {code}[/yellow]; log tail:\n{proc.tail()}")
             if proc.restarts >= self.max_restarts:
                 proc.state = "failed"
-                return name, 1
+                return name, ExitCode.FAILED
             proc.restarts += 1
             proc.state = "backoff"
             proc.restart_at = now + BACKOFF_START_S * 2 ** (proc.restarts - 1)

@@ -12,7 +12,7 @@ import signal
 import time
 from pathlib import Path
 
-from common.errors import EXIT_INCOMPLETE
+from common.errors import ExitCode
 from tests.support.cluster import reap, start_up, world_cycle
 
 SEED = 20
@@ -85,7 +85,7 @@ def test_a_team_in_hosts_survives_random_kills_and_says_what_it_lost(tmp_path):
         reap(proc)
     elapsed = time.monotonic() - started
     log = err.read_text()
-    assert code == EXIT_INCOMPLETE, log[-4000:]
+    assert code == ExitCode.INCOMPLETE, log[-4000:]
     for victim in set(victims):                        # each victim was restarted, and nothing failed for good
         assert f"restarting {victim}" in log, log[-4000:]
     assert "failed permanently" not in log

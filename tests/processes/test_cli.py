@@ -90,12 +90,12 @@ def test_broken_scenario_exits_2_with_a_clear_message(tmp_path):
     bad.write_text("[learning]\nalpha = 'fast'\n")
     result = prl("train", str(bad), check=False)
     assert result.returncode == 2
-    assert f"{bad}: learning.alpha: must be a number" in result.stderr
+    assert f"{bad}: learning.alpha: expected float, got str 'fast'" in result.stderr
     assert "Traceback" not in result.stderr
     missing = prl("calibrate", str(tmp_path / "missing.toml"), check=False)
     assert missing.returncode == 2 and "not found" in missing.stderr
     override = prl("train", "--set", "world.n_uavs=0", check=False)
-    assert override.returncode == 2 and "world.n_uavs: must be >= 1" in override.stderr
+    assert override.returncode == 2 and "world.n_uavs: expected int >= 1, got 0" in override.stderr
 
 
 def test_messages_prints_the_contract_from_the_code():

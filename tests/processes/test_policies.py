@@ -96,7 +96,7 @@ def test_the_outside_example_trains_on_the_env_flies_over_zenoh_recorded_and_pri
     import sys
     from pathlib import Path
 
-    docs = Path(__file__).resolve().parent.parent / "docs"
+    docs = Path(__file__).resolve().parents[2] / "docs"
     env = {**os.environ, "PYTHONPATH": str(docs)}
     done = subprocess.run([sys.executable, str(docs / "examples" / "mine.py"), "--episodes", "3", "--cycles", "100",
                            "--steps", "60", "--test-steps", "20", "--out", str(tmp_path)], capture_output=True,

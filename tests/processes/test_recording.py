@@ -421,7 +421,7 @@ def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recordi
         topic = contents.topic(m)
         if topic not in fields:
             fields[topic] = set(json.loads(m.data))
-    layout = json.loads((Path(__file__).parent.parent / "deploy/foxglove/prl.layout.json").read_text())
+    layout = json.loads((Path(__file__).resolve().parents[2] / "deploy/foxglove/prl.layout.json").read_text())
     panels = layout["configById"]
     for pid, cfg in panels.items():
         for p in cfg.get("paths", []):

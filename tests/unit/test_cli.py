@@ -40,3 +40,16 @@ def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_fo
     assert agent_groups(list(range(1, 11)), 4) == {"host-1-4": [1, 2, 3, 4], "host-5-8": [5, 6, 7, 8],
                                                    "host-9-10": [9, 10]}
     assert agent_groups([1, 2], 1) == {"agent-1": [1], "agent-2": [2]}
+
+
+def test_the_exit_codes_are_documented_once_as_prl_help_prints_them():
+    from pathlib import Path
+
+    from common.errors import EXIT_MEANINGS, ExitCode
+    from prl.cli import build_parser
+
+    table = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
+    rows = dict(line.strip("|").split(" | ", 1) for line in table.splitlines() if line[:3] in ("| 0", "| 1", "| 2",
+                "| 3", "| 4", "| 5"))
+    assert {int(code): meaning.strip(" |") for code, meaning in rows.items()} == {c.value: EXIT_MEANINGS[c] for c in ExitCode}
+    assert set(EXIT_MEANINGS) == set(ExitCode) and ExitCode.table() in build_parser().format_help()
