@@ -27,7 +27,7 @@ _INT64 = (-(1 << 63), (1 << 63) - 1)
 _DOUBLE = sys.float_info.max  # a float within +-this is finite: NaN fails both bounds
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
 _ENCODE = msgspec.msgpack.Encoder().encode
-"""msgpack, the same bytes as msgpack.packb(use_bin_type=True) gives (tested), about 3x faster."""
+"""msgpack, the same bytes as msgpack.packb(use_bin_type=True) gives (tested), faster."""
 
 
 class Message(Protocol):

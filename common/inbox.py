@@ -101,8 +101,8 @@ class Inbox:
 
     def _drain(self) -> None:
         """Up to PUMP_BATCH samples of each subscription: a flooded one cannot starve the others. Most FIFOs are
-        empty at most rounds (a host has one per hosted UAV), so an empty one costs one call: 137 us a round over
-        502 of them, against 360 us for a loop per FIFO."""
+        empty at most rounds (a host has one per hosted UAV), so an empty one costs one call, not a loop set up
+        per FIFO."""
         for source, take in self._takes:
             sample = take()
             taken = 0

@@ -240,7 +240,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, 
 
 def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
     """A recorded message's content (JSON) in this schema version: v4's Sensors said who took part in the cycle
-    as N booleans per message (`team`, 2 MB a phase at 1000 UAVs); v5 lists who did not (`absent`); v6's NodeStats
+    as N booleans per message (`team`, N * N booleans a phase); v5 lists who did not (`absent`); v6's NodeStats
     count policy errors (none before: only the fuzzy learner flew). Nothing else changed. Raises MessageError for a
     version this code cannot read."""
     version = content.get("v")

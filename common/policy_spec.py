@@ -48,11 +48,3 @@ def check_policy_state(spec: str, n: int, state: object | None) -> None:
     if state is not None and len(outside) != 1:
         raise ScenarioError(f"--policy-state {state}: the team flies {len(outside)} outside policies "
                             f"({', '.join(outside) or 'none'}); it loads into exactly one")
-
-
-def spec_of(by_uav: dict[int, str]) -> str:
-    """The canonical spec of a team's policies: one name for a team of one policy, else `IDS=NAME` items by name."""
-    names = sorted(set(by_uav.values()))
-    if len(names) == 1:
-        return names[0]
-    return ";".join(f"{uav_spec(sorted(k for k, v in by_uav.items() if v == name))}={name}" for name in names)

@@ -73,7 +73,7 @@ class ZenohTransport(Transport):
 
     def subscribe_fifo(self, key_expr: str, capacity: int, expected: Sequence[str] = ()) -> Fifo:
         # zenoh routes a sample on a key this session has not declared by matching it against every key the session
-        # knows: 85 us a sample beside 1000 publishers of sibling keys, 5 us once its key is declared (BENCHMARKS.md)
+        # knows, many times slower beside many sibling publishers than once its key is declared (`prl bench zenoh`)
         declared = [self.session.declare_keyexpr(key) for key in expected]
         sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
         fifo = sub.handler       # kept: after the undeclare, what it holds can still be taken

@@ -1,5 +1,5 @@
 """Orchestration, as feature packages; each names its public modules in `PUBLIC` (what other packages may import;
-tests/test_layers.py enforces it and the directions between packages):
+tests/unit/test_layers.py enforces it and the directions between packages):
 
 - `prl.env`: the public environment API (the world as a PettingZoo ParallelEnv).
 - `prl.cli`: the `prl` command line, parsing and printing only; nothing imports it.

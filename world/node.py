@@ -229,7 +229,7 @@ class WorldNode:
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
-        pairs = np.divmod(np.flatnonzero(tracked[0]), tracked.shape[2])   # (UAV, target) order; 17x np.nonzero's speed
+        pairs = np.divmod(np.flatnonzero(tracked[0]), tracked.shape[2])   # (UAV, target) order, faster than np.nonzero
         s = self.world.state
         self.reward_sums[self.mode].add(rewards[0].tolist())
         self.reward_counts[self.mode] += self.n

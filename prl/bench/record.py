@@ -16,7 +16,7 @@ from mcap.writer import Writer as LibraryWriter
 
 from prl.bench.cpu import stat_file
 from prl.bench.distributed import bench_router, lockstep_mission, lockstep_scenario_args
-from prl.bench.recorded import lost_messages, start_recorder, stop_recorder
+from prl.bench.recorder_process import lost_messages, start_recorder, stop_recorder
 from prl.bench.report import report
 from prl.recording.mcap_writer import Writer
 from prl.recording.reading import read_mcap

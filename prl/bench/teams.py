@@ -17,7 +17,7 @@ from agent.labels import load_labels
 from common.config import load_scenario
 from prl.bench.cpu import stat_file
 from prl.bench.distributed import bench_router, isolated_message_cpu_us, lockstep_mission, lockstep_scenario_args
-from prl.bench.recorded import lost_messages, recorded_messages, start_recorder, stop_recorder
+from prl.bench.recorder_process import lost_messages, recorded_messages, start_recorder, stop_recorder
 from prl.bench.report import report
 from prl.experiments.runner import RunBatch
 from prl.mission.plan import agent_groups, default_per_process

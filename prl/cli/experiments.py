@@ -51,7 +51,7 @@ def add_calibrate(sub: Any) -> None:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from agent.labels import INPUTS
-    from prl.experiments.calibrate import calibrate, calibration_work, save_calibration
+    from prl.experiments.label_calibration import calibrate, calibration_work, save_calibration
     from prl.runtime.console import progress_bar
 
     overrides = overrides_of(args)
@@ -136,7 +136,7 @@ def cmd_baselines(args: argparse.Namespace) -> int:
 
 
 def cmd_calibration_study(args: argparse.Namespace) -> int:
-    from prl.experiments.calibration import default_arms, run_calibration_study, total_work
+    from prl.experiments.calibration_study import default_arms, run_calibration_study, total_work
 
     scenario = load(args, Runner.CALIBRATION_STUDY)
     if args.scheduler:

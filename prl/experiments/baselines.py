@@ -25,10 +25,11 @@ from prl.experiments.intervals import mean_ci, ratio_ci
 from prl.experiments.metrics import METRIC_DOCS, METRICS, team_metrics
 from prl.experiments.runner import RunBatch, greedy_team
 from prl.experiments.table1 import LAMBDAS, column_key
-from prl.experiments.teams import GreedyTeam, OracleTeam, RandomTeam, Team, run_episode
+from prl.experiments.teams import OracleTeam, Team, greedy_heuristic_team, random_heuristic_team, run_episode
 from prl.experiments.workers import Backend, call, report, run_pool, seed_chunks
 
-HEURISTICS: dict[str, Callable[[], Team]] = {"random": RandomTeam, "greedy": GreedyTeam, "oracle": OracleTeam}
+HEURISTICS: dict[str, Callable[[], Team]] = {"random": random_heuristic_team, "greedy": greedy_heuristic_team,
+                                              "oracle": OracleTeam}
 
 def policy_names() -> list[str]:
     return [*HEURISTICS, *(f"learned λ={column_key(lam)}" for lam in LAMBDAS)]

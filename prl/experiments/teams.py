@@ -3,7 +3,7 @@
 Each team is told the env and a seed on `reset` and returns every live agent's action on `act`:
 
 - `PolicyTeam`: any policy of the policy interface (common/decision.py), the one agent nodes fly too
-  (`prl up --policy`); `RandomTeam` and `GreedyTeam` are the built-in random and greedy policies
+  (`prl up --policy`); `random_heuristic_team` and `greedy_heuristic_team` are the built-in random and greedy policies
   (agent/policies.py). Random draws exactly what an all-zero-q fuzzy team draws, so on Table 1's test placements
   it equals the "before learning" column. (For greedy, subtracting a multiple of the peer potential x2 at the
   candidate, weights 0.002-0.1, changed nothing beyond noise: paper 16.3-16.7, team10 8.0-8.4 over 10 seeds.)
@@ -70,12 +70,12 @@ class PolicyTeam:
             self.policy.learn(self.uavs, rewards)
 
 
-def RandomTeam() -> PolicyTeam:
+def random_heuristic_team() -> PolicyTeam:
     """Uniform over the valid actions, on the test generators: Table 1's "before learning" team, draw for draw."""
     return PolicyTeam("random", "random")
 
 
-def GreedyTeam() -> PolicyTeam:
+def greedy_heuristic_team() -> PolicyTeam:
     """Decentralised, no learning: see agent/policies.py."""
     return PolicyTeam("greedy", "greedy")
 

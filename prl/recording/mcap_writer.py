@@ -1,7 +1,7 @@
 """An MCAP writer for many small messages: the bytes `mcap.writer.Writer` writes (chunked, zstd, message and chunk
 indexes, statistics, a summary with offsets, CRCs), with the per-message path cut to one struct pack and a few
 appends. The library's own `add_message` builds a record object and writes it field by field through a BytesIO
-(about 8 us a message, a third of the recorder's time at 1000 UAVs; BENCHMARKS.md); every record other than
+(`prl bench record` compares the two); every record other than
 messages and their indexes is still written by the library's record classes. The library's options are fixed at
 its defaults (every index, repeated schemas and channels, statistics, summary offsets, CRCs but no data CRC).
 tests/test_mcap_writer.py checks the output is byte for byte the library's for the same calls.

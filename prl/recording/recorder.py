@@ -28,6 +28,7 @@ import socket
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,9 @@ DRAIN_BATCH = 100        # samples written between progress reports while draini
 INFO_RETRY_S = 1.0
 STATS_INTERVAL_S = 1.0
 MAX_INVALID_PAYLOAD = 4096
-WRITE_DELAY_ENV = "PRL_RECORD_DELAY_S"   # tests: seconds to wait per message, a recorder slower than the mission
+SLOW_DISK_ENV = "PRL_RECORD_DELAY_S"
+"""Fault injection: seconds the recorder waits per message, a recorder slower than its mission (set at start;
+nothing of it is in the per-message path unless it is set)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,13 @@ class ChannelTally:
         self.next_seq = seq + 1
 
 
+def _slowed(handle: Callable[[str, bytes, float], None], delay_s: float) -> Callable[[str, bytes, float], None]:
+    def slowly(key: str, payload: bytes, arrival: float) -> None:
+        time.sleep(delay_s)
+        handle(key, payload, arrival)
+    return slowly
+
+
 class Recorder:
     def __init__(self, scenario: Scenario, node: Node, path: Path, stop: threading.Event, log: logging.Logger,
                  live: Any = None, split: Split = Split()):
@@ -129,7 +139,9 @@ class Recorder:
         self.recorded = 0
         self.running = False
         self.started = time.time()
-        self.write_delay_s = float(os.environ.get(WRITE_DELAY_ENV, 0) or 0)   # fault injection: a slow disk
+        slow_disk_s = float(os.environ.get(SLOW_DISK_ENV, 0) or 0)
+        if slow_disk_s > 0:
+            self._handle = _slowed(self._handle, slow_disk_s)          # type: ignore[method-assign]
         self.intake = Intake(node)
         node.announce()
         self._write_run_metadata()
@@ -241,8 +253,6 @@ class Recorder:
         return count
 
     def _handle(self, key: str, payload: bytes, arrival: float) -> None:
-        if self.write_delay_s:
-            time.sleep(self.write_delay_s)
         if self.start_time is None:
             self._learn_start_time(key, payload)
             if self.start_time is None:

@@ -21,7 +21,7 @@ from common.errors import ScenarioError
 from common.exact_sum import exact_mean
 from common.messages import Limits, NodeStats, WorldState
 from common.node import Node
-from common.policy_spec import check_policy_state, spec_of, team_policies
+from common.policy_spec import check_policy_state, team_policies
 from common.transport import MemoryHub, MemoryTransport
 from prl.env import parallel_env
 from prl.experiments.teams import PolicyTeam, run_episode
@@ -137,7 +137,7 @@ def test_a_policy_that_raises_or_leaves_its_mask_is_counted_per_uav_and_the_miss
 def test_team_policies_parse_group_and_refuse_what_does_not_fit():
     assert team_policies("fuzzy", 3) == {1: "fuzzy", 2: "fuzzy", 3: "fuzzy"}
     mixed = team_policies("1-2=fuzzy;3=greedy", 3)
-    assert mixed == {1: "fuzzy", 2: "fuzzy", 3: "greedy"} and spec_of(mixed) == "1-2=fuzzy;3=greedy"
+    assert mixed == {1: "fuzzy", 2: "fuzzy", 3: "greedy"}
     assert team_policies("greedy;2=examples.mine:Policy", 3) == {1: "greedy", 2: "examples.mine:Policy", 3: "greedy"}
     for bad, why in (("1-4=greedy", "not within"), ("1=greedy;1=random", "twice"), ("bogus", "not a policy"),
                      ("greedy;random", "two policies")):

@@ -12,7 +12,7 @@ import pytest
 from agent.fuzzy_pair import tied
 from common.config import builtin_names, load_scenario
 from common.errors import ScenarioError
-from prl.experiments.calibrate import calibrate
+from prl.experiments.label_calibration import calibrate
 
 TINY = {"model.calibration_runs": 3, "model.calibration_steps": 40, "run.train_steps": 60}
 
@@ -90,7 +90,7 @@ def test_every_built_in_calibration_file_records_how_it_was_made_and_fits_its_sc
 
 def test_a_tiny_calibration_study_writes_its_table_and_its_paper_arm_is_table1s_learned_team(tmp_path):
     from prl.experiments.baselines import run_learned
-    from prl.experiments.calibration import Arm, arm_scenario, run_calibration_study
+    from prl.experiments.calibration_study import Arm, arm_scenario, run_calibration_study
     from prl.experiments.workers import LocalBackend
 
     s = load_scenario("paper", {"run.train_steps": 60, "run.test_steps": 30})      # the paper's calibration

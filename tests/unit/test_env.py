@@ -15,7 +15,7 @@ from common.config import load_scenario
 from common.errors import PrlError, ScenarioError
 from prl.env import InvalidActionError, parallel_env
 from prl.experiments.runner import evaluate, train_and_test
-from prl.experiments.teams import FuzzyTeam, GreedyTeam, OracleTeam, RandomTeam, run_episode
+from prl.experiments.teams import FuzzyTeam, OracleTeam, greedy_heuristic_team, random_heuristic_team, run_episode
 
 
 @pytest.mark.parametrize("name", ["paper", "team10"])
@@ -61,7 +61,7 @@ def test_the_random_team_equals_table1s_before_learning_column():
     before = evaluate(scenario, load_labels(scenario), seeds, None, None, 80)     # (steps, B, N)
     env = parallel_env(scenario, cycles=80)
     for b, seed in enumerate(seeds):
-        rewards, _ = run_episode(env, RandomTeam(), seed, placement="test")
+        rewards, _ = run_episode(env, random_heuristic_team(), seed, placement="test")
         assert np.array_equal(rewards, before[:, b])
 
 
@@ -143,10 +143,10 @@ def test_a_broken_scenario_or_override_raises_our_clear_error(tmp_path):
         parallel_env(str(bad))
 
 
-@pytest.mark.parametrize("team", [GreedyTeam(), OracleTeam()], ids=lambda t: t.name)
+@pytest.mark.parametrize("team", [greedy_heuristic_team(), OracleTeam()], ids=lambda t: t.name)
 def test_the_heuristic_baselines_beat_a_random_team(team):
     env = parallel_env("paper", cycles=150)
-    random_rewards = [run_episode(env, RandomTeam(), s, "test")[0].mean() for s in range(3)]
+    random_rewards = [run_episode(env, random_heuristic_team(), s, "test")[0].mean() for s in range(3)]
     team_rewards = [run_episode(env, team, s, "test")[0].mean() for s in range(3)]
     assert np.mean(team_rewards) > 1.5 * np.mean(random_rewards)
 

@@ -23,8 +23,8 @@ import numpy as np
 from common.config import Scenario, apply_overrides
 from prl.experiments import plots
 from prl.experiments.baselines import HEURISTICS, heuristic_tasks, learned_tasks
-from prl.experiments.calibrate import calibrate, save_calibration
 from prl.experiments.intervals import Estimate, mean_ci, ratio_ci
+from prl.experiments.label_calibration import calibrate, save_calibration
 from prl.experiments.table1 import LAMBDAS, column_key
 from prl.experiments.workers import Backend, call, run_pool, seed_chunks
 
