@@ -13,6 +13,7 @@ import hashlib
 import math
 import sys
 import tomllib
+import types
 import typing
 from dataclasses import dataclass, field
 from importlib import resources
@@ -403,7 +404,7 @@ def _build_section(cls: type, values: dict[str, Any], section: str, where: str) 
 
 
 @functools.cache
-def _section_type(cls: type) -> type:
+def _section_type(cls: type) -> type[msgspec.Struct]:
     """A section's fields as a msgspec Struct: each field's type with its range and choices (`_f`), no other."""
     hints = typing.get_type_hints(cls)
     fields = []
@@ -416,15 +417,17 @@ def _section_type(cls: type) -> type:
 
 def _field_type(hint: Any, lo: float | None, hi: float | None, lo_open: bool, choices: tuple[str, ...] | None) -> Any:
     if typing.get_origin(hint) is tuple:
-        return tuple[_field_type(float, lo, hi, lo_open, None), ...]
+        return types.GenericAlias(tuple, (_field_type(float, lo, hi, lo_open, None), ...))     # tuple[that, ...]
     if hint is str:
         return Literal[choices] if choices else str
     if hint is bool:
         return bool
-    low = {"gt" if lo_open else "ge": lo} if lo is not None else {}
+    bounds: dict[str, Any] = {"gt" if lo_open else "ge": lo} if lo is not None else {}
     if hint is float and lo is None:
-        low = {"ge": -sys.float_info.max}       # NaN fails every bound; inf needs an open top
-    return Annotated[hint, msgspec.Meta(**low, **({"le": hi} if hi is not None else {}))]
+        bounds = {"ge": -sys.float_info.max}       # NaN fails every bound; inf needs an open top
+    if hi is not None:
+        bounds["le"] = hi
+    return Annotated[hint, msgspec.Meta(**bounds)]
 
 
 def _check_consistency(s: Scenario, where: str) -> None:

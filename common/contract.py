@@ -63,8 +63,8 @@ class Spec:
 
     def bounds(self, limits: Limits) -> tuple[float | None, float | None]:
         resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1, "N-1": limits.n_uavs - 1}
-        lo = resolve.get(self.lo, self.lo) if isinstance(self.lo, str) else self.lo
-        hi = resolve.get(self.hi, self.hi) if isinstance(self.hi, str) else self.hi
+        lo = resolve[self.lo] if isinstance(self.lo, str) else self.lo
+        hi = resolve[self.hi] if isinstance(self.hi, str) else self.hi
         return lo, hi
 
 

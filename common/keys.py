@@ -196,7 +196,9 @@ def parse_uav(key_str: str) -> tuple[str, int, str] | None:
 def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     """(run, role, id) of a liveliness key, or None."""
     p = parse(key_str)
-    return (p.run, p.role, p.ident) if p is not None and p.topic == "alive" else None
+    if p is None or p.topic != "alive" or p.role is None or p.ident is None:     # the alive pattern has both
+        return None
+    return p.run, p.role, p.ident
 
 
 def alive_uav(key_str: str, n: int) -> int | None:

@@ -28,12 +28,13 @@ def within(centres: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray
         return np.broadcast_to(np.arange(p), (b * q, p)).copy() if p else np.full((b * q, 1), EMPTY)
     if q * p <= BRUTE_FORCE_PAIRS:
         inside = squared_distances(centres, points) <= radius * radius           # (B, Q, P)
-        return _pack(np.nonzero(inside.reshape(b * q, p)), b * q)
+        row, index = np.nonzero(inside.reshape(b * q, p))
+        return _pack(row, index, b * q)
     lists = [row for c, pts in zip(centres, points) for row in cKDTree(pts).query_ball_point(c, radius,
                                                                                               return_sorted=True)]
     lengths = np.fromiter(map(len, lists), dtype=np.int64, count=b * q)
     flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(lengths.sum()))
-    return _pack((np.repeat(np.arange(b * q), lengths), flat), b * q)
+    return _pack(np.repeat(np.arange(b * q), lengths), flat, b * q)
 
 
 def within_lists(centres: np.ndarray, points: np.ndarray, radius: float) -> list[list[int]]:
@@ -59,9 +60,8 @@ def nearest(points: np.ndarray, sources: np.ndarray) -> np.ndarray:
     return np.stack([cKDTree(src).query(pts, k=1)[1] for pts, src in zip(points, sources)])
 
 
-def _pack(pairs: tuple[np.ndarray, np.ndarray], rows: int) -> np.ndarray:
+def _pack(row: np.ndarray, index: np.ndarray, rows: int) -> np.ndarray:
     """Row-major (row, index) pairs, sorted by row then index, into EMPTY-padded rows."""
-    row, index = pairs
     counts = np.bincount(row, minlength=rows)
     out = np.full((rows, max(1, int(counts.max(initial=0)))), EMPTY, dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])

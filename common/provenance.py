@@ -13,7 +13,7 @@ import platform
 import socket
 import subprocess
 from datetime import datetime, timezone
-from importlib import metadata
+from importlib import import_module, metadata
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +33,10 @@ def cpu_model() -> str:
 
 def numpy_simd() -> dict[str, list[str]]:
     """numpy's SIMD baseline (compiled in) and the dispatched features this CPU has (chosen at run time)."""
-    try:
-        from numpy._core import _multiarray_umath as umath
+    try:                      # a private module numpy ships no stub for
+        umath = import_module("numpy._core._multiarray_umath")
     except ImportError:       # numpy < 2
-        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+        umath = import_module("numpy.core._multiarray_umath")
     features = getattr(umath, "__cpu_features__", {})
     return {"baseline": list(getattr(umath, "__cpu_baseline__", [])),
             "dispatched": [f for f in getattr(umath, "__cpu_dispatch__", []) if features.get(f)]}

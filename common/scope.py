@@ -43,8 +43,8 @@ class Runner(enum.Enum):
 
     def refuse_ignored(self, overrides: dict[str, Any]) -> None:
         """ScenarioError naming the fields (by `section.field`) among `overrides` this runner cannot honour."""
-        ignored = [f for f in overrides if f in self.ignored]
-        if ignored:
-            one = len(ignored) == 1
-            raise ScenarioError(f"{', '.join(ignored)}: {self.who} cannot honour {'this field' if one else 'these fields'}"
+        refused = [f for f in overrides if f in self.ignored]
+        if refused:
+            one = len(refused) == 1
+            raise ScenarioError(f"{', '.join(refused)}: {self.who} cannot honour {'this field' if one else 'these fields'}"
                                 f"; leave {'it' if one else 'them'} out")
