@@ -14,6 +14,7 @@ import os
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from common.config import Scenario, scenario_problems
 from common.errors import CheckpointError
@@ -53,7 +54,7 @@ class Checkpoint:
     @classmethod
     def of(cls, scenario: Scenario, uav: int, run: str, step: int, epsilon: float, q_motion: tuple[float, ...],
            q_sensor: tuple[float, ...], trace_motion: tuple[float, ...] = (0.0,) * 4,
-           trace_sensor: tuple[float, ...] = (0.0,) * 4, **state: object) -> Checkpoint:
+           trace_sensor: tuple[float, ...] = (0.0,) * 4, **state: Any) -> Checkpoint:
         """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them; `state`: the
         fields that carry a cycle on (mode, next_step, rng_state, last_reward, pending_*, episode_*)."""
         return cls(uav=uav, run=run, scenario=scenario.name, fingerprint=scenario.fingerprint,

@@ -13,8 +13,8 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
-from typing import Protocol
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -46,7 +46,11 @@ class ClockedHost(Protocol):
     stop: threading.Event
     log: logging.Logger
     n: int                          # the team's size
-    uavs: Sequence[ClockedUav]       # by row
+    if TYPE_CHECKING:               # read-only, so that a host's list of its own UAV type fits; an annotation at run time
+        @property
+        def uavs(self) -> Sequence[ClockedUav]: ...     # by row
+    else:
+        uavs: Sequence[ClockedUav]
     book: BeaconBook                # peers' beacons: the newest cycle heard of each, per hosted UAV
     alive: np.ndarray               # (n + 1,) bool: the agents' liveliness, by UAV id
     alive_version: int              # counts liveliness changes
@@ -60,6 +64,23 @@ class ClockedHost(Protocol):
     def decide_align(self, batch: Batch) -> None: ...
 
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None: ...
+
+
+class AgentClock(Protocol):
+    """What the agent host's loop uses of its clock."""
+
+    @property
+    def idle(self) -> bool: ...
+
+    def on_sensors(self, row: int, msg: SensorStruct) -> None: ...
+
+    def wait_s(self) -> float: ...
+
+    def awaits_sensors(self) -> int | None: ...
+
+    def advance(self) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class AgentLockstepClock:
@@ -232,4 +253,4 @@ class AgentAsyncClock:
         """Nothing is open between sensor messages."""
 
 
-AGENT_CLOCKS = {"lockstep": AgentLockstepClock, "async": AgentAsyncClock}
+AGENT_CLOCKS: dict[str, Callable[[ClockedHost], AgentClock]] = {"lockstep": AgentLockstepClock, "async": AgentAsyncClock}

@@ -184,7 +184,7 @@ class AgentHost:
 
     def _on_beacon(self, item: Received) -> None:
         """Keep a peer's beacon once; each hosted UAV (not its sender) hears it through its own link model."""
-        k, msg = keys.parse_uav(item.key)[1], item.message
+        k, msg = keys.uav_of(item.key), item.message
         if not 1 <= k <= self.n:
             return
         if item.to is not None:                     # a delayed beacon reaching one hosted UAV now

@@ -39,7 +39,9 @@ class PolicyError(PrlError):
 
 class RandomPolicy:
     def __init__(self, seed: int = 0) -> None:
-        self.seed, self.rngs, self.noise = seed, {}, {}
+        self.seed = seed
+        self.rngs: dict[int, np.random.Generator] = {}
+        self.noise: dict[int, np.ndarray] = {}
 
     def reset(self, uavs: list[int], seed: int, mode: str) -> None:
         role = "test-agent" if mode == "test" else "agent"

@@ -140,14 +140,14 @@ class PolicyBrain:
         s, m_ = self.host.scenario, self.host.scenario.model
         held = [self.held.pop(i, None) for i, _ in batch]      # None: no align of this cycle here (nothing tracked)
         slots = np.full((len(batch), max((len(h[0]) for h in held if h is not None), default=1)), EMPTY)
-        for b, h in enumerate(held):
-            if h is not None:
-                slots[b, :len(h[0])] = h[0]
+        for b, kept in enumerate(held):
+            if kept is not None:
+                slots[b, :len(kept[0])] = kept[0]
         announced = self.host.book.announced(rows, counted, own_pos, s.link.comm_range, slots)
         rewards = np.zeros(len(batch))
-        for b, (i, msg) in enumerate(batch):
-            if held[b] is not None:
-                target_ids, tracked, dist, values = held[b]
+        for b, ((i, msg), kept) in enumerate(zip(batch, held)):
+            if kept is not None:
+                target_ids, tracked, dist, values = kept
                 peers = announced[b, :len(target_ids)]
                 rewards[b] = reward(tracked, dist, values, tracked.astype(np.int64) + peers, m_.d_floor,
                                     m_.reward_exponent)

@@ -193,6 +193,14 @@ def parse_uav(key_str: str) -> tuple[str, int, str] | None:
     return (p.run, p.k, p.topic) if p is not None and p.k is not None else None
 
 
+def uav_of(key_str: str) -> int:
+    """The UAV id of a key known to be a UAV key (delivered by a subscription to UAV keys)."""
+    parsed = parse_uav(key_str)
+    if parsed is None:
+        raise KeyExpressionError(f"{key_str} is not a UAV key")
+    return parsed[1]
+
+
 def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     """(run, role, id) of a liveliness key, or None."""
     p = parse(key_str)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,6 +48,20 @@ class ClockedWorld(Protocol):
     def publish_sensors(self, t: int, phase: str, team: set[int]) -> None: ...
 
     def publish_state(self, t: int) -> None: ...
+
+
+class WorldClock(Protocol):
+    """What the world node's loop uses of its clock."""
+
+    def begin(self, t: int) -> None: ...
+
+    def on_command(self, k: int, cmd: CommandStruct) -> None: ...
+
+    def wait_s(self) -> float: ...
+
+    def finished(self) -> bool: ...
+
+    def result(self) -> dict[str, Any]: ...
 
 
 class WorldLockstepClock:
@@ -174,10 +189,12 @@ class WorldAsyncClock:
             self.w.aims[k - 1] = cmd.aim
 
     def wait_s(self) -> float:
+        assert self.next_tick is not None        # begin sets it
         return min(max(self.next_tick - time.monotonic(), 0.0), MAX_WAIT_S)
 
     def finished(self) -> bool:
         w = self.w
+        assert self.next_tick is not None        # begin sets it
         if time.monotonic() < self.next_tick and not w.stop.is_set():
             return False
         pos = w.world.state.uav_pos[0]
@@ -219,4 +236,4 @@ class PhaseTimes:
         return {part: 1e6 * total / self.cycles for part, total in self.sums.items()}
 
 
-WORLD_CLOCKS = {"lockstep": WorldLockstepClock, "async": WorldAsyncClock}
+WORLD_CLOCKS: dict[str, Callable[[ClockedWorld], WorldClock]] = {"lockstep": WorldLockstepClock, "async": WorldAsyncClock}

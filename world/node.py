@@ -89,16 +89,18 @@ class WorldNode:
                 "scenario_toml": self.scenario.canonical_toml(),
                 "reward_partials": {m: e.partials for m, e in self.reward_sums.items()},
                 "reward_counts": self.reward_counts, "attendance": self.attendance.state()}
-        self.checkpoint_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.checkpoint_path.with_suffix(".tmp")
+        path = self.checkpoint_path
+        assert path is not None                 # called only for a world that keeps a checkpoint
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
         try:
             tmp.write_text(json.dumps(data))
-            os.replace(tmp, self.checkpoint_path)
+            os.replace(tmp, path)
         except OSError as exc:
             if exc.errno not in DISK_FULL:
                 raise
             self.log.error("cannot save %s (%s); the mission goes on, the last saved checkpoint stays",
-                           self.checkpoint_path, exc.strerror)
+                           path, exc.strerror)
 
     def _resume(self, data: dict) -> None:
         self.mode = data["mode"]
@@ -211,7 +213,7 @@ class WorldNode:
             self.node.pump(self.clock.wait_s(), self._on_command)
 
     def _on_command(self, item: Received) -> None:
-        k = keys.parse_uav(item.key)[1]
+        k = keys.uav_of(item.key)
         if 1 <= k <= self.n:
             self.clock.on_command(k, item.message)
 

@@ -250,7 +250,7 @@ class Supervisor:
             elif isinstance(msg, Status):
                 self.world_state = msg.state
             else:             # a Learning, as the codec's checked struct: a large team sends a thousand a cycle
-                self.learning[keys.parse_uav(item.key)[1]] = msg
+                self.learning[keys.uav_of(item.key)] = msg
 
     def _mission_complete(self) -> bool:
         """Where the world runs: it finished the mission. Elsewhere: every agent of this machine finished (they

@@ -78,7 +78,7 @@ PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav"
 @derived(Learning, "prl.LearningPlot", PLOT_SCHEMA)
 def learning_plot(key: str, msg: Learning, log_time: int, scenario: Scenario) -> tuple[str, dict[str, Any]]:
     """/plot/uav/K: one named field per plotted value (Foxglove plots a JSON array as one series)."""
-    k = keys.parse_uav(key)[1]
+    k = keys.uav_of(key)
     values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
               **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
               **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}

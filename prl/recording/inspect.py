@@ -58,7 +58,7 @@ class Tally:
         """A learning message on `topic`: its reward; its q-values too while its UAV is the lowest-numbered."""
         if topic not in self.rewards:
             self.rewards[topic] = {"train": [], "test": []}
-            self.uav[topic] = k = keys.parse_uav(topic)[1]
+            self.uav[topic] = k = keys.uav_of(topic)
             held = self.uav[next(iter(self.q))] if self.q else None
             if held is None or k < held:
                 self.q = {topic: []}
