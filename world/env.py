@@ -54,7 +54,7 @@ def agent_name(k: int) -> str:
 class UavParallelEnv(ParallelEnv):
     """N UAVs of one scenario's world; see the module docstring for spaces, rewards and episodes."""
 
-    metadata = {"name": "prl_uav_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 4}
+    metadata: dict[str, Any] = {"name": "prl_uav_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 4}
 
     def __init__(self, scenario: Scenario, max_cycles: int | None = None, render_mode: str | None = None,
                  strict: bool = False, cycles: int | None = None):
@@ -72,8 +72,9 @@ class UavParallelEnv(ParallelEnv):
         self.possible_agents = [agent_name(k) for k in range(1, self.n + 1)]
         self.agents: list[str] = []
         self.charges = np.asarray(w.charges, dtype=float)
+        observation = gymnasium.spaces.Box(*self._observation_bounds(), dtype=np.float32)
         self._obs_space = gymnasium.spaces.Dict({
-            "observation": gymnasium.spaces.Box(*self._observation_bounds(), dtype=np.float32),
+            "observation": observation,
             "action_mask": gymnasium.spaces.Box(0, 1, (N_MOVES + self.k_slots,), dtype=np.int8)})
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
@@ -84,7 +85,7 @@ class UavParallelEnv(ParallelEnv):
         self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
         self._sensed: Observation | None = None
         self._masks = np.zeros((self.n, N_MOVES + self.k_slots), dtype=np.int8)
-        self._flat = np.zeros((self.n, self._obs_space["observation"].shape[0]), dtype=np.float32)
+        self._flat = np.zeros((self.n, observation.shape[0]), dtype=np.float32)
 
     # -- spaces --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
@@ -153,7 +154,7 @@ class UavParallelEnv(ParallelEnv):
                 rewards[agent] = float(r)
             self.cycle += 1
             if not truncated:
-                rerandomized = self.world.begin_cycle()
+                rerandomized = self._require_world().begin_cycle()
             self.phase = MOVE
         self._sense()
         observations, infos = self._observations(), self._infos(rerandomized, invalid)
@@ -164,9 +165,10 @@ class UavParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        s = self._require_world().state
+        w = self._require_world()
+        s = w.state
         uavs = np.column_stack([s.uav_pos[0], self.aims]).ravel()
-        targets = np.column_stack([s.target_pos[0], self.world.target_values]).ravel()
+        targets = np.column_stack([s.target_pos[0], w.target_values]).ravel()
         return np.concatenate([uavs, targets, [float(self.phase == ALIGN)]]).astype(np.float32)
 
     def render(self) -> np.ndarray | None:
@@ -175,8 +177,9 @@ class UavParallelEnv(ParallelEnv):
             gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array'")
             return None
         from world.render import arena_image  # matplotlib only when rendering
-        s = self._require_world().state
-        return arena_image(self.scenario, s.uav_pos[0], s.target_pos[0], self.world.target_values, self.aims,
+        w = self._require_world()
+        s = w.state
+        return arena_image(self.scenario, s.uav_pos[0], s.target_pos[0], w.target_values, self.aims,
                            self.tracked_by_target(), f"cycle {self.cycle} ({self.phase} phase next)")
 
     def close(self) -> None:
@@ -193,8 +196,8 @@ class UavParallelEnv(ParallelEnv):
     def arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The whole world (for centralised baselines only): UAV positions (N, 2), target positions (T, 2) and
         values (T,)."""
-        s = self._require_world().state
-        return s.uav_pos[0].copy(), s.target_pos[0].copy(), self.world.target_values.copy()
+        w = self._require_world()
+        return w.state.uav_pos[0].copy(), w.state.target_pos[0].copy(), w.target_values.copy()
 
     def tracked_by_target(self) -> np.ndarray:
         """(N, T) which targets each camera held at the end of the last cycle (the ground truth)."""
@@ -248,7 +251,8 @@ class UavParallelEnv(ParallelEnv):
         return action is not None and 0 <= action < N_MOVES + self.k_slots and bool(self._mask(k - 1)[action])
 
     def _move(self, chosen: dict[int, int | None], invalid: set[int]) -> None:
-        pos = self.world.state.uav_pos[0]
+        w = self._require_world()
+        pos = w.state.uav_pos[0]
         goals, active = self.candidates(), np.ones(self.n, dtype=bool)
         destinations = pos.copy()
         for k, a in chosen.items():
@@ -256,18 +260,18 @@ class UavParallelEnv(ParallelEnv):
                 active[k - 1] = False
             else:
                 destinations[k - 1] = goals[k - 1, a]
-        self.world.move(destinations[None], active[None])
+        w.move(destinations[None], active[None])
 
     def _align(self, chosen: dict[int, int | None], invalid: set[int]) -> np.ndarray:
-        ids = self._sensed.target_ids
-        self.aims[:] = [EMPTY if k in invalid else ids[k - 1, a - N_MOVES] for k, a in chosen.items()]
-        tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])
+        w, ids = self._require_world(), self.sensed().target_ids
+        self.aims[:] = [EMPTY if k in invalid or a is None else ids[k - 1, a - N_MOVES] for k, a in chosen.items()]
+        tracked, rewards = ground_truth(w, self.scenario, self.aims[None])
         self.tracked = tracked[0]
-        self.beacon_pos = self.world.state.uav_pos[0].copy()
+        self.beacon_pos = w.state.uav_pos[0].copy()
         return rewards[0]
 
     def _sense(self) -> None:
-        self._sensed = observe(self.world, self.phase)
+        self._sensed = observe(self._require_world(), self.phase)
         self._masks = action_masks(self._sensed, self.k_slots)
         self._flat = flat_observations(self._sensed, self.charges, self.k_slots, self.m_slots)
 

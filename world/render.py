@@ -4,11 +4,14 @@ the experiments' figures both draw it."""
 
 from __future__ import annotations
 
+from typing import cast
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.patches import Circle, Rectangle, Wedge  # noqa: E402
 
 from common.config import Scenario  # noqa: E402
@@ -27,7 +30,7 @@ def arena_image(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray,
     fig = arena_figure(scenario, uav_pos, target_pos, target_values, aim, tracked, title)
     fig.tight_layout()
     fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    image = np.asarray(cast(FigureCanvasAgg, fig.canvas).buffer_rgba())[..., :3].copy()     # the Agg backend's
     plt.close(fig)
     return image
 
@@ -52,8 +55,8 @@ def arena_figure(scenario: Scenario, uav_pos: np.ndarray, target_pos: np.ndarray
         half = w.camera_fov_deg / 2
         cone = ax.add_patch(Wedge(pos, cone_len, heading - half, heading + half, alpha=0.12, color=colour))
         cone.set_clip_path(arena)
-        for n in np.flatnonzero(tracked[k]):
-            ax.plot(*zip(pos, target_pos[n]), color=colour, lw=1.2, alpha=0.8)
+        for j in np.flatnonzero(tracked[k]):
+            ax.plot(*zip(pos, target_pos[j]), color=colour, lw=1.2, alpha=0.8)
     for n, pos in enumerate(target_pos):
         r = w.target_radius
         ax.add_patch(Rectangle(pos - r, 2 * r, 2 * r, color=target_colour(target_values[n], target_values), zorder=3))
