@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,8 @@ from common import provenance
 
 
 def summary_dict(seed: int, lam: float, train_steps: int, avg_train: float, avg_test: float,
-                 q_motion: np.ndarray, q_sensor: np.ndarray, **extra: Any) -> dict[str, Any]:
+                 q_motion: np.ndarray | Sequence[np.ndarray], q_sensor: np.ndarray | Sequence[np.ndarray],
+                 **extra: Any) -> dict[str, Any]:
     """The summary.json contract: floats at full precision, q-values keyed by UAV id ("1", "2", ...)."""
     return {
         "seed": int(seed), "lambda": float(lam), "train_steps": int(train_steps),

@@ -8,7 +8,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 TICKS_PER_S = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 MARGIN_S = 0.25     # samples this close to the mission's start or end are left out (start-up, shutdown)
@@ -19,7 +19,7 @@ def stat_file(pid: int, thread: int | None = None) -> str:
     return f"/proc/{pid}/stat" if thread is None else f"/proc/{pid}/task/{thread}/stat"
 
 
-def drain_timed(fifo: Any, count: int, timeout_s: float, handle: Callable[[Any], None] = lambda _: None,
+def drain_timed(fifo: Any, count: int, timeout_s: float, handle: Callable[[Any], object] = lambda _: None,
                 ) -> tuple[int, float]:
     """Take `count` samples from a zenoh FIFO (or give up after `timeout_s`), `handle` each; the samples taken and
     this process's CPU seconds from the first sample on (the benchmarks' receivers)."""
@@ -89,13 +89,13 @@ class CpuSampler:
     def per_cycle_us(self, start: float, end: float, cycles_per_s: float) -> dict[str, float]:
         """Each one's CPU per cycle (µs) between the first and last sample well inside [start, end] (monotonic times
         of the mission), and `cores_busy`: all processes together in cores; empty if that window is too short."""
-        inside = [(t, cpu) for t, cpu in self.samples if start + MARGIN_S <= t <= end - MARGIN_S
-                  and all(v is not None for v in cpu.values())]
+        inside = [(t, cast(dict[str, float], cpu)) for t, cpu in self.samples if start + MARGIN_S <= t <= end - MARGIN_S
+                  and all(v is not None for v in cpu.values())]          # complete samples only: no None
         if len(inside) < 2 or inside[-1][0] - inside[0][0] < 2 * self.interval_s:
             return {}
         (t0, first), (t1, last) = inside[0], inside[-1]
         span = t1 - t0
-        used = {name: last[name] - first[name] for name in self.stats}     # type: ignore[operator]
+        used = {name: last[name] - first[name] for name in self.stats}
         out = {name: 1e6 * s / (span * cycles_per_s) for name, s in used.items()}
         out["cores_busy"] = sum(s for name, s in used.items() if "/task/" not in self.stats[name]) / span
         return out

@@ -28,6 +28,11 @@ from prl.runtime.launch import free_port, launch, prl_command, stop_all, wait_al
 from prl.runtime.processes import is_agent_process
 
 
+def _matching(pub: zenoh.Publisher) -> bool:
+    """Whether subscribers match `pub` now."""
+    return pub.matching_status.matching  # type: ignore[attr-defined]  # zenoh's stub: a bool; it is a MatchingStatus
+
+
 def round_trip_us(endpoint: str, folder: Path, count: int = 2000, size: int = 400) -> dict[str, float]:
     """Ping-pong through the router with an echo process: p50/p99 in microseconds."""
     echo = launch([sys.executable, "-m", "prl.bench.echo", endpoint, "bench"], folder / "echo.log")
@@ -74,8 +79,12 @@ def echo_sink(endpoint: str, folder: Path, prefix: str) -> Iterator[Sink]:
         answer: list[bytes] = []
         got = threading.Event()
         with zenoh.open(load_config("client", connect=[endpoint])) as session:
-            reply = session.declare_subscriber(f"{prefix}/pong",
-                                               lambda s: (answer.append(s.payload.to_bytes()), got.set()))
+
+            def on_pong(s: zenoh.Sample) -> None:
+                answer.append(s.payload.to_bytes())
+                got.set()
+
+            reply = session.declare_subscriber(f"{prefix}/pong", on_pong)
             pub = session.declare_publisher(f"{prefix}/sink", congestion_control=zenoh.CongestionControl.BLOCK)
             deadline = time.monotonic() + 10
             while not pub.matching_status and time.monotonic() < deadline:
@@ -158,7 +167,7 @@ def sibling_receive_cpu_us(endpoint: str, folder: Path, n: int = 1000, bursts: i
                 pubs = [session.declare_publisher(f"{prefix}/uav/{k}/sensors",
                                                   congestion_control=zenoh.CongestionControl.BLOCK) for k in range(n)]
                 deadline = time.monotonic() + 10
-                while not all(pub.matching_status.matching for pub in pubs[-1:]) and time.monotonic() < deadline:
+                while not all(_matching(pub) for pub in pubs[-1:]) and time.monotonic() < deadline:
                     time.sleep(0.05)
                 payload = b"x" * 300
                 for _ in range(bursts):

@@ -8,6 +8,7 @@ import io
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -81,8 +82,10 @@ def writer_cpu_us(count: int, channels: int = 5000) -> dict[str, float]:
     keys) to an in-memory MCAP: our writer, the mcap library's, and their ratio, measured alternately twice."""
     payloads = [bytes([97 + i % 26]) * (300 + i) for i in range(64)]
     best: dict[str, float] = {}
-    for make in [lambda out: Writer(out, CHUNK_SIZE),
-                 lambda out: LibraryWriter(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)] * 2:
+    makers: list[Callable[[io.BytesIO], Writer | LibraryWriter]] = [
+        lambda out: Writer(out, CHUNK_SIZE),
+        lambda out: LibraryWriter(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)]
+    for make in makers * 2:
         writer = make(io.BytesIO())
         writer.start(profile="", library="bench")
         schema = writer.register_schema("s", "jsonschema", b"{}")

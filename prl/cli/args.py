@@ -36,7 +36,7 @@ def shortcut_args(parser: argparse.ArgumentParser, *names: str, **helps: str) ->
     """The shortcut options `names` (all of them by default), with a command's own help where `helps` gives one."""
     for name in names or SHORTCUTS:
         flag, _, kind, doc = SHORTCUTS[name]
-        extra = {"choices": ("lockstep", "async")} if name == "clock" else {}
+        extra: dict[str, Any] = {"choices": ("lockstep", "async")} if name == "clock" else {}
         parser.add_argument(flag, dest=name, type=kind, help=helps.get(name, doc), **extra)
 
 

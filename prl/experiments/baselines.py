@@ -58,7 +58,9 @@ def run_learned(scenario: Scenario, lam: float, seeds: list[int]) -> dict[str, n
     test_team = greedy_team(scenario, labels, seeds, team.agents.motion.q, team.agents.sensor.q)
     test_team.agents.count_ties()
     test = test_team.run(scenario.run.test_steps, progress, keep_tracked=True)
-    ties = {f"{phase}_ties": test_team.agents.ties[policy].reshape(b, n).sum(axis=1) / (scenario.run.test_steps * n)
+    counted = test_team.agents.ties
+    assert counted is not None and test.tracked is not None       # count_ties and keep_tracked made them
+    ties = {f"{phase}_ties": counted[policy].reshape(b, n).sum(axis=1) / (scenario.run.test_steps * n)
             for phase, policy in (("move", "motion"), ("align", "sensor"))}
     max_q = np.maximum(np.abs(train.q_motion).max(axis=(0, 2, 3)), np.abs(train.q_sensor).max(axis=(0, 2, 3)))
     return {**team_metrics(test.truth_reward, test.tracked), **ties, "max_abs_q": max_q}

@@ -79,9 +79,9 @@ def _from_rollouts(scenario: Scenario, team: RunBatch, progress: ProgressFn | No
     for policy in INPUTS:
         first = np.concatenate([a for a, _ in collected[policy]])
         second = np.concatenate([b for _, b in collected[policy]])
-        lows = [float(np.percentile(x, m.calibration_low_pct)) for x in (first, second)]
-        highs = [float(np.percentile(x, m.calibration_high_pct)) for x in (first, second)]
-        built[policy] = Labels(a=tuple(lows), b=tuple(highs))
+        low_1, low_2 = (float(np.percentile(x, m.calibration_low_pct)) for x in (first, second))
+        high_1, high_2 = (float(np.percentile(x, m.calibration_high_pct)) for x in (first, second))
+        built[policy] = Labels(a=(low_1, low_2), b=(high_1, high_2))
         shares[policy] = firing_strengths(first, second, built[policy]).mean(axis=0)
         samples[policy] = int(first.size)
     return PolicyLabels(**built), shares, samples

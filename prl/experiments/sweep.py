@@ -53,7 +53,7 @@ class Cell:
 
 def parse_grid(specs: list[str]) -> list[tuple[str, list[Any]]]:
     """`FIELD=V1,V2,...` specs as (section.field, values); each value read as TOML, else as a string."""
-    grid = []
+    grid: list[tuple[str, list[Any]]] = []
     for spec in specs:
         name, sep, raw = spec.partition("=")
         if not sep or not raw.strip():

@@ -26,7 +26,7 @@ from prl.experiments.runner import Snapshot, evaluate, train_and_test
 from prl.experiments.workers import Backend, report, run_pool, seed_chunks
 
 LAMBDAS = (0.0, 0.5, 0.9)
-PAPER = {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
+PAPER: dict[str, Any] = {"before": 1.1, "after": {"0": 2.55, "0.5": 2.52, "0.9": 2.25}}
 
 @dataclass
 class Task:
@@ -156,6 +156,7 @@ def _write_figures(scenario: Scenario, results: list[TaskResult], out: Path) -> 
     plots.plot_learning_curves(curves, out / "learning_curve.png",
                                f"{scenario.name}: reward during training (mean over runs, 95% band)")
     for lam, d in detail.items():
+        assert d.q_sensor is not None and d.q_motion is not None     # a task that kept its detail has both
         key = column_key(lam)
         plots.plot_q_values(d.q_sensor, out / f"fig3_sensor_q_lambda{key}.png",
                             f"Figure 3: sensor-allocation q-values, UAV 1, seed {d.seeds[0]} (λ = {key})")
@@ -163,6 +164,7 @@ def _write_figures(scenario: Scenario, results: list[TaskResult], out: Path) -> 
                             f"Figure 4: motion q-values, UAV 1, seed {d.seeds[0]} (λ = {key})")
     first = detail[LAMBDAS[0]]
     snap = first.snapshot
+    assert snap is not None                 # kept with the detail
     plots.plot_arena(scenario, snap.uav_pos, snap.target_pos, snap.target_values, snap.aim, snap.tracked,
                      out / "fig2_arena.png", f"Figure 2: arena after {snap.step} training cycles (λ = {first.lam:g})")
 

@@ -58,16 +58,19 @@ class PolicyTeam:
         if isinstance(self.made_by, str):
             self.policy = make_policy(self.made_by, env.scenario)
         self.uavs = list(range(1, env.n + 1))
-        if callable(getattr(self.policy, "reset", None)):
-            self.policy.reset(self.uavs, seed, self.mode)
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset(self.uavs, seed, self.mode)
 
     def act(self, env: UavParallelEnv) -> dict[str, int]:
+        assert not isinstance(self.policy, str)       # reset made the built-in of that name
         actions = np.asarray(self.policy.act(env.decision()))
         return {agent_name(k): int(actions[k - 1]) for k in self.uavs if agent_name(k) in env.agents}
 
     def learn(self, rewards: np.ndarray) -> None:
-        if callable(getattr(self.policy, "learn", None)):
-            self.policy.learn(self.uavs, rewards)
+        learn = getattr(self.policy, "learn", None)
+        if callable(learn):
+            learn(self.uavs, rewards)
 
 
 def RandomTeam() -> PolicyTeam:

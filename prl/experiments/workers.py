@@ -116,6 +116,7 @@ class DaskBackend:
     def describe(self) -> str:
         workers = self._workers()
         threads = sum(w.get("nthreads", 0) for w in workers.values())
+        assert self.client.scheduler is not None        # a client made with an address has it
         return f"Dask cluster {self.client.scheduler.address}: {len(workers)} workers, {threads} threads"
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:

@@ -96,7 +96,7 @@ class Supervisor:
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> int:
-        if self.opt.certs is not None and self._missing_identities():
+        if self.opt.certs is not None and self._missing_identities(self.opt.certs):
             self._make_certs()
         self.procs = plan(self.scenario, self.opt, self.endpoint)
         groups = self._groups()
@@ -172,12 +172,12 @@ class Supervisor:
                 raise RuntimeFailure(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
             time.sleep(0.05)
 
-    def _missing_identities(self) -> list[str]:
+    def _missing_identities(self, certs: Path) -> list[str]:
         """This machine's nodes that have no certificate in the certificates folder yet."""
         names = ["supervisor", *(["router"] if not self.opt.connect else []), *(["recorder"] if self.opt.record else []),
                  *(["world"] if self.opt.start_world else []),
                  *self._groups()]
-        return [n for n in names if not (self.opt.certs / f"{n}.pem").is_file()]
+        return [n for n in names if not (certs / f"{n}.pem").is_file()]
 
     def _make_certs(self) -> None:
         """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh); into a folder
@@ -413,6 +413,7 @@ class Supervisor:
                                      incomplete, {k: self.policies[k] for k in team}, errors)
 
     def _print_summary(self) -> None:
+        assert self.summary is not None           # printed once written
         summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())
 
 

@@ -26,7 +26,8 @@ BY_TYPE_NAME = {cls.TYPE: cls for cls in MESSAGE_TYPES}
 def message_type(key: str) -> type[Message] | None:
     """The message type published on `key` (from the topic table, common.keys), or None for keys that are not
     ours or carry no messages."""
-    return BY_TYPE_NAME.get(keys.message_type_name(key))
+    name = keys.message_type_name(key)
+    return BY_TYPE_NAME.get(name) if name is not None else None
 
 
 TO_JSON = msgspec.json.Encoder().encode

@@ -214,10 +214,12 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
         if stop.is_set():
             break
         key = keys.with_run(contents.topic(m), run)
-        content = upgrade(message_type(contents.topic(m)).TYPE, json.loads(m.data))     # v4 recordings too
+        cls = message_type(contents.topic(m))
+        assert cls is not None                  # `ours` holds messages of our types only
+        content = upgrade(cls.TYPE, json.loads(m.data))     # v4 recordings too
         content["run"] = run
         counts = republished.setdefault(str(content.get("sender")), {})
-        if "sent" in content and message_type(contents.topic(m)) is NodeStats:
+        if "sent" in content and cls is NodeStats:
             content["sent"] = dict(counts)
         if speed > 0:
             delay = (m.log_time - start_log) / 1e9 / speed - (time.monotonic() - start_wall)

@@ -59,20 +59,20 @@ def exact_loss(paths: list[Path], run: str, heard: dict[str, list[Report]]) -> d
     for recording in open_recordings(paths) if paths else []:
         for message in recording.iter_messages():
             key = recording.topic(message)
-            parts = keys.parse(key)
-            if parts is None or parts.run != run or keys.sender_of(key) is None:
+            parts, sender = keys.parse(key), keys.sender_of(key)
+            if parts is None or parts.run != run or sender is None:
                 continue                  # derived channels, liveliness, invalid messages
             published.setdefault(key, []).append((message.publish_time, message.sequence))
             if parts.topic == "stats":
                 content = json.loads(message.data)
-                reports.setdefault(keys.sender_of(key), []).append(
+                reports.setdefault(sender, []).append(
                     report_of(key, content["seq"], content["wall_time"], content["sent"]))
     starts = {sender: _last_of_each_start(rows) for sender, rows in reports.items()}
     sent_keys = {key for rows in starts.values() for _, _, sent in rows for key in sent} | set(published)
     lost: dict[str, int] = {}
     for key in sorted(sent_keys):
-        sender = keys.sender_of(key)
-        if sender is None or keys.parse(key).run != run:
+        sender, parts = keys.sender_of(key), keys.parse(key)
+        if sender is None or parts is None or parts.run != run:
             continue
         n = _lost_on(key, _runs(published.get(key, [])), starts.get(sender, []))
         if n:

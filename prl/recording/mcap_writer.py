@@ -28,6 +28,7 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
+    McapRecord,
     Metadata,
     MetadataIndex,
     Schema,
@@ -197,7 +198,7 @@ class Writer:
         self.chunk_messages = 0
         self.message_index = {}
 
-    def _write(self, record: object) -> int:
+    def _write(self, record: McapRecord) -> int:
         """Write one record of the library's to the stream; its length in bytes."""
         builder = RecordBuilder()
         record.write(builder)

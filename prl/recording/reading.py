@@ -241,6 +241,7 @@ def _indexed_count(path: Path) -> tuple[int, int]:
     chunk at a time (mcap's `iter_messages` in file order holds every chunk at once)."""
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None       # the library's writer wrote both
         back = 0
         for index in summary.chunk_indexes:
             f.seek(index.chunk_start_offset + 1 + 8)          # past the chunk record's opcode and length

@@ -38,6 +38,7 @@ from common.config import Scenario, check_world_info
 from common.errors import EXIT_RECORDING_INCOMPLETE, EXIT_WRITE_FAILED, PrlError
 from common.messages import (
     Limits,
+    Message,
     MessageError,
     NodeStats,
     Status,
@@ -77,7 +78,7 @@ class TypePlan:
     channels_seen: int          # derived channels registered when it was made: one registered since remakes it
 
 
-def plan_of(cls: type) -> TypePlan:
+def plan_of(cls: type[Message]) -> TypePlan:
     name = f"prl.{cls.TYPE}"
     derived = derived_from(cls)
     return TypePlan(name, schema_bytes(name), derived, bool(derived) or cls in (NodeStats, Status), len(CHANNELS))

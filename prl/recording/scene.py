@@ -101,7 +101,7 @@ def scene_update(state: WorldState, scenario: Scenario, log_time_ns: int) -> dic
             triangles.append({"pose": _pose(), "points": points, "color": _colour(rgb, 0.15), "colors": [],
                               "indices": []})
             rays = [p for n, seen in enumerate(tracked[k]) if seen
-                    for p in (_point(x, y, 0.02), _point(*target_pos[n], 0.02))]
+                    for p in (_point(x, y, 0.02), _point(target_pos[n][0], target_pos[n][1], 0.02))]
             if rays:
                 lines.append(_line(rays, rgb, 2, 0.008))
         entities.append(_entity(f"uav/{k + 1}", ts, spheres=[sphere], texts=[text], lines=lines,
@@ -134,7 +134,7 @@ def compact_scene(state: WorldState, scenario: Scenario, log_time_ns: int) -> di
             for a in (heading - half_fov, heading + half_fov):
                 edges += [_point(x, y, 0.005), _point(x + cone_len * math.cos(a), y + cone_len * math.sin(a), 0.005)]
     rays = [p for k, n in zip(state.tracked_uavs.tolist(), state.tracked_targets.tolist())
-            for p in (_point(*uav_pos[k], 0.02), _point(*target_pos[n], 0.02))]
+            for p in (_point(uav_pos[k][0], uav_pos[k][1], 0.02), _point(target_pos[n][0], target_pos[n][1], 0.02))]
     return {"deletions": [], "entities": [
         _entity("arena", ts, lines=[_line(corners, GREY, 1, 0.01)]),
         _entity("targets", ts, cubes=cubes),

@@ -105,11 +105,11 @@ class McapSequence:
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """A metadata record for this file and every later one of the recording."""
         self.metadata[name] = values
-        self._guard(lambda: self.current.writer.add_metadata(name, values))
+        self._guard(lambda: self._file.writer.add_metadata(name, values))
 
     def add_attachment(self, **attachment: Any) -> None:
         self.attachments.append(attachment)
-        self._guard(lambda: self.current.writer.add_attachment(**attachment))
+        self._guard(lambda: self._file.writer.add_attachment(**attachment))
 
     # -- writing -------------------------------------------------------------------------------------
     def write(self, topic: str, schema_name: str, schema: bytes, content: dict[str, Any] | bytes, log_time: int,
@@ -119,26 +119,34 @@ class McapSequence:
             return
         if self.splitting and self._due(log_time):
             self._guard(self._rotate)
-        try:                        # inline, not through _guard: this is the per-message path
-            self.current.write(topic, schema_name, schema, content, log_time, publish_time, sequence)
+        current = self.current      # inline, not through _guard or _file: this is the per-message path
+        assert current is not None  # there is one while no error stopped the recording
+        try:
+            current.write(topic, schema_name, schema, content, log_time, publish_time, sequence)
         except OSError as exc:
             self._fail(exc)
             self.unwritten += 1
 
     def flush(self) -> None:
         if self.error is None:
-            self._guard(self.current.flush)
+            self._guard(self._file.flush)
 
     def finish(self, final_metadata: dict[str, dict[str, str]]) -> None:
         """Finish the last file with `final_metadata` (e.g. the counts), its summary and index."""
         if self.error is None:
             for name, values in final_metadata.items():
-                self._guard(lambda n=name, v=values: self.current.writer.add_metadata(n, v))
-            self._guard(self.current.finish)
+                self._guard(lambda n=name, v=values: self._file.writer.add_metadata(n, v))
+            self._guard(self._file.finish)
         else:
             self._close_quietly()
 
     # -- files -----------------------------------------------------------------------------------------
+    @property
+    def _file(self) -> McapLog:
+        """The file being written: there is one while no error stopped the recording."""
+        assert self.current is not None
+        return self.current
+
     def _due(self, log_time: int) -> bool:
         cur, split = self.current, self.split
         if cur is None or cur.first_log_time is None:
@@ -159,8 +167,8 @@ class McapSequence:
             self.current.writer.add_attachment(**attachment)
 
     def _rotate(self) -> None:
-        self.current.finish()
-        log.info("%s: complete; the recording goes on in part %d", self.current.path, len(self.paths) + 1)
+        self._file.finish()
+        log.info("%s: complete; the recording goes on in part %d", self._file.path, len(self.paths) + 1)
         self._open_next()
 
     def _guard(self, action: Any) -> bool:

@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from common.zenoh_config import load_config
 from common.zenoh_session import try_open
@@ -30,7 +30,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def launch(argv: list[str], log: IO[bytes] | Path, **popen: object) -> subprocess.Popen:
+def launch(argv: list[str], log: IO[bytes] | Path, **popen: Any) -> subprocess.Popen:
     """Start `argv` with stdout and stderr into `log` (a file, or a path to create) and no stdin."""
     out = open(log, "wb") if isinstance(log, Path) else log
     return subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **popen)
