@@ -46,7 +46,9 @@ class ClockedHost(Protocol):
     stop: threading.Event
     log: logging.Logger
     n: int                          # the team's size
-    if TYPE_CHECKING:               # read-only, so that a host's list of its own UAV type fits; an annotation at run time
+    # read-only to mypy, so that a host's list of its own UAV type fits (an attribute is invariant); an annotation
+    # at run time, where tests/unit/test_layers.py reads the protocol's members
+    if TYPE_CHECKING:
         @property
         def uavs(self) -> Sequence[ClockedUav]: ...     # by row
     else:
