@@ -193,10 +193,20 @@ def parse_uav(key_str: str) -> tuple[str, int, str] | None:
     return (p.run, p.k, p.topic) if p is not None and p.k is not None else None
 
 
+def uav_of(key_str: str) -> int:
+    """The UAV id of a key known to be a UAV key (delivered by a subscription to UAV keys)."""
+    parsed = parse_uav(key_str)
+    if parsed is None:
+        raise KeyExpressionError(f"{key_str} is not a UAV key")
+    return parsed[1]
+
+
 def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     """(run, role, id) of a liveliness key, or None."""
     p = parse(key_str)
-    return (p.run, p.role, p.ident) if p is not None and p.topic == "alive" else None
+    if p is None or p.topic != "alive" or p.role is None or p.ident is None:     # the alive pattern has both
+        return None
+    return p.run, p.role, p.ident
 
 
 def alive_uav(key_str: str, n: int) -> int | None:

@@ -90,7 +90,7 @@ class Supervisor:
 
     # -- running ----------------------------------------------------------------------------------
     def run(self) -> ExitCode:
-        if self.opt.certs is not None and self._missing_identities():
+        if self.opt.certs is not None and self._missing_identities(self.opt.certs):
             self._make_certs()
         self.procs = plan(self.scenario, self.opt, self.endpoint)
         groups = self._groups()
@@ -120,7 +120,7 @@ class Supervisor:
             if self._mission_complete():
                 self._await_final_learning(node)
                 self._write_summary([])          # before the recorder's drain, which may take long
-            elif self.failure == ExitCode.INCOMPLETE:      # an agent lost its world
+            elif self.failed and self.failure == ExitCode.INCOMPLETE:      # an agent lost its world
                 self._write_summary([f"{self.failed}: {self.procs[self.failed].last_line()}"])
         finally:
             self._shutdown(node)
@@ -166,12 +166,12 @@ class Supervisor:
                 raise RuntimeFailure(f"{proc.name} not alive after {READY_TIMEOUT_S:.0f} s:\n{proc.tail()}")
             time.sleep(0.05)
 
-    def _missing_identities(self) -> list[str]:
+    def _missing_identities(self, certs: Path) -> list[str]:
         """This machine's nodes that have no certificate in the certificates folder yet."""
         names = ["supervisor", *(["router"] if not self.opt.connect else []), *(["recorder"] if self.opt.record else []),
                  *(["world"] if self.opt.start_world else []),
                  *self._groups()]
-        return [n for n in names if not (self.opt.certs / f"{n}.pem").is_file()]
+        return [n for n in names if not (certs / f"{n}.pem").is_file()]
 
     def _make_certs(self) -> None:
         """A CA and per-node certificates and passwords for this mission (deploy/zenoh/make_certs.sh); into a folder
@@ -244,7 +244,7 @@ class Supervisor:
             elif isinstance(msg, Status):
                 self.world_state = msg.state
             else:             # a Learning, as the codec's checked struct: a large team sends a thousand a cycle
-                self.learning[keys.parse_uav(item.key)[1]] = msg
+                self.learning[keys.uav_of(item.key)] = msg
 
     def _mission_complete(self) -> bool:
         """Where the world runs: it finished the mission. Elsewhere: every agent of this machine finished (they
@@ -416,6 +416,7 @@ class Supervisor:
                                      incomplete, {k: self.policies[k] for k in team}, errors)
 
     def _print_summary(self) -> None:
+        assert self.summary is not None           # printed once written
         summary.show(self.summary, self.opt.out, self.opt.start_world, self.mcap_files())
 
 

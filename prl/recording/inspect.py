@@ -58,7 +58,7 @@ class Tally:
         """A learning message on `topic`: its reward; its q-values too while its UAV is the lowest-numbered."""
         if topic not in self.rewards:
             self.rewards[topic] = {"train": [], "test": []}
-            self.uav[topic] = k = keys.parse_uav(topic)[1]
+            self.uav[topic] = k = keys.uav_of(topic)
             held = self.uav[next(iter(self.q))] if self.q else None
             if held is None or k < held:
                 self.q = {topic: []}
@@ -214,10 +214,12 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
         if stop.is_set():
             break
         key = keys.with_run(contents.topic(m), run)
-        content = upgrade(message_type(contents.topic(m)).TYPE, json.loads(m.data))     # v4 recordings too
+        cls = message_type(contents.topic(m))
+        assert cls is not None                  # `ours` holds messages of our types only
+        content = upgrade(cls.TYPE, json.loads(m.data))     # v4 recordings too
         content["run"] = run
         counts = republished.setdefault(str(content.get("sender")), {})
-        if "sent" in content and message_type(contents.topic(m)) is NodeStats:
+        if "sent" in content and cls is NodeStats:
             content["sent"] = dict(counts)
         if speed > 0:
             delay = (m.log_time - start_log) / 1e9 / speed - (time.monotonic() - start_wall)

@@ -39,6 +39,7 @@ from common.config import Scenario, check_world_info
 from common.errors import ExitCode, PrlError
 from common.messages import (
     Limits,
+    Message,
     MessageError,
     NodeStats,
     Status,
@@ -80,7 +81,7 @@ class TypePlan:
     channels_seen: int          # derived channels registered when it was made: one registered since remakes it
 
 
-def plan_of(cls: type) -> TypePlan:
+def plan_of(cls: type[Message]) -> TypePlan:
     name = f"prl.{cls.TYPE}"
     derived = derived_from(cls)
     return TypePlan(name, schema_bytes(name), derived, bool(derived) or cls in (NodeStats, Status), len(CHANNELS))
@@ -140,8 +141,8 @@ class Recorder:
         self.running = False
         self.started = time.time()
         slow_disk_s = float(os.environ.get(SLOW_DISK_ENV, 0) or 0)
-        if slow_disk_s > 0:
-            self._handle = _slowed(self._handle, slow_disk_s)          # type: ignore[method-assign]
+        self._handle_one: Callable[[str, bytes, float], None] = \
+            _slowed(self._handle, slow_disk_s) if slow_disk_s > 0 else self._handle
         self.intake = Intake(node)
         node.announce()
         self._write_run_metadata()
@@ -248,7 +249,7 @@ class Recorder:
         """Record the liveliness changes and up to `limit` samples waiting; returns how many there were."""
         count = 0
         for item in self.intake.take(limit):
-            self._handle(*item)
+            self._handle_one(*item)
             count += 1
         return count
 
