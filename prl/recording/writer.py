@@ -99,6 +99,7 @@ class McapSequence:
         self.error: str | None = None
         self.unwritten = 0
         self.current: McapLog | None = None
+        self.target = path                  # the file being opened or written (named if writing it fails)
         self._guard(self._open_next)
 
     # -- what every file carries --------------------------------------------------------------------
@@ -117,8 +118,9 @@ class McapSequence:
         if self.error is not None:
             self.unwritten += 1
             return
-        if self.splitting and self._due(log_time):
-            self._guard(self._rotate)
+        if self.splitting and self._due(log_time) and not self._guard(self._rotate):
+            self.unwritten += 1             # the next part could not be opened: this message is not written
+            return
         current = self.current      # inline, not through _guard or _file: this is the per-message path
         assert current is not None  # there is one while no error stopped the recording
         try:
@@ -158,6 +160,7 @@ class McapSequence:
         part = len(self.paths) + 1
         path = self.first_path if part == 1 else self.first_path.with_name(
             f"{self.first_path.stem}.part{part}{self.first_path.suffix}")
+        self.target = path
         self.current = McapLog(path, self.live, self.sequence)
         self.paths.append(path)
         self.current.writer.add_metadata(SPLIT_METADATA, {"recording": self.first_path.stem, "part": str(part)})
@@ -184,7 +187,7 @@ class McapSequence:
 
     def _fail(self, exc: OSError) -> None:
         """Stop the recording with one clear error."""
-        where = self.current.path if self.current is not None else self.first_path
+        where = self.target
         cause = errno.errorcode.get(exc.errno, "") if exc.errno else ""
         self.error = f"write error{' ' + cause if cause else ''}: {exc.strerror or exc}"
         log.error("cannot write %s (%s): the recording stops here; what was written can be recovered with "

@@ -84,3 +84,15 @@ def test_the_streaming_reader_reads_split_and_damaged_recordings_as_written(tmp_
     (copy,) = open_recordings([cut, tmp_path / "cut.recovered.mcap"])
     assert copy.path == tmp_path / "cut.recovered.mcap"   # a damaged part is read from its complete copy
     assert [m.log_time for m in copy.iter_messages()] == [m.log_time for m in Recording(cut).iter_messages()]
+
+
+def test_a_part_that_cannot_be_opened_stops_the_recording_counting_every_message_not_written(tmp_path, caplog):
+    """The split moves on to part 2, which cannot be created (a folder stands at its path): the message that asked
+    for it and every later one are counted unwritten, part 1 is complete, and the error names part 2."""
+    (tmp_path / "rec.part2.mcap").mkdir()
+    seq = McapSequence(tmp_path / "rec.mcap", split=Split(max_log_ns=10))
+    for t in range(0, 50, 10):                  # the first in part 1; the second is due in part 2
+        seq.write("/t", "s", b"{}", {"t": t}, t, t)
+    seq.finish({})
+    assert seq.error is not None and seq.unwritten == 4
+    assert "rec.part2.mcap" in caplog.text and read_mcap(tmp_path / "rec.mcap").complete
