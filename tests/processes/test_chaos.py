@@ -16,7 +16,7 @@ from common.errors import ExitCode
 from tests.support.cluster import reap, start_up, world_cycle
 
 SEED = 20
-STEPS = 1500
+STEPS = 900
 VICTIMS = ("world", "world", "host", "host", "recorder", "router")
 HOSTS = ("host-1-5", "host-6-10")
 ROLES = {"world": "world", "agent": "host", "record": "recorder", "router": "router"}

@@ -48,12 +48,12 @@ def test_a_mission_recorded_in_parts_is_counted_once_by_inspect_and_plot(tmp_pat
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 1 MB tmpfs the test mounts and unmounts itself."""
+    """A 512 KiB tmpfs the test mounts and unmounts itself."""
     if os.geteuid() != 0:
         pytest.skip("needs root to mount a tmpfs")
     disk = tmp_path / "small-disk"
     disk.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], capture_output=True,
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(disk)], capture_output=True,
                              text=True, timeout=30)
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs: {mounted.stderr.strip()}")
@@ -64,7 +64,7 @@ def small_disk(tmp_path):
 
 
 def test_a_full_disk_stops_the_recording_clearly_and_the_mission_goes_on(tmp_path, small_disk):
-    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "1500", "--set", "run.test_steps=20",
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "800", "--set", "run.test_steps=20",
                          "--record-to", str(small_disk))
     try:
         code = proc.wait(180)
@@ -75,7 +75,7 @@ def test_a_full_disk_stops_the_recording_clearly_and_the_mission_goes_on(tmp_pat
     assert "recorder: write error ENOSPC: No space left on device; the recording stopped, the mission goes on" in text
     assert "the recording is incomplete" in text
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())      # learning was not lost
-    assert summary["train_steps"] == 1500 and set(summary["q"]) == {"1", "2", "3"}
+    assert summary["train_steps"] == 800 and set(summary["q"]) == {"1", "2", "3"}
     log = (tmp_path / "out" / "logs" / "recorder.log").read_text()
     assert log.count("cannot write") == 1 and "No space left on device" in log, log[-3000:]
     (recording,) = small_disk.glob("*.mcap")

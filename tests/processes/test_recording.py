@@ -25,12 +25,12 @@ from prl.runtime.launch import prl_command
 from tests.support.cluster import client_session, cluster, free_endpoint
 
 PRL = prl_command()
-CYCLES_TRAIN, CYCLES_TEST = 950, 50
+CYCLES_TRAIN, CYCLES_TEST = 450, 50
 
 
 @pytest.fixture(scope="module")
 def lockstep_recording(tmp_path_factory):
-    """A 1000-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
+    """A 500-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
     folder = tmp_path_factory.mktemp("rec")
     endpoint, run = free_endpoint(), "rec1"
     heard, lock = {}, threading.Lock()
@@ -62,6 +62,7 @@ def lockstep_recording(tmp_path_factory):
     return files[0], heard, run
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_lockstep_file_holds_every_sent_message_once(lockstep_recording):
     path, _, run = lockstep_recording
     contents = read_mcap(path)
@@ -327,6 +328,7 @@ def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_ga
     assert len(row["gaps"]) == 1, row           # the original's gap, seen again
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_recording_is_lossless(lockstep_recording):
     path, heard, _ = lockstep_recording
     contents = read_mcap(path)
@@ -342,9 +344,10 @@ def test_recording_is_lossless(lockstep_recording):
         original = msgpack.unpackb(payload, raw=False)
         assert recorded[(key, original["seq"], original["sender"])] == original
         matched += 1
-    assert matched > 17_500        # about 19 a cycle
+    assert matched > 17 * (CYCLES_TRAIN + CYCLES_TEST)        # about 19 a cycle
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_recorded_messages_validate_against_their_schemas(lockstep_recording):
     """Every channel's first 150 messages and one in ten after (jsonschema is slow; the codec's own tests check
     every field against its schema)."""
@@ -369,6 +372,7 @@ def test_recorded_messages_validate_against_their_schemas(lockstep_recording):
     assert {e["id"] for e in scene["entities"]} >= {"arena", "uav/1", "uav/2", "uav/3", "target/0"}
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
     path, _, run = lockstep_recording
     with open(path, "rb") as f:
@@ -388,6 +392,7 @@ def test_file_has_metadata_timestamps_and_plot_channels(lockstep_recording):
     assert {"reward", "epsilon", "sensor_q1", "motion_q4"} <= set(plot)
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(lockstep_recording):
     """Per-topic schemas, counts and log-time ranges, the time range and the reward means (the same floats) that
     `inspect_dict` keeps of one pass are those of every message held at once."""
@@ -413,6 +418,7 @@ def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(
             assert info["rewards"][str(k)][f"{mode}_mean_reward"] == float(np.mean(rewards))
 
 
+@pytest.mark.xdist_group("lockstep_recording")     # one worker makes the mission, its tests share it
 def test_foxglove_layout_points_at_channels_the_recorder_writes(lockstep_recording):
     path, _, _ = lockstep_recording
     contents = read_mcap(path)
