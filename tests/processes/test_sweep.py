@@ -15,6 +15,7 @@ import time
 import pytest
 
 from common.config import load_scenario
+from common.errors import ScenarioError
 from prl.experiments import sweep, workers
 from prl.runtime.launch import prl_command
 
@@ -146,3 +147,20 @@ def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_th
     assert done and results(done[0]) == results(reference)
     with Client(cluster.scheduler_address) as client:
         assert set(client.run(os.getpid).values()) != before      # the nanny replaced the killed worker
+
+
+def test_grids_parse_and_a_bad_value_or_field_is_refused_naming_cell_and_field():
+    grid = sweep.parse_grid(["flee_distance=0.2,0.3", "learning.traces=replacing,accumulating"])
+    assert grid == [("world.flee_distance", [0.2, 0.3]), ("learning.traces", ["replacing", "accumulating"])]
+    assert len(sweep.plan_cells(load_scenario("paper"), grid)) == 4
+    with pytest.raises(ScenarioError, match=r"cell world.flee_distance=-1: .*world.flee_distance"):
+        sweep.plan_cells(load_scenario("paper"), sweep.parse_grid(["world.flee_distance=0.2,-1"]))
+    with pytest.raises(ScenarioError, match="no_such"):
+        sweep.parse_grid(["world.no_such=1,2"])
+    with pytest.raises(ScenarioError, match="twice"):
+        sweep.parse_grid(["world.flee_distance=1", "flee_distance=2"])
+    bad = subprocess.run([*CLI, "sweep", "--grid", "learning.traces=replacing,bogus", "--out", "/nonexistent/x"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "cell learning.traces=bogus" in bad.stderr and "learning.traces" in bad.stderr
+    with pytest.raises(ScenarioError, match="expected tcp://HOST:PORT"):
+        workers.DaskBackend("foo")

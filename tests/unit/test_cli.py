@@ -1,21 +1,9 @@
-"""The command line's pure parts: UAV lists, ranges and identities, and how `prl up` groups a team into processes."""
+"""The command line's pure parts: UAV lists, ranges and identities, how `prl up` groups a team into processes, and
+the exit codes, documented once."""
 
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-
-BIN = Path(sys.executable).parent
-PRL = [shutil.which("prl", path=str(BIN))] if shutil.which("prl", path=str(BIN)) else [sys.executable, "-m", "prl.cli"]
-
-
-def prl(*args, cwd=None, check=True):
-    result = subprocess.run([*PRL, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
-    if check and result.returncode != 0:
-        pytest.fail(f"prl {' '.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
-    return result
 
 
 def test_uav_lists_ranges_and_identities():
@@ -43,7 +31,6 @@ def test_prl_up_picks_one_process_per_uav_for_small_teams_and_a_host_per_core_fo
 
 
 def test_the_exit_codes_are_documented_once_as_prl_help_prints_them():
-    from pathlib import Path
 
     from common.errors import EXIT_MEANINGS, ExitCode
     from prl.cli import build_parser
