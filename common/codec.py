@@ -66,13 +66,12 @@ def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
         raise MessageError(_refusal(cls.TYPE, cls.specs(), payload, str(exc))) from None
     except msgspec.DecodeError as exc:
         raise MessageError(f"{cls.TYPE}: not a msgpack map ({exc})") from None
-    for names, values in zip(codec.letters, codec.lengths):
-        sizes = list(map(len, values(struct)))
-        if len(set(sizes)) != 1:
-            raise MessageError(_length_refusal(cls.TYPE, names, sizes))
-    for name, ids in zip(codec.increasing, codec.increasing_values(struct)):
+    for group in codec.lengths:                        # the valid path as lean as can be: every node's hot path
+        if len(set(map(len, group(struct)))) != 1:
+            raise MessageError(_length_refusal(cls.TYPE, codec, struct))
+    for ids in codec.increasing_values(struct):
         if not all(map(operator.lt, ids, ids[1:])):
-            raise MessageError(f"{cls.TYPE}.{name}: ids must be strictly increasing, got {short(ids)}")
+            raise MessageError(_increasing_refusal(cls.TYPE, codec, struct))
     return struct
 
 
@@ -94,11 +93,23 @@ def message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
     return msg
 
 
-def _length_refusal(type_name: str, names: tuple[str, ...], sizes: list[int]) -> str:
-    first = names[0]
-    other = next(i for i, size in enumerate(sizes) if size != sizes[0])
-    return (f"{type_name}.{names[other]}: expected a list of length {sizes[0]} (as {first}), "
-            f"got length {sizes[other]}")
+def _length_refusal(type_name: str, codec: _Codec, struct: Any) -> str:
+    """Which field's length differs from the first of its group's."""
+    for names, values in zip(codec.letters, codec.lengths):
+        sizes = list(map(len, values(struct)))
+        other = next((i for i, size in enumerate(sizes) if size != sizes[0]), None)
+        if other is not None:
+            return (f"{type_name}.{names[other]}: expected a list of length {sizes[0]} (as {names[0]}), "
+                    f"got length {sizes[other]}")
+    raise AssertionError("no group of fields differs in length")
+
+
+def _increasing_refusal(type_name: str, codec: _Codec, struct: Any) -> str:
+    """Which field's ids are not strictly increasing."""
+    for name, ids in zip(codec.increasing, codec.increasing_values(struct)):
+        if not all(map(operator.lt, ids, ids[1:])):
+            return f"{type_name}.{name}: ids must be strictly increasing, got {short(ids)}"
+    raise AssertionError("every id list increases")
 
 
 def _refusal(type_name: str, specs: dict[str, Spec], payload: bytes, text: str) -> str:
