@@ -11,8 +11,8 @@ that failed validation, with the reason).
 
 Its parts are listed in prl/recording/__init__.py; this module checks, counts and drains. After a stop request
 the recorder writes its whole backlog (`drain_until_quiet`). log_time is simulated time (the world's start +
-sim_time), publish_time the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses at
-most that much; SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages
+sim_time), publish_time the sender's clock. Chunks are flushed every `FLUSH_INTERVAL_S`, so SIGKILL loses that
+much and what was still queued; SIGINT/SIGTERM finish the file with its summary. Sequence numbers are checked as messages
 arrive, and at the end the count each publisher reports having sent is compared with the count recorded, printed
 and stored as metadata.
 """
