@@ -79,6 +79,7 @@ class UavParallelEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
+        self._seeds: np.random.Generator | None = None      # the env's own stream of episode seeds
         self.phase, self.cycle = MOVE, 0
         self.aims = np.full(self.n, EMPTY, dtype=np.int64)
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
@@ -117,12 +118,21 @@ class UavParallelEnv(ParallelEnv):
 
     # -- the API -------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """A fresh world seeded like `prl train --seed S` (S = `seed`, or the scenario's `run.seed`);
-        options {"placement": "test"} gives Table 1's greedy-test placements instead."""
+        """A fresh world seeded like `prl train --seed S` with S = `seed` (the action spaces are seeded with it too,
+        so a seeded reset repeats exactly, sampled actions included). Without a seed, as Gymnasium's envs: the next
+        seed of the env's own stream, which the last seed given started (fresh entropy before any), so every new
+        episode differs. Options {"placement": "test"} gives Table 1's greedy-test placements instead."""
         placement = (options or {}).get("placement", "train")
         if placement not in PLACEMENTS:
             raise PrlError(f"reset option placement={placement!r}: expected one of {sorted(PLACEMENTS)}")
-        seed = self.scenario.run.seed if seed is None else int(seed)
+        if seed is not None:
+            seed = int(seed)
+            self._seeds = np.random.default_rng(seed)
+            self._act_space.seed(seed)
+        else:
+            if self._seeds is None:
+                self._seeds = np.random.default_rng()
+            seed = int(self._seeds.integers(2**63 - 1))
         w = self.scenario.world
         self.world = World(w, self.scenario.model.move_step, [make_rng(seed, PLACEMENTS[placement])])
         self.agents = list(self.possible_agents)

@@ -159,3 +159,42 @@ def test_our_fuzzy_team_through_the_env_equals_the_runner_under_beacon_loss_too(
     run_episode(parallel_env(scenario), team, 2)
     assert np.array_equal(np.array(team.rewards), outcome.train.reward[:, 0])
     assert np.array_equal(team.pair.motion.q, outcome.q_motion)
+
+
+def _placement(env):
+    return env.arena()[0].copy()
+
+
+def test_a_seeded_reset_repeats_exactly_and_an_unseeded_one_continues_the_envs_own_stream():
+    """As Gymnasium's envs: reset(seed) starts the env's stream (placements and sampled actions repeat), reset()
+    takes its next seed, so every new episode differs, the same way after the same seed; a fresh env never seeded
+    draws fresh entropy (two copies differ from the start)."""
+    a, b = (parallel_env("paper", cycles=3) for _ in range(2))
+    firsts = []
+    for env in (a, b):
+        observations, _ = env.reset(seed=3)
+        firsts.append((_placement(env), [env.action_space(x).sample(observations[x]["action_mask"])
+                                         for x in env.agents]))
+    assert np.array_equal(firsts[0][0], firsts[1][0]) and firsts[0][1] == firsts[1][1]
+    a.reset()
+    b.reset()
+    assert np.array_equal(_placement(a), _placement(b)) and not np.array_equal(_placement(a), firsts[0][0])
+    a.reset()
+    assert not np.array_equal(_placement(a), _placement(b))
+    fresh = [parallel_env("paper", cycles=3) for _ in range(2)]
+    for env in fresh:
+        env.reset()
+    assert not np.array_equal(_placement(fresh[0]), _placement(fresh[1]))
+
+
+def test_the_docs_random_team_prints_the_figure_the_docs_state():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "env.md").read_text()
+    code = re.search(r"```python\n(from prl.env import parallel_env\n.*?)```", text, re.S).group(1)
+    stated = float(re.search(r"\(prints `random team: ([0-9.]+) reward per UAV-cycle`", text).group(1))
+    printed = []
+    exec(compile(code, "docs/env.md", "exec"), {"print": printed.append})
+    got = float(re.search(r"random team: ([0-9.]+)", printed[0]).group(1))
+    assert abs(got - stated) <= 0.0015, (got, stated)     # the figure to its printed digits, on any x86-64 CPU
