@@ -23,7 +23,7 @@ import numpy as np
 
 from agent.fuzzy_pair import NOISE_PER_CYCLE, select
 from common.config import Scenario
-from common.decision import Decision, Policy
+from common.decision import Decision, Policy, aim_nothing
 from common.errors import PrlError, ScenarioError
 from common.geometry import N_MOVES, distances, fov_sets, ordered_sum
 from common.keys import uav_spec
@@ -92,7 +92,9 @@ class GreedyPolicy:
         k = obs.target_ids.shape[1]
         announced = decision.announced[:, :k]
         if obs.phase == ALIGN:
-            return cone_shares(obs.own_pos, obs, announced, *self.args).argmax(axis=-1) + N_MOVES
+            shares = cone_shares(obs.own_pos, obs, announced, *self.args)
+            nothing = aim_nothing(decision.action_mask.shape[1] - N_MOVES - 1)
+            return np.where(obs.target_seen.any(axis=-1), shares.argmax(axis=-1) + N_MOVES, nothing)
         best = cone_shares(decision.candidates, obs, announced, *self.args).max(axis=-1)        # (B, 8)
         return np.where(np.isfinite(best), best, 0.0).argmax(axis=-1)
 

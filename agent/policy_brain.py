@@ -20,7 +20,7 @@ import numpy as np
 
 from agent.brain import Batch, BrainHost, observations
 from common import keys
-from common.decision import Decision, Policy, action_masks, flat_observations
+from common.decision import Decision, Policy, action_masks, aim_nothing, flat_observations
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, reward
 from common.messages import Beacon, Command
 from common.node import put_all
@@ -118,10 +118,11 @@ class PolicyBrain:
         views = fov_sets(obs.own_pos, obs.target_pos, obs.target_pos, w.half_fov_rad, w.camera_range)
         views &= obs.target_seen[:, None, :]
         target_dist = distances(obs.own_pos, obs.target_pos)
+        nothing = aim_nothing(w.n_targets)
         messages = []
         for b, (i, m) in enumerate(batch):
             h, pos = self.host.uavs[i], m.own_pos
-            slot = int(actions[b]) - N_MOVES
+            slot = int(actions[b]) - N_MOVES if N_MOVES <= actions[b] < nothing else -1     # -1: aim at nothing
             aim = int(obs.target_ids[b, slot]) if slot >= 0 else EMPTY
             tracked = views[b, slot] if slot >= 0 else np.zeros(obs.target_ids.shape[1], dtype=bool)
             self.held[i] = (obs.target_ids[b], tracked, target_dist[b], obs.target_values[b])

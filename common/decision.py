@@ -17,8 +17,9 @@ and may have any of these hooks (each called only if the policy has it):
 
 Actions are `prl.env`'s: 0..7 the moves (action i flies to angle 2 pi i / 8 from +x on the circle of
 `model.move_step`, clamped into the arena; `Decision.candidates` holds the destinations), 8 + j aims at the target
-in slot j. An action outside `action_mask`, or a policy that raises, holds the UAV still or aims at nothing, and is
-counted (`policy_errors`).
+in slot j, and 8 + K (`aim_nothing(K)`) aims at nothing: the one valid align action of a UAV that senses no target,
+so no mask is ever all zero. An action outside `action_mask`, or a policy that raises, holds the UAV still or aims
+at nothing, and is counted (`policy_errors`).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class Decision:
     phase: str                  # "move" or "align"
     step: int                   # the cycle (0-based)
     observation: np.ndarray     # (B, D) float32: prl.env's "observation" of each UAV
-    action_mask: np.ndarray     # (B, 8 + K) int8: prl.env's "action_mask"
+    action_mask: np.ndarray     # (B, 8 + K + 1) int8: prl.env's "action_mask"
     sensed: Observation         # the same sensing at full precision (row b is UAV uavs[b]'s own sensor message)
     candidates: np.ndarray      # (B, 8, 2) where each move action flies
     announced: np.ndarray       # (B, K) per target slot: the peers whose last beacons (of the previous cycle,
@@ -72,12 +73,19 @@ def flat_observations(obs: Observation, charges: np.ndarray, k_slots: int, m_slo
     return flat.astype(np.float32)
 
 
+def aim_nothing(k_slots: int) -> int:
+    """The align action that aims the camera at nothing, after the 8 moves and the K target slots."""
+    return N_MOVES + k_slots
+
+
 def action_masks(obs: Observation, k_slots: int) -> np.ndarray:
-    """(A, 8 + K) int8: the 8 moves in the move phase, the sensed target slots in the align phase."""
-    mask = np.zeros((obs.size, N_MOVES + k_slots), dtype=np.int8)
+    """(A, 8 + K + 1) int8: the 8 moves in the move phase; in the align phase the sensed target slots, or aiming at
+    nothing for a UAV that senses none (never a row of zeros)."""
+    mask = np.zeros((obs.size, N_MOVES + k_slots + 1), dtype=np.int8)
     if obs.phase == MOVE:
         mask[:, :N_MOVES] = 1
     else:
         width = min(obs.target_ids.shape[1], k_slots)
         mask[:, N_MOVES:N_MOVES + width] = obs.target_seen[:, :width]
+        mask[:, aim_nothing(k_slots)] = ~mask[:, N_MOVES:N_MOVES + width].any(axis=1)
     return mask

@@ -8,10 +8,11 @@ an episode ends by truncation, for every agent at once, after `max_cycles` steps
 per step of every agent, so a paper cycle is 2) or, given instead, after `cycles` paper cycles (default
 `run.train_steps` cycles).
 
-Actions: `Discrete(8 + K)`, the 8 moves, then the K target slots. Move action i (0..7) flies to the point at angle
+Actions: `Discrete(8 + K + 1)`, the 8 moves, the K target slots, then aiming at nothing. Move action i (0..7) flies to the point at angle
 2 pi i / 8 from +x (0: +x, 2: +y, 4: -x, 6: -y) on the circle of radius `model.move_step` around the UAV, clamped
 into the arena; `candidates()` gives every UAV's 8 destinations. Align action 8 + j aims the camera at the target
-in slot j (the j-th sensed target by ascending index); the action mask marks the actions valid in the phase. An
+in slot j (the j-th sensed target by ascending index); 8 + K aims at nothing, the one valid align action of a UAV
+that senses no target. The action mask marks the actions valid in the phase (never none). An
 action outside the phase's mask (or none given for a live agent) holds the UAV still (move phase) or aims at nothing (align phase) and sets
 `infos[a]["invalid_action"]`; with `strict=True` it raises InvalidActionError instead.
 
@@ -30,7 +31,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from common.config import Scenario, apply_overrides, load_scenario
-from common.decision import Decision, action_masks, flat_observations
+from common.decision import Decision, action_masks, aim_nothing, flat_observations
 from common.errors import PrlError
 from common.geometry import N_MOVES, candidate_points, distances
 from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
@@ -75,8 +76,8 @@ class UavParallelEnv(ParallelEnv):
         observation = gymnasium.spaces.Box(*self._observation_bounds(), dtype=np.float32)
         self._obs_space = gymnasium.spaces.Dict({
             "observation": observation,
-            "action_mask": gymnasium.spaces.Box(0, 1, (N_MOVES + self.k_slots,), dtype=np.int8)})
-        self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots)
+            "action_mask": gymnasium.spaces.Box(0, 1, (N_MOVES + self.k_slots + 1,), dtype=np.int8)})
+        self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots + 1)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
         self._seeds: np.random.Generator | None = None      # the env's own stream of episode seeds
@@ -85,7 +86,7 @@ class UavParallelEnv(ParallelEnv):
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
         self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
         self._sensed: Observation | None = None
-        self._masks = np.zeros((self.n, N_MOVES + self.k_slots), dtype=np.int8)
+        self._masks = np.zeros((self.n, N_MOVES + self.k_slots + 1), dtype=np.int8)
         self._flat = np.zeros((self.n, observation.shape[0]), dtype=np.float32)
 
     # -- spaces --------------------------------------------------------------------------------------
@@ -258,7 +259,7 @@ class UavParallelEnv(ParallelEnv):
             raise PrlError(f"{agent_name(k)}: action {action!r} is not an integer") from None
 
     def _valid(self, k: int, action: int | None) -> bool:
-        return action is not None and 0 <= action < N_MOVES + self.k_slots and bool(self._mask(k - 1)[action])
+        return action is not None and 0 <= action <= aim_nothing(self.k_slots) and bool(self._mask(k - 1)[action])
 
     def _move(self, chosen: dict[int, int | None], invalid: set[int]) -> None:
         w = self._require_world()
@@ -274,7 +275,9 @@ class UavParallelEnv(ParallelEnv):
 
     def _align(self, chosen: dict[int, int | None], invalid: set[int]) -> np.ndarray:
         w, ids = self._require_world(), self.sensed().target_ids
-        self.aims[:] = [EMPTY if k in invalid or a is None else ids[k - 1, a - N_MOVES] for k, a in chosen.items()]
+        nothing = aim_nothing(self.k_slots)
+        self.aims[:] = [EMPTY if k in invalid or a is None or a == nothing else ids[k - 1, a - N_MOVES]
+                        for k, a in chosen.items()]
         tracked, rewards = ground_truth(w, self.scenario, self.aims[None])
         self.tracked = tracked[0]
         self.beacon_pos = w.state.uav_pos[0].copy()

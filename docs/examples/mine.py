@@ -44,12 +44,12 @@ class Policy:
 
     def act(self, decision) -> np.ndarray:
         obs, mask = np.asarray(decision.observation, dtype=float), np.asarray(decision.action_mask)
-        k = mask.shape[1] - N_MOVES
+        k = mask.shape[1] - N_MOVES - 1            # the K target slots; the last action aims at nothing
         phase = "move" if obs[0, 2] == 0 else "align"
         targets = obs[:, 3:3 + 4 * k].reshape(len(obs), k, 4)
         peers = obs[:, 3 + 4 * k:].reshape(len(obs), -1, 4)
         features = self._move_features(targets) if phase == "move" else self._align_features(targets, peers)
-        valid = (mask[:, :N_MOVES] if phase == "move" else mask[:, N_MOVES:]).astype(bool)
+        valid = (mask[:, :N_MOVES] if phase == "move" else mask[:, N_MOVES:N_MOVES + k]).astype(bool)
         q = np.where(valid, features @ self.weights[phase], -np.inf)
         choice = q.argmax(axis=1)
         if self.learning:
@@ -58,7 +58,9 @@ class Policy:
                 choice[b] = self.rng.choice(np.flatnonzero(valid[b]))
         for b, uav in enumerate(np.asarray(decision.uavs).tolist()):
             self.chosen.setdefault(uav, {})[phase] = features[b, choice[b]]
-        return choice if phase == "move" else choice + N_MOVES
+        if phase == "move":
+            return choice
+        return np.where(valid.any(axis=1), choice + N_MOVES, N_MOVES + k)      # nothing sensed: aim at nothing
 
     def learn(self, uavs: list[int], rewards: np.ndarray) -> None:
         if not self.learning:

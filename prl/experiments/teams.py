@@ -22,7 +22,7 @@ from scipy.optimize import linear_sum_assignment
 
 from agent.fuzzy_pair import PolicyLabels, PolicyPair
 from agent.policies import make_policy
-from common.decision import Policy
+from common.decision import Policy, aim_nothing
 from common.geometry import N_MOVES, distances
 from common.observation import EMPTY, MOVE
 from common.rng import make_rng
@@ -137,7 +137,7 @@ class FuzzyTeam:
         aims = p.decide_align(obs)
         self.rewards.append(p.end_cycle(peer_counts(p, env.scenario, 1, env.n, obs.own_pos[None], self.link_rngs)))
         slots = np.argmax(obs.target_ids == aims[:, None], axis=-1)
-        return {agent: (int(slots[i]) + N_MOVES if aims[i] != EMPTY else 0)
+        return {agent: (int(slots[i]) + N_MOVES if aims[i] != EMPTY else aim_nothing(env.k_slots))
                 for i, agent in enumerate(env.possible_agents) if agent in env.agents}
 
 

@@ -198,3 +198,25 @@ def test_the_docs_random_team_prints_the_figure_the_docs_state():
     exec(compile(code, "docs/env.md", "exec"), {"print": printed.append})
     got = float(re.search(r"random team: ([0-9.]+)", printed[0]).group(1))
     assert abs(got - stated) <= 0.0015, (got, stated)     # the figure to its printed digits, on any x86-64 CPU
+
+
+def test_a_uav_that_senses_no_target_aims_at_nothing_and_no_mask_is_ever_all_zero():
+    """team300 senses within a finite range (here 0.6 units, so that many UAVs sense no target in the align phase).
+    Their one valid action is to aim at nothing (8 + K), never an empty mask; a strict env takes it, and random
+    valid actions never raise."""
+    from common.decision import aim_nothing
+
+    env = parallel_env("team300", {"world.sensing_range": 0.6, "world.camera_range": 0.5}, cycles=10, strict=True)
+    observations, _ = env.reset(seed=1)
+    nothing, blind = aim_nothing(env.k_slots), 0
+    while env.agents:
+        masks = np.stack([observations[a]["action_mask"] for a in env.agents])
+        assert masks.any(axis=1).all()
+        if env.phase == "align":
+            sensed = masks[:, 8:nothing].any(axis=1)
+            assert np.array_equal(masks[:, nothing] == 1, ~sensed)
+            blind += int((~sensed).sum())
+        actions = {a: env.action_space(a).sample(observations[a]["action_mask"]) for a in env.agents}
+        observations, _, _, _, infos = env.step(actions)
+        assert not any(i["invalid_action"] for i in infos.values())
+    assert blind > 0, "no UAV sensed nothing: the test did not reach its case"
