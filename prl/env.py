@@ -26,15 +26,17 @@ __all__ = ["InvalidActionError", "UavParallelEnv", "agent_name", "env", "paralle
 
 def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
                  max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False,
-                 cycles: int | None = None) -> UavParallelEnv:
+                 cycles: int | None = None, flat: bool = False) -> UavParallelEnv:
     """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
     gives them. A broken scenario or override, or one the in-process world cannot honour (the distributed
-    runtime's and the calibration's fields, as for `prl train`), raises ScenarioError naming it."""
+    runtime's and the calibration's fields, as for `prl train`), raises ScenarioError naming it. `flat`: each
+    observation is the float32 vector alone (a Box space, for SuperSuit's observation wrappers), its action mask
+    in `infos[agent]["action_mask"]`."""
     Runner.ENV.refuse_ignored({resolve_field(k): v for k, v in (overrides or {}).items()})
-    return world_env.parallel_env(scenario, overrides, max_cycles, render_mode, strict, cycles)
+    return world_env.parallel_env(scenario, overrides, max_cycles, render_mode, strict, cycles, flat)
 
 
 def env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None, max_cycles: int | None = None,
-        render_mode: str | None = None, strict: bool = False, cycles: int | None = None) -> AECEnv:
+        render_mode: str | None = None, strict: bool = False, cycles: int | None = None, flat: bool = False) -> AECEnv:
     """The same environment as PettingZoo's AEC (agent-by-agent) API."""
-    return parallel_to_aec(parallel_env(scenario, overrides, max_cycles, render_mode, strict, cycles))
+    return parallel_to_aec(parallel_env(scenario, overrides, max_cycles, render_mode, strict, cycles, flat))

@@ -58,11 +58,11 @@ class UavParallelEnv(ParallelEnv):
     metadata: dict[str, Any] = {"name": "prl_uav_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 4}
 
     def __init__(self, scenario: Scenario, max_cycles: int | None = None, render_mode: str | None = None,
-                 strict: bool = False, cycles: int | None = None):
+                 strict: bool = False, cycles: int | None = None, flat: bool = False):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise PrlError(f"render_mode {render_mode!r}: expected one of {self.metadata['render_modes']} or None")
         w = scenario.world
-        self.scenario, self.render_mode, self.strict = scenario, render_mode, strict
+        self.scenario, self.render_mode, self.strict, self.flat = scenario, render_mode, strict, flat
         if max_cycles is not None and cycles is not None:
             raise PrlError(f"max_cycles {max_cycles} and cycles {cycles}: give one (steps, or paper cycles of 2 steps)")
         self.max_cycles = int(max_cycles) if max_cycles is not None else 2 * int(
@@ -77,6 +77,7 @@ class UavParallelEnv(ParallelEnv):
         self._obs_space = gymnasium.spaces.Dict({
             "observation": observation,
             "action_mask": gymnasium.spaces.Box(0, 1, (N_MOVES + self.k_slots + 1,), dtype=np.int8)})
+        self._flat_space = observation
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots + 1)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
@@ -90,9 +91,10 @@ class UavParallelEnv(ParallelEnv):
         self._flat = np.zeros((self.n, observation.shape[0]), dtype=np.float32)
 
     # -- spaces --------------------------------------------------------------------------------------
-    def observation_space(self, agent: str) -> gymnasium.spaces.Dict:
-        """The same object on every call, as PettingZoo asks (every agent has the same space)."""
-        return self._obs_space
+    def observation_space(self, agent: str) -> gymnasium.spaces.Space:
+        """The same object on every call, as PettingZoo asks (every agent has the same space): the Dict of the
+        observation and its action mask, or with `flat` the observation's Box alone."""
+        return self._flat_space if self.flat else self._obs_space
 
     def action_space(self, agent: str) -> gymnasium.spaces.Discrete:
         return self._act_space
@@ -291,19 +293,27 @@ class UavParallelEnv(ParallelEnv):
     def _mask(self, row: int) -> np.ndarray:
         return self._masks[row]
 
-    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+    def _observations(self) -> dict[str, Any]:
+        if self.flat:
+            return {agent: self._flat[i] for i, agent in enumerate(self.possible_agents) if agent in self.agents}
         return {agent: {"observation": self._flat[i], "action_mask": self._masks[i]}
                 for i, agent in enumerate(self.possible_agents) if agent in self.agents}
 
     def _infos(self, rerandomized: bool, invalid: set[int]) -> dict[str, dict[str, Any]]:
-        return {agent_name(k): {"phase": self.phase, "cycle": self.cycle, "rerandomized": rerandomized,
-                                "invalid_action": k in invalid}
-                for k in range(1, self.n + 1) if agent_name(k) in self.agents}
+        infos: dict[str, dict[str, Any]] = {
+            agent_name(k): {"phase": self.phase, "cycle": self.cycle, "rerandomized": rerandomized,
+                            "invalid_action": k in invalid}
+            for k in range(1, self.n + 1) if agent_name(k) in self.agents}
+        if self.flat:                     # the mask, which the Dict observation carries, rides in the infos
+            for i, agent in enumerate(self.possible_agents):
+                if agent in infos:
+                    infos[agent]["action_mask"] = self._masks[i]
+        return infos
 
 
 def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
                  max_cycles: int | None = None, render_mode: str | None = None, strict: bool = False,
-                 cycles: int | None = None) -> UavParallelEnv:
+                 cycles: int | None = None, flat: bool = False) -> UavParallelEnv:
     """The environment of a built-in scenario name or scenario file, with `section.field` overrides as `--set`
     gives them (a broken scenario or override raises ScenarioError naming it). An episode is `max_cycles` steps
     (PettingZoo's meaning) or `cycles` paper cycles (2 steps each); default `run.train_steps` cycles."""
@@ -311,4 +321,4 @@ def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] |
         scenario = load_scenario(scenario, overrides)
     elif overrides:
         scenario = apply_overrides(scenario, overrides)
-    return UavParallelEnv(scenario, max_cycles, render_mode, strict, cycles)
+    return UavParallelEnv(scenario, max_cycles, render_mode, strict, cycles, flat)

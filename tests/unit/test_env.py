@@ -220,3 +220,36 @@ def test_a_uav_that_senses_no_target_aims_at_nothing_and_no_mask_is_ever_all_zer
         observations, _, _, _, infos = env.step(actions)
         assert not any(i["invalid_action"] for i in infos.values())
     assert blind > 0, "no UAV sensed nothing: the test did not reach its case"
+
+
+@pytest.mark.parametrize("wrapper", ["black_death_v3", "frame_stack_v1", "normalize_obs_v0", "flatten_v0"])
+def test_supersuits_observation_wrappers_take_the_flat_observation(wrapper):
+    """`flat=True`: each observation is the float32 vector (a Box), its mask in the infos, so SuperSuit's
+    observation wrappers apply (on the Dict they raise); every observation they give fits their space."""
+    import supersuit
+
+    env = getattr(supersuit, wrapper)(parallel_env("paper", max_cycles=10, flat=True))
+    observations, infos = env.reset(seed=0)
+    for step in range(1, 11):                   # black_death keeps every agent listed: the truncation ends it
+        assert all(env.observation_space(a).contains(o) for a, o in observations.items())
+        actions = {a: env.action_space(a).sample(infos[a]["action_mask"]) for a in observations}
+        observations, _, _, truncations, infos = env.step(actions)
+        if all(truncations.values()):
+            break
+    assert step == 10
+
+
+def test_supersuits_autoreset_starts_every_episode_in_a_new_world():
+    """SuperSuit's vector path resets each finished episode with seed=None: each new episode is a new world."""
+    import supersuit
+
+    vec = supersuit.concat_vec_envs_v1(supersuit.pettingzoo_env_to_vec_env_v1(parallel_env("paper", max_cycles=2)),
+                                       1, num_cpus=0, base_class="gymnasium")
+    observations, _ = vec.reset(seed=0)
+    starts = [np.asarray(observations["observation"]).copy()]
+    for _ in range(6):
+        observations, _, _, truncations, _ = vec.step(np.zeros(vec.num_envs, dtype=np.int64))
+        if truncations.all():
+            starts.append(np.asarray(observations["observation"]).copy())
+    assert len(starts) == 4
+    assert all(not np.array_equal(a, b) for i, a in enumerate(starts) for b in starts[i + 1:])
