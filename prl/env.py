@@ -19,9 +19,11 @@ from pettingzoo.utils.env import AECEnv
 from common.config import Scenario, resolve_field
 from common.scope import Runner
 from world import env as world_env
+from world import vector_env as world_vector_env
 from world.env import InvalidActionError, UavParallelEnv, agent_name
+from world.vector_env import UavVectorEnv
 
-__all__ = ["InvalidActionError", "UavParallelEnv", "agent_name", "env", "parallel_env"]
+__all__ = ["InvalidActionError", "UavParallelEnv", "UavVectorEnv", "agent_name", "env", "parallel_env", "vector_env"]
 
 
 def parallel_env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = None,
@@ -40,3 +42,12 @@ def env(scenario: str | Scenario = "paper", overrides: dict[str, Any] | None = N
         render_mode: str | None = None, strict: bool = False, cycles: int | None = None, flat: bool = False) -> AECEnv:
     """The same environment as PettingZoo's AEC (agent-by-agent) API."""
     return parallel_to_aec(parallel_env(scenario, overrides, max_cycles, render_mode, strict, cycles, flat))
+
+
+def vector_env(scenario: str | Scenario = "paper", num_envs: int = 1, seed: int | None = None,
+               overrides: dict[str, Any] | None = None, max_cycles: int | None = None, cycles: int | None = None,
+               strict: bool = False) -> UavVectorEnv:
+    """`num_envs` worlds stepped in one call, arrays (num_envs, N, ...) in and out (world/vector_env.py); env b is
+    seeded `seed` + b and equals a `parallel_env` reset with that seed, bit for bit. Overrides as `parallel_env`."""
+    Runner.ENV.refuse_ignored({resolve_field(k): v for k, v in (overrides or {}).items()})
+    return world_vector_env.vector_env(scenario, num_envs, seed, overrides, max_cycles, cycles, strict)

@@ -96,6 +96,11 @@ class UavParallelEnv(ParallelEnv):
         observation and its action mask, or with `flat` the observation's Box alone."""
         return self._flat_space if self.flat else self._obs_space
 
+    @property
+    def flat_observation_space(self) -> gymnasium.spaces.Box:
+        """One UAV's observation vector (the Dict's "observation"; the whole observation with `flat`)."""
+        return self._flat_space
+
     def action_space(self, agent: str) -> gymnasium.spaces.Discrete:
         return self._act_space
 

@@ -1,8 +1,9 @@
 """`prl bench env`: the environment's speed for a trainer, and each built-in policy's decisions per second.
 
 - steps/s of one `prl.env` parallel env (random valid actions; a step is one phase of every UAV), of as many envs as
-  cores in worker processes (their sum: how a vectorised trainer scales), and PettingZoo's own
-  `performance_benchmark` on the AEC view (agent turns/s) in the same run;
+  cores in worker processes (their sum: how a vectorised trainer scales), of `prl.env.vector_env` at B = 64, 256
+  and 1024 on one core (UAV-steps/s, and over one env in the same run), and PettingZoo's own
+  `performance_benchmark` on the AEC view (agent turns/s);
 - decisions/s of random, greedy and fuzzy (one decision: one UAV's move or align): the policy alone on a whole
   team's decision, and in an agent host of the whole team flying a lockstep mission on the in-memory bus (the
   host's machinery, and the world it talks to, included).
@@ -31,7 +32,7 @@ from common.rng import make_rng
 from common.transport import MemoryHub, MemoryTransport
 from prl.bench.report import report
 from prl.env import env as aec_env
-from prl.env import parallel_env
+from prl.env import parallel_env, vector_env
 from prl.runtime.console import progress_bar
 from world.node import run_world, world_node
 
@@ -51,6 +52,26 @@ def env_steps_per_s(scenario: str, seconds: float, seed: int = 0) -> float:
             obs, _ = env.reset(seed=seed)
         steps += 1
     return steps / elapsed
+
+
+VECTOR_SIZES = (64, 256, 1024)
+
+
+def vector_uav_steps_per_s(scenario: str, num_envs: int, seconds: float, seed: int = 0) -> float:
+    """UAV-steps per second of a vector env of `num_envs` worlds with random valid actions (drawn in numpy from
+    the masks, outside the timing: the env's own cost), episodes autoreset."""
+    vec = vector_env(scenario, num_envs=num_envs, cycles=200)
+    rng = np.random.default_rng(seed)
+    _, infos = vec.reset(seed=seed)
+    steps, busy = 0, 0.0
+    while busy < seconds or steps < 4:
+        masks = infos["action_mask"]
+        actions = (rng.random(masks.shape) * masks).argmax(axis=2)      # a uniform valid action per UAV
+        start = time.perf_counter()
+        _, _, _, _, infos = vec.step(actions)
+        busy += time.perf_counter() - start
+        steps += 1
+    return steps * num_envs * vec.n / busy
 
 
 def pettingzoo_turns_per_s(scenario: str) -> float:
@@ -120,7 +141,7 @@ def bench_env(scenario: str = "paper", seconds: float = 2.0, team: str = "team30
     workers = workers or mp.cpu_count()
     big = load_scenario(team)
     figures: dict[str, float] = {}
-    with progress_bar(3 + 2 * len(POLICIES), f"bench env: {scenario}, policies on {team}") as advance:
+    with progress_bar(3 + len(VECTOR_SIZES) + 2 * len(POLICIES), f"bench env: {scenario}, policies on {team}") as advance:
         one = env_steps_per_s(scenario, seconds)
         figures[f"{scenario}_env_steps_per_s"] = one
         figures[f"{scenario}_env_uav_steps_per_s"] = one * load_scenario(scenario).world.n_uavs
@@ -130,6 +151,11 @@ def bench_env(scenario: str = "paper", seconds: float = 2.0, team: str = "team30
         figures[f"{scenario}_{workers}_envs_in_processes_steps_per_s"] = float(sum(rates))
         figures[f"{scenario}_{workers}_envs_over_one"] = float(sum(rates)) / one
         advance(1)
+        for size in VECTOR_SIZES:
+            rate = vector_uav_steps_per_s(scenario, size, seconds)
+            figures[f"{scenario}_vector{size}_uav_steps_per_s"] = rate
+            figures[f"{scenario}_vector{size}_over_one_env"] = rate / figures[f"{scenario}_env_uav_steps_per_s"]
+            advance(1)
         turns = pettingzoo_turns_per_s(scenario)
         figures[f"{scenario}_pettingzoo_aec_turns_per_s"] = turns
         figures[f"{scenario}_aec_turns_over_parallel_uav_steps"] = turns / figures[f"{scenario}_env_uav_steps_per_s"]

@@ -253,3 +253,47 @@ def test_supersuits_autoreset_starts_every_episode_in_a_new_world():
             starts.append(np.asarray(observations["observation"]).copy())
     assert len(starts) == 4
     assert all(not np.array_equal(a, b) for i, a in enumerate(starts) for b in starts[i + 1:])
+
+
+@pytest.mark.parametrize("name", ["paper", "team10"])
+def test_env_b_of_a_vector_equals_a_single_env_seeded_s_plus_b_bit_for_bit_over_episodes(name):
+    """Random valid actions (some invalid ones too), three episodes with autoreset: every observation, mask, reward,
+    truncation and state of env b equals a `parallel_env` reset with seed S + b, then reset with no seed."""
+    from prl.env import vector_env
+
+    envs, seed, cycles = 3, 11, 4
+    vec = vector_env(name, num_envs=envs, seed=None, cycles=cycles)
+    singles = [parallel_env(name, cycles=cycles) for _ in range(envs)]
+    obs, infos = vec.reset(seed=seed)
+    single_obs = [env.reset(seed=seed + b)[0] for b, env in enumerate(singles)]
+    rng = np.random.default_rng(0)
+    for step in range(3 * 2 * cycles):
+        for b, env in enumerate(singles):
+            for k, agent in enumerate(env.possible_agents):
+                assert np.array_equal(obs[b, k], single_obs[b][agent]["observation"]), (step, b, k)
+                assert np.array_equal(infos["action_mask"][b, k], single_obs[b][agent]["action_mask"]), (step, b, k)
+            assert np.array_equal(vec.state()[b], env.state()), (step, b)
+        masks = infos["action_mask"]
+        actions = np.array([[rng.choice(np.flatnonzero(m)) if rng.random() > 0.1 else 0 for m in row] for row in masks])
+        obs, rewards, terminations, truncations, infos = vec.step(actions)
+        for b, env in enumerate(singles):
+            acted = {agent: int(actions[b, k]) for k, agent in enumerate(env.possible_agents)}
+            single_obs[b], r, _, t, i = env.step(acted)
+            assert [r[a] for a in env.possible_agents] == rewards[b].tolist(), (step, b)
+            assert [i[a]["invalid_action"] for a in env.possible_agents] == infos["invalid_action"][b].tolist()
+            assert [t[a] for a in env.possible_agents] == truncations[b].tolist()
+            if not env.agents:                              # autoreset, as the vector's: the next seed of its own
+                single_obs[b] = env.reset()[0]
+        assert not terminations.any()
+
+
+def test_a_vectors_invalid_action_is_named_with_its_env_and_uav():
+    from prl.env import InvalidActionError, vector_env
+
+    vec = vector_env("paper", num_envs=2, seed=0, strict=True)
+    actions = np.zeros((2, 3), dtype=np.int64)
+    actions[1, 2] = 15
+    with pytest.raises(InvalidActionError, match=r"env 1, uav_3: action 15 is not valid in the move phase"):
+        vec.step(actions)
+    with pytest.raises(PrlError, match=r"expected integers of shape \(2, 3\)"):
+        vec.step(np.zeros((2, 2), dtype=np.int64))
