@@ -116,7 +116,7 @@ def _refusal(type_name: str, specs: dict[str, Spec], payload: bytes, text: str) 
     """msgspec's reason as ours: `Command.destination[1]: expected float <= 2.0, got 2.5`."""
     try:
         data = msgspec.msgpack.decode(payload)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):     # nested deeper than Python's stack: no value to show
         data = "?"
     refusal = explain(text, data)
     if not refusal.path:                  # about the whole map: a field missing, unknown, or not a map at all

@@ -125,6 +125,9 @@ class Node:
     def receive(self, source: Source, key: str, payload: bytes) -> None:
         """Check one sample of `source` (on the node's own thread) and make it ready, delay it or drop it."""
         cls = source.cls
+        if keys.parse(key) is None:       # a key under a wildcard that is none of ours (e.g. a UAV id "abc")
+            self.reject(key, "not a key of this run's topics")
+            return
         try:
             msg = cls.wire(payload, self.limits) if source.structs else cls.decode(payload, self.limits)
             if msg.run != self.run:

@@ -13,7 +13,7 @@ from typing import Any
 
 _AT = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.DOTALL)
 _STEP = re.compile(r"\.(\w+)|\[(\d+)\]")
-_NAMED = re.compile(r"field (\w+)$")
+_NAMED = re.compile(r"field (\S+)$")
 SHORT = 60          # characters of a value shown in an error
 
 
@@ -67,5 +67,8 @@ def _value_at(data: Any, steps: tuple[str | int, ...]) -> Any:
 
 
 def short(value: Any) -> str:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:                                  # a hostile value nested too deep to print
+        return "(nested too deep to show)"
     return text if len(text) <= SHORT else text[:SHORT - 3] + "..."

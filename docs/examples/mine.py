@@ -5,8 +5,8 @@ greedy and fuzzy teams flown the same way.
     PYTHONPATH=docs .venv/bin/python docs/examples/mine.py            # about 40 s on 2 cores
 
 The learner knows only the environment's documented API: the observation vector (own x, y; the phase; per target
-slot dx, dy, value, sensed; per peer slot dx, dy, charge, sensed), the action mask (8 moves, then one action per
-target slot) and the move geometry (move i flies `model.move_step` at angle 2 pi i / 8 from +x). It is a linear Q
+slot dx, dy, value, sensed; per peer slot dx, dy, charge, sensed), the action mask (8 moves, one action per
+target slot, then aiming at nothing) and the move geometry (move i flies `model.move_step` at angle 2 pi i / 8 from +x). It is a linear Q
 on two features of each action, learned as a contextual bandit from the reward of the cycle (normalised LMS):
 
 - align on slot j: how attractive the target is, value / (distance + 0.1), and how many peers sense it nearby;

@@ -104,7 +104,8 @@ class OracleTeam:
             return _actions(env, distances(goal, env.candidates()).argmin(axis=-1))
         slots = np.argmax(obs.target_ids == self.assigned[:, None], axis=-1)
         held = (obs.target_ids == self.assigned[:, None]).any(axis=-1)
-        fallback = np.argmax(obs.target_seen, axis=-1)            # the target it is assigned is not sensed
+        fallback = np.where(obs.target_seen.any(axis=-1), np.argmax(obs.target_seen, axis=-1),   # assigned one not
+                            aim_nothing(env.k_slots) - N_MOVES)                                  # sensed; none: nothing
         return _actions(env, np.where(held, slots, fallback))
 
 

@@ -190,8 +190,10 @@ class McapSequence:
         where = self.target
         cause = errno.errorcode.get(exc.errno, "") if exc.errno else ""
         self.error = f"write error{' ' + cause if cause else ''}: {exc.strerror or exc}"
-        log.error("cannot write %s (%s): the recording stops here; what was written can be recovered with "
-                  "`prl recover %s --out ELSEWHERE.mcap`; the mission goes on", where, self.error, where)
+        damaged = where if self.current is not None and self.current.path == where else None
+        recover = (f"what was written can be recovered with `prl recover {damaged} --out ELSEWHERE.mcap`"
+                   if damaged is not None else f"the parts before it are complete ({', '.join(map(str, self.paths))})")
+        log.error("cannot write %s (%s): the recording stops here; %s; the mission goes on", where, self.error, recover)
         self._close_quietly()
 
     def _close_quietly(self) -> None:

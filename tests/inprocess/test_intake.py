@@ -109,3 +109,13 @@ def test_a_subscription_that_names_its_expected_keys_still_takes_every_key_and_u
         assert got == [(keys.cmd(RUN, 2), 0), (keys.cmd(RUN, 3), 1), (keys.cmd(RUN, 1), 2)]
     finally:
         node.close(linger=False)
+
+
+def test_a_sample_on_a_key_that_is_none_of_ours_is_dropped_and_counted(node):
+    """A publisher on prl/r1/uav/abc/cmd matches the wildcard subscription but names no UAV: dropped and counted,
+    never handed on (a handler taking its UAV from the key once crashed on it)."""
+    node.transport.publisher("prl/r1/uav/abc/cmd").put(command(0))
+    deadline = time.monotonic() + 2
+    while node.dropped == 0 and time.monotonic() < deadline:
+        assert node.next(0.05) is None
+    assert node.dropped == 1 and node.msgs_in == 0

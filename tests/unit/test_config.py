@@ -31,6 +31,7 @@ def test_overrides_apply_and_validate(paper):
 
 @pytest.mark.parametrize("text,message", [
     ("[world]\nn_uavz = 3\n", "world.n_uavz: unknown field"),
+    ("[world]\n\"n-uavs\" = 3\n", "world.n-uavs: unknown field"),
     ("[world]\nn_uavs = 2.5\n", "world.n_uavs: expected int, got float 2.5"),
     ("[world]\nn_uavs = true\n", "world.n_uavs: expected int, got bool True"),
     ("[learning]\ngamma = -0.1\n", "learning.gamma: expected float >= 0.0, got -0.1"),

@@ -388,3 +388,16 @@ def test_v4_and_v5_messages_are_read_as_v6_and_other_versions_are_refused():
         upgrade("Sensors", {k: v for k, v in v4.items() if k != "team"})
     with pytest.raises(MessageError, match="schema version 3 cannot be read"):
         upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 3})
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+def test_a_message_nested_deeper_than_pythons_stack_is_refused_not_raised(cls):
+    """1 KB of nested arrays, or a valid map with one field nested 5000 deep: a MessageError, never a
+    RecursionError out of the node that received it."""
+    field = {**EXAMPLES[cls.TYPE].to_dict(), "run": None}
+    nested = msgpack.packb(field)
+    deep = b"\x91" * 5000 + b"\x00"
+    nested = nested.replace(msgpack.packb(None), deep, 1)
+    for payload in (b"\x91" * 1000 + b"\x00", nested):
+        with pytest.raises(MessageError, match=cls.TYPE):
+            cls.decode(payload, LIMITS)
