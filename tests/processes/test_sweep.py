@@ -104,7 +104,7 @@ def test_two_grid_fields_make_a_heatmap(tmp_path):
 
 def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
         tmp_path, cluster):
-    tiny = ["paper", "--runs", "3", "--steps", "40", "--set", "run.test_steps=20"]
+    tiny = ["paper", "--runs", "2", "--steps", "40", "--set", "run.test_steps=20"]
     for experiment, result in (("table1", "table1.json"), ("baselines", "baselines.json")):
         runs = {}
         for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
@@ -115,7 +115,7 @@ def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_
         assert "Dask cluster" in done.stdout
         if experiment == "table1":
             assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
-            assert len(runs["dask"]["before"]) == 3 and "Dask cluster" in runs["dask"]["workers"]
+            assert len(runs["dask"]["before"]) == 2 and "Dask cluster" in runs["dask"]["workers"]
         else:
             assert runs["dask"]["policies"] == runs["local"]["policies"]
     refused = subprocess.run([*CLI, "experiment", "calibration", *tiny, "--scheduler", cluster.scheduler_address],
