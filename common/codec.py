@@ -124,8 +124,7 @@ def _refusal(type_name: str, specs: dict[str, Spec], payload: bytes, text: str) 
     if refusal.path == ("v",):
         return f"{type_name}.v: this code speaks schema version {VERSION}, got {short(refusal.value)}"
     spec = specs.get(str(refusal.path[0]))
-    among = f" (expected one of {', '.join(spec.choices)})" if spec is not None and spec.choices else ""
-    return f"{refusal.where(type_name)}: {refusal.got()}{among}"
+    return f"{refusal.where(type_name)}: {refusal.got(spec.choices if spec is not None else ())}"
 
 
 def _wire_type(spec: Spec, limits: Limits) -> Any:

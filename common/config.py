@@ -398,8 +398,7 @@ def _build_section(cls: type, values: dict[str, Any], section: str, where: str) 
             known = ", ".join(f.name for f in dataclasses.fields(cls))
             raise ScenarioError(f"{where}: {section}.{refusal.field}: unknown field (known: {known})") from None
         choices = next((f.metadata["choices"] for f in dataclasses.fields(cls) if (f.name,) == refusal.path), None)
-        among = f" (expected one of {', '.join(choices)})" if choices else ""
-        raise ScenarioError(f"{refusal.where(f'{where}: {section}')}: {refusal.got()}{among}") from None
+        raise ScenarioError(f"{refusal.where(f'{where}: {section}')}: {refusal.got(choices or ())}") from None
     return cls(**{name: getattr(checked, name) for name in values})
 
 

@@ -30,12 +30,14 @@ class Refusal:
         """`prefix` and the path: `Command.destination[1]`."""
         return prefix + "".join(f".{s}" if isinstance(s, str) else f"[{s}]" for s in self.path)
 
-    def got(self) -> str:
-        """The reason and the value: `expected float <= 2.0, got 2.5`; `expected int, got float 1.5`."""
+    def got(self, choices: tuple[str, ...] = ()) -> str:
+        """The reason and the value: `expected float <= 2.0, got 2.5`; `expected int, got float 1.5`; with the
+        field's `choices`, `not an allowed value, got 'x' (expected one of a, b)`."""
+        among = f" (expected one of {', '.join(choices)})" if choices else ""
         if self.reason.startswith("invalid enum value"):    # msgspec's words for a value not among the choices
-            return f"not an allowed value, got {short(self.value)}"
+            return f"not an allowed value, got {short(self.value)}{among}"
         joint = " " if ", got " in self.reason else ", got "
-        return f"{self.reason}{joint}{short(self.value)}"
+        return f"{self.reason}{joint}{short(self.value)}{among}"
 
     @property
     def field(self) -> str | None:
