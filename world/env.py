@@ -47,6 +47,32 @@ class InvalidActionError(PrlError):
     """strict=True: an action outside the phase's mask."""
 
 
+class EpisodeSeeds:
+    """One env's episode seeds, as Gymnasium's envs take them: a seed given is the episode's and starts the env's
+    stream; no seed takes the stream's next (started by fresh entropy before any seed was given)."""
+
+    def __init__(self) -> None:
+        self._stream: np.random.Generator | None = None
+
+    def next(self, seed: int | None) -> int:
+        if seed is not None:
+            self._stream = np.random.default_rng(seed)
+            return seed
+        if self._stream is None:
+            self._stream = np.random.default_rng()
+        return int(self._stream.integers(2**63 - 1))
+
+
+def global_states(world: World, aims: np.ndarray, phase: str) -> np.ndarray:
+    """(B, state_dim) float32, every run's global state: each UAV's x, y and aim (-1: none), each target's x, y and
+    value, the phase (0 move, 1 align)."""
+    s, b = world.state, world.batch
+    uavs = np.concatenate([s.uav_pos, aims[..., None].astype(float)], axis=2).reshape(b, -1)
+    values = np.broadcast_to(world.target_values[None, :, None], (b, len(world.target_values), 1))
+    targets = np.concatenate([s.target_pos, values], axis=2).reshape(b, -1)
+    return np.concatenate([uavs, targets, np.full((b, 1), float(phase == ALIGN))], axis=1).astype(np.float32)
+
+
 def agent_name(k: int) -> str:
     """The PettingZoo agent of UAV k (ids as people count them, from 1)."""
     return f"uav_{k}"
@@ -81,7 +107,7 @@ class UavParallelEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Discrete(N_MOVES + self.k_slots + 1)
         self._state_space = gymnasium.spaces.Box(*self._state_bounds(), dtype=np.float32)
         self.world: World | None = None
-        self._seeds: np.random.Generator | None = None      # the env's own stream of episode seeds
+        self._seeds = EpisodeSeeds()
         self.phase, self.cycle = MOVE, 0
         self.aims = np.full(self.n, EMPTY, dtype=np.int64)
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
@@ -134,13 +160,8 @@ class UavParallelEnv(ParallelEnv):
         if placement not in PLACEMENTS:
             raise PrlError(f"reset option placement={placement!r}: expected one of {sorted(PLACEMENTS)}")
         if seed is not None:
-            seed = int(seed)
-            self._seeds = np.random.default_rng(seed)
-            self._act_space.seed(seed)
-        else:
-            if self._seeds is None:
-                self._seeds = np.random.default_rng()
-            seed = int(self._seeds.integers(2**63 - 1))
+            self._act_space.seed(int(seed))
+        seed = self._seeds.next(None if seed is None else int(seed))
         w = self.scenario.world
         self.world = World(w, self.scenario.model.move_step, [make_rng(seed, PLACEMENTS[placement])])
         self.agents = list(self.possible_agents)
@@ -183,11 +204,7 @@ class UavParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        w = self._require_world()
-        s = w.state
-        uavs = np.column_stack([s.uav_pos[0], self.aims]).ravel()
-        targets = np.column_stack([s.target_pos[0], w.target_values]).ravel()
-        return np.concatenate([uavs, targets, [float(self.phase == ALIGN)]]).astype(np.float32)
+        return global_states(self._require_world(), self.aims[None], self.phase)[0]
 
     def render(self) -> np.ndarray | None:
         """The Figure 2 picture of the current state as an (H, W, 3) uint8 array (render_mode "rgb_array")."""

@@ -36,7 +36,7 @@ from common.geometry import N_MOVES, candidate_points
 from common.observation import ALIGN, EMPTY, MOVE
 from common.rng import make_rng
 from world.dynamics import World
-from world.env import PLACEMENTS, InvalidActionError, UavParallelEnv
+from world.env import PLACEMENTS, EpisodeSeeds, InvalidActionError, UavParallelEnv, global_states
 from world.sensors import ground_truth, observe
 
 AUTORESET_MODE = "same-step"
@@ -65,7 +65,7 @@ class UavVectorEnv:
         self.action_space = gymnasium.spaces.MultiDiscrete(np.full((num_envs, self.n), self.single_action_space.n))
         self.state_dim = single.state_space.shape[0]
         self.world: World | None = None
-        self._seeds: list[np.random.Generator] = []
+        self._seeds = [EpisodeSeeds() for _ in range(num_envs)]
         self.phase, self.cycle = MOVE, 0
         self.aims = np.full((num_envs, self.n), EMPTY, dtype=np.int64)
         self._sense_rows()
@@ -83,14 +83,8 @@ class UavVectorEnv:
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Fresh worlds: env b seeded S + b (`seed`), or each env's next seed of its own stream."""
         if seed is not None:
-            self._seeds = [np.random.default_rng(int(seed) + b) for b in range(self.num_envs)]
-            seeds = [int(seed) + b for b in range(self.num_envs)]
             self.action_space.seed(int(seed))
-        else:
-            if not self._seeds:
-                entropy = np.random.default_rng()
-                self._seeds = [np.random.default_rng(int(entropy.integers(2**63 - 1))) for _ in range(self.num_envs)]
-            seeds = [int(g.integers(2**63 - 1)) for g in self._seeds]
+        seeds = [s.next(None if seed is None else int(seed) + b) for b, s in enumerate(self._seeds)]
         self._begin(seeds)
         return self._flat.reshape(self.num_envs, self.n, -1), self._infos(np.zeros(self.num_envs, dtype=bool),
                                                                            np.zeros((self.num_envs, self.n), bool))
@@ -148,13 +142,7 @@ class UavVectorEnv:
 
     def state(self) -> np.ndarray:
         """(B, state_dim) float32: every env's global state, as `prl.env`'s `state()`."""
-        w = self._require_world()
-        s = w.state
-        uavs = np.concatenate([s.uav_pos, self.aims[..., None].astype(float)], axis=2).reshape(self.num_envs, -1)
-        targets = np.concatenate([s.target_pos, np.broadcast_to(w.target_values[None, :, None],
-                                                                (self.num_envs, self.k_slots, 1))], axis=2)
-        phase = np.full((self.num_envs, 1), float(self.phase == ALIGN))
-        return np.concatenate([uavs, targets.reshape(self.num_envs, -1), phase], axis=1).astype(np.float32)
+        return global_states(self._require_world(), self.aims, self.phase)
 
     # -- internals -----------------------------------------------------------------------------------
     def _require_world(self) -> World:
