@@ -16,7 +16,7 @@ from common.observation import EMPTY
 
 KEEP_CYCLES = 8       # beacons kept per peer (a UAV counts a beacon at most a couple of cycles old)
 Beacon = Any
-"""A checked Beacon as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
+"""A peer's checked Beacon as a host receives it: a row of a BeaconBundle (fields as lists, `step` set)."""
 
 
 class BeaconBook:
@@ -38,10 +38,11 @@ class BeaconBook:
         for step in [s for s in by_step if s < msg.step - KEEP_CYCLES]:
             del by_step[step]
 
-    def hear(self, rows: slice | int, k: int, step: int) -> None:
-        """The hosted UAVs `rows` heard peer k's beacon of cycle `step` (kept before)."""
+    def hear(self, rows: slice | int, k: int | list[int], step: int) -> None:
+        """The hosted UAVs `rows` heard the beacons of cycle `step` of peer k, or of each peer of a list (kept
+        before)."""
         self.heard[rows, k] = step
-        self.heard_max[k] = max(self.heard_max[k], step)
+        self.heard_max[k] = np.maximum(self.heard_max[k], step)
         self.version += 1
 
     def forget(self, row: int) -> None:

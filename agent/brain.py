@@ -1,7 +1,7 @@
 """What a host's UAVs decide with, as a strategy: the `Brain` protocol, and what a brain may use of its host.
 
 An agent host (agent/node.py) keeps the loop, the inbox, the beacons, liveliness and stats; its brain makes each
-step of a cycle for the hosted UAVs ready together and publishes the result through their own nodes. Two brains:
+step of a cycle for the hosted UAVs ready together and publishes the result as the host's bundles (a row each). Two brains:
 the paper's fuzzy learner with its checkpoints (agent/fuzzy_brain.py) and any policy of the policy interface
 (agent/policy_brain.py). A brain decides from the UAVs' own sensor messages and the beacons that reached them.
 """
@@ -17,11 +17,14 @@ import numpy as np
 
 from agent.beacons import BeaconBook
 from common.config import Scenario
+from common.messages import Bundle
 from common.node import Node
 from common.observation import Observation, sensed, single
+from common.transport import Publisher
 
 SensorStruct = Any
-"""A checked Sensors message as a host receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
+"""One UAV's checked Sensors as a host receives it: a row of a SensorsBundle (fields as lists, `step` and
+`sim_time` set)."""
 Batch = list[tuple[int, SensorStruct]]
 """Hosted UAVs (by row) ready for the same step, each with its sensor message: what the host decides together."""
 
@@ -30,7 +33,7 @@ class HostedUav(Protocol):
     """What a brain reads and updates of one hosted UAV."""
 
     k: int                          # its id
-    node: Node                      # its own keys, identity, link model and counters
+    node: Node                      # its own liveliness token, link model and counters
     checkpoint: Path | None         # where its checkpoint goes (None: none)
     mode: str                       # "train" or "test"
     cycles: int                     # training cycles it finished
@@ -53,6 +56,11 @@ class BrainHost(Protocol):
 
     @property
     def policy_errors(self) -> np.ndarray: ...     # (rows,) decisions each row's policy failed
+
+    def bundles(self, cls: type[Bundle], rows: Sequence[tuple[int, SensorStruct, Sequence[Any]]]
+                ) -> list[tuple[Publisher, bytes]]:
+        """The host's bundles of `cls` for `rows` ((hosted row, the sensor row it answers, its own values)), for
+        `common.node.put_all`."""
 
 
 class Brain(Protocol):

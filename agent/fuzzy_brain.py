@@ -15,9 +15,8 @@ import numpy as np
 from agent.brain import Batch, BrainHost, observations
 from agent.checkpoint import Checkpoint, load_checkpoint, previous_path, save_checkpoint
 from agent.fuzzy_pair import PolicyLabels, PolicyPair
-from common import keys
 from common.errors import DISK_FULL
-from common.messages import Beacon, Command, Learning
+from common.messages import BeaconBundle, CommandBundle, LearningBundle
 from common.node import put_all
 from common.observation import ALIGN, MOVE
 from common.rng import make_rng
@@ -120,58 +119,50 @@ class FuzzyBrain:
             self.pair.put(rows, sub)
 
     def decide_move(self, batch: Batch) -> None:
-        uavs, run = self.host.uavs, self.host.run_id
+        uavs = self.host.uavs
+        commands = []
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             destinations = sub.decide_move(observations([m for _, m in chosen], MOVE, [uavs[i].k for i, _ in chosen]))
-            commands = []
             for (i, m), destination in zip(chosen, destinations.tolist()):
-                h = uavs[i]
-                commands.append(h.node.prepare(keys.cmd(run, h.k), Command, m.step, m.sim_time,
-                                               {"phase": MOVE, "destination": destination, "aim": -1}))
-                h.moved_at = h.last_step = m.step
-            put_all(commands)
+                commands.append((i, m, (MOVE, destination, -1)))
+                uavs[i].moved_at = uavs[i].last_step = m.step
+        put_all(self.host.bundles(CommandBundle, commands))
 
     def decide_align(self, batch: Batch) -> None:
-        uavs, run = self.host.uavs, self.host.run_id
+        uavs = self.host.uavs
+        commands, beacons = [], []
         for _, sub, where in self._by_mode(batch):
             chosen = [batch[j] for j in where]
             aims = sub.decide_align(observations([m for _, m in chosen], ALIGN, [uavs[i].k for i, _ in chosen]))
-            messages = []
             for j, ((i, m), aim) in enumerate(zip(chosen, aims.tolist())):
-                h, pos = uavs[i], m.own_pos
-                messages.append(h.node.prepare(keys.cmd(run, h.k), Command, m.step, m.sim_time,
-                                               {"phase": ALIGN, "destination": pos, "aim": aim}))
-                messages.append(h.node.prepare(keys.beacon(run, h.k), Beacon, m.step, m.sim_time,
-                                               {"pos": pos, "aim": aim,
-                                                "tracked": sub.target_ids[j, sub.tracked[j]].tolist()}))
-                h.last_step = m.step
-            put_all(messages)
+                pos = m.own_pos
+                commands.append((i, m, (ALIGN, pos, aim)))
+                beacons.append((i, m, (pos, aim, sub.target_ids[j, sub.tracked[j]].tolist())))
+                uavs[i].last_step = m.step
+        put_all(self.host.bundles(CommandBundle, commands) + self.host.bundles(BeaconBundle, beacons))
 
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None:
         """The reward of each UAV of the batch from the beacons of the peers `counted` that are within radio range
-        of this cycle's location, as the in-process runner counts them; then the Learning message."""
+        of this cycle's location, as the in-process runner counts them; then their Learning rows."""
         host = self.host
-        uavs, run, s = host.uavs, host.run_id, host.scenario
+        uavs, s = host.uavs, host.scenario
         rows = np.array([i for i, _ in batch])
         own_pos = np.array([m.own_pos for _, m in batch])
+        learning = []
         for _, sub, where in self._by_mode(batch):
             peers = host.book.announced(rows[where], counted[where], own_pos[where], s.link.comm_range, sub.target_ids)
             rewards = sub.end_cycle(peers).tolist()
             learned = zip(rewards, sub.epsilon.tolist(), sub.sensor.q.tolist(), sub.motion.q.tolist(),
                           sub.sensor.last_delta.tolist(), sub.motion.last_delta.tolist())
-            messages = []
-            for b, (reward, epsilon, q_sensor, q_motion, td_sensor, td_motion) in zip(where, learned):
+            for b, values in zip(where, learned):
                 i, m = batch[b]
                 h = uavs[i]
-                messages.append(h.node.prepare(keys.learning(run, h.k), Learning, m.step, m.sim_time,
-                                               {"mode": h.mode, "reward": reward, "epsilon": epsilon,
-                                                "q_sensor": q_sensor, "q_motion": q_motion, "td_sensor": td_sensor,
-                                                "td_motion": td_motion}))
+                learning.append((i, m, (h.mode, *values)))
                 h.cycles += h.mode == "train"
                 h.next_step = m.step + 1
-                h.reward = reward
-            put_all(messages)
+                h.reward = values[0]
+        put_all(host.bundles(LearningBundle, learning))
         every = s.run.checkpoint_every
         for i, m in batch:
             if (m.step + 1) % every == 0:     # at the world's checkpoints' cycles

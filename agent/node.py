@@ -1,19 +1,21 @@
 """The agent node (`prl agent --uav K`, or an agent host: `--uav 1-100`, `--uav 1,4,7-9`): the brains of one or
 many UAVs in one process, on any machine that reaches a router.
 
-For each hosted UAV k:
-Publishes:  prl/{run}/uav/{k}/cmd (Command), prl/{run}/uav/{k}/beacon (Beacon),
-            prl/{run}/uav/{k}/learning (Learning, every cycle), prl/{run}/stats/agent/{k} (NodeStats)
-Subscribes: prl/{run}/uav/{k}/sensors (Sensors)
-Liveliness: prl/{run}/alive/agent/{k}
-Once per process: subscribes prl/{run}/uav/*/beacon (peers' Beacons, its own UAVs' too: decoded once, then heard by
-each hosted UAV through its own link model), prl/{run}/world/status (Status) and liveliness
-prl/{run}/alive/agent/*; queries prl/{run}/world/info (the world's scenario fingerprint and resolved TOML).
+The process's traffic goes as one bundle per kind and step, a row per UAV, on its own keys ({uavs}: the UAVs it
+carries, `3` for a lone agent, `1-500` for a host):
+Publishes:  prl/{run}/uav/{uavs}/cmd (CommandBundle), prl/{run}/uav/{uavs}/beacon (BeaconBundle),
+            prl/{run}/uav/{uavs}/learning (LearningBundle, every cycle), prl/{run}/stats/host/{uavs} (NodeStats,
+            with each UAV's counters)
+Subscribes: prl/{run}/uav/{uavs}/sensors (SensorsBundle), prl/{run}/uav/*/beacon (every process's BeaconBundle, its
+            own too: decoded once, each row then heard by each hosted UAV through its own link model),
+            prl/{run}/world/status (Status), liveliness prl/{run}/alive/agent/*
+Liveliness: prl/{run}/alive/host/{uavs} (the world sends its sensors there), prl/{run}/alive/agent/{k} per UAV
+Queries:    prl/{run}/world/info (the world's scenario fingerprint and resolved TOML)
 
 Before its UAVs declare their tokens it asks the world for its scenario and refuses to join another scenario's
-mission (exit 2, naming every differing field). Each hosted UAV is a full agent of its own: its own keys and sender
-identity, generator, link model, checkpoint (which must be its own: UAV, run, scenario) and stats. It decides from
-its own sensor messages and the beacons that reached it only (its process peers' beacons come back over the bus
+mission (exit 2, naming every differing field). Each hosted UAV is a full agent of its own: its own rows (its id in
+each), liveliness token, generator, link model, checkpoint (which must be its own: UAV, run, scenario) and counters.
+It decides from its own sensor rows and the beacon rows that reached it only (its process peers' beacons come back over the bus
 like everyone's), computes its own reward, and saves its rule bases every `run.checkpoint_every` cycles and on
 exit. What the host adds is batching: the UAVs that are ready at the same moment decide together. One event loop
 (`AgentHost.run`) reads the inbox; the clock (agent/clocks.py) and the brain (agent/brain.py: the fuzzy learner of
@@ -26,10 +28,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
+import msgspec
 import numpy as np
 
 from agent.beacons import BeaconBook
@@ -46,11 +50,11 @@ from common.decision import Policy
 from common.errors import CheckpointError, ExitCode, MismatchError, PrlError, WorldLost
 from common.inbox import Inbox, Received, Source
 from common.keys import uav_spec
-from common.messages import Beacon, Limits, Sensors, Status
+from common.messages import BeaconBundle, Bundle, CommandBundle, LearningBundle, Limits, SensorsBundle, Status
 from common.node import Node, close_all
 from common.observation import MOVE
 from common.rng import make_rng
-from common.transport import Transport
+from common.transport import Publisher, Transport
 from common.zenoh_config import load_config
 from common.zenoh_session import ZenohTransport, open_session
 
@@ -81,19 +85,25 @@ class AgentHost:
 
     def __init__(self, scenario: Scenario, transport: Transport, uavs: list[int],
                  checkpoints: dict[int, Path | None], brain: Callable[[AgentHost], Brain], stop: threading.Event,
-                 log: logging.Logger, decision_delay_s: float = 0.0, run: str = ""):
+                 log: logging.Logger, decision_delay_s: float = 0.0, run: str = "", carried: list[int] | None = None):
         self.scenario, self.stop, self.log = scenario, stop, log
         self.decision_delay_s = decision_delay_s
         self.n = n = scenario.world.n_uavs
         self.transport = transport
         limits, seed = Limits.of(scenario), scenario.run.seed
         inbox = Inbox()
-        self.shared = Node(transport, run, "host", f"{uavs[0]}-{uavs[-1]}", limits, inbox=inbox,
-                           owns_transport=False)
+        self.carried = carried or uavs       # the UAVs the process's keys name (its identity): a refused one too
+        chunk = keys.chunk_of(self.carried)
+        self.shared = Node(transport, run, "host", chunk, limits, inbox=inbox, owns_transport=False,
+                           sender=keys.identity_of(self.carried))
         self.run_id = self.shared.run
         self.uavs = [Hosted(k, Node(transport, run, "agent", k, limits, scenario.link, make_rng(seed, "link", k),
                                     inbox=inbox, owns_transport=False), checkpoints.get(k)) for k in uavs]
-        self.row_of_sensors = {keys.sensors(self.run_id, k): i for i, k in enumerate(uavs)}
+        self.row_of = {k: i for i, k in enumerate(uavs)}
+        self.sensors_key = keys.sensors(self.run_id, self.carried)
+        self.bundle_keys: dict[type[Bundle], str] = {
+            CommandBundle: keys.cmd(self.run_id, self.carried), BeaconBundle: keys.beacon(self.run_id, self.carried),
+            LearningBundle: keys.learning(self.run_id, self.carried)}
         self.impaired = self.uavs[0].node.link is not None
         self.book = BeaconBook(len(uavs), n)
         self.alive = np.zeros(n + 1, dtype=bool)        # the agents' liveliness, by UAV id
@@ -110,12 +120,10 @@ class AgentHost:
         self._last_stats = 0.0
         self.shared.watch_liveliness(keys.all_alive(self.run_id, "agent"), self._on_alive)
         # every beacon, its own UAVs' too (the reward leaves a UAV's own out)
-        beacon_keys = keys.each_uav(self.run_id, "beacon", self.n)
-        self.beacon_keys = set(beacon_keys)
-        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), Beacon, expected=beacon_keys,
-                                             structs=True)
+        self.beacons = self.shared.subscribe(keys.all_uavs(self.run_id, "beacon"), BeaconBundle, structs=True)
         self.shared.subscribe(keys.world_status(self.run_id), Status)
-        self.sensors = [h.node.subscribe(keys.sensors(self.run_id, h.k), Sensors, structs=True) for h in self.uavs]
+        self.sensors = self.shared.subscribe(self.sensors_key, SensorsBundle, structs=True)
+        self.shared.declare_token(keys.host_alive(self.run_id, self.carried))     # first: where sensors go
         for h in self.uavs:
             h.node.announce()
 
@@ -147,10 +155,8 @@ class AgentHost:
             self.brain.save(i)
 
     def _bell(self) -> Source:
-        """What the host waits on: the peers' beacons while a cycle is open, else the sensors of the last hosted
-        UAV still waiting for them (the world sends a phase's sensors in UAV order: the last come last)."""
-        row = self.clock.awaits_sensors()
-        return self.beacons if row is None else self.sensors[row]
+        """What the host waits on: the peers' beacons while a cycle is open, else its sensors."""
+        return self.beacons if self.clock.awaits_sensors() is None else self.sensors
 
     def _world_silent(self) -> bool:
         """Whether the world has been silent for `run.world_silence_s` (gone, or cut off by a partition that
@@ -167,12 +173,9 @@ class AgentHost:
 
     def _dispatch(self, item: Received) -> None:
         msg = item.message
-        row = self.row_of_sensors.get(item.key)       # sensors and beacons come as structs: told by their keys
-        if row is not None:
+        if item.key == self.sensors_key:             # sensors and beacons come as structs: told by their keys
             self.world_heard = time.monotonic()
-            self.clock.on_sensors(row, msg)
-        elif item.key in self.beacon_keys:
-            self._on_beacon(item)
+            self._on_sensors(item)
         elif isinstance(msg, Status):
             if msg.fingerprint != self.scenario.fingerprint:
                 self._foreign_status(item.key)
@@ -181,29 +184,61 @@ class AgentHost:
             if msg.state == "done" and not self.done:
                 self.log.info("mission done at cycle %d", msg.step)
                 self.done = True
+        else:
+            self._on_beacons(item)
 
-    def _on_beacon(self, item: Received) -> None:
-        """Keep a peer's beacon once; each hosted UAV (not its sender) hears it through its own link model."""
-        k, msg = keys.uav_of(item.key), item.message
-        if not 1 <= k <= self.n:
-            return
+    def _on_sensors(self, item: Received) -> None:
+        """Each row to its hosted UAV, through that UAV's own link model (a row it delays comes back alone)."""
+        for row in item.message.rows:
+            i = self.row_of.get(row.uav)
+            if i is None:                            # a UAV this process carries but left out
+                continue
+            if self.impaired and item.to is None:
+                node = self.uavs[i].node
+                delay = node.link_delay(item.key)
+                if delay is None:
+                    continue
+                if delay > 0:
+                    node.delay(Received(item.key, msgspec.structs.replace(item.message, rows=[row]), to=i), delay)
+                    continue
+            self.clock.on_sensors(i, row)
+
+    def _on_beacons(self, item: Received) -> None:
+        """Keep each row of a process's beacons once; each hosted UAV (not the row's) hears it through its own link
+        model."""
+        bundle = item.message
+        step = bundle.step
         if item.to is not None:                     # a delayed beacon reaching one hosted UAV now
-            self.book.hear(item.to, k, msg.step)
+            self.book.hear(item.to, bundle.rows[0].uav, step)
             return
-        self.book.keep(k, msg)
+        for row in bundle.rows:
+            self.book.keep(row.uav, row)
         if not self.impaired:
-            self.book.hear(slice(None), k, msg.step)
+            self.book.hear(slice(None), [row.uav for row in bundle.rows], step)
             return
-        for i, h in enumerate(self.uavs):
-            if h.k == k:
-                continue
-            delay = h.node.link_delay(item.key)
-            if delay is None:
-                continue
-            if delay > 0:
-                h.node.delay(Received(item.key, msg, to=i), delay)
-            else:
-                self.book.hear(i, k, msg.step)
+        for row in bundle.rows:
+            k = row.uav
+            for i, h in enumerate(self.uavs):
+                if h.k == k:
+                    continue
+                delay = h.node.link_delay(item.key)
+                if delay is None:
+                    continue
+                if delay > 0:
+                    h.node.delay(Received(item.key, msgspec.structs.replace(bundle, rows=[row]), to=i), delay)
+                else:
+                    self.book.hear(i, k, step)
+
+    def bundles(self, cls: type[Bundle], rows: Sequence[tuple[int, SensorStruct, Sequence[Any]]]
+                ) -> list[tuple[Publisher, bytes]]:
+        """This process's bundles of `cls` for `rows` ((hosted row, the sensor row it answers, its own values in
+        their declared order)), one per step among them (usually one), rows in UAV order, for `put_all`."""
+        by_step: dict[int, tuple[float, list[Any]]] = {}
+        uavs, row = self.uavs, cls.row
+        for i, m, values in sorted(rows, key=lambda entry: entry[0]):     # hosted rows are in UAV order
+            by_step.setdefault(m.step, (m.sim_time, []))[1].append(row(uavs[i].k, values))
+        key = self.bundle_keys[cls]
+        return [self.shared.prepare_row(key, cls, step, sim_time, (out,)) for step, (sim_time, out) in by_step.items()]
 
     def sense(self, i: int, msg: SensorStruct) -> None:
         """Take in a sensor message the clock acts on: a move for a cycle already begun means the world went back
@@ -244,19 +279,25 @@ class AgentHost:
         self._housekeeping(force=True)
 
     def _housekeeping(self, force: bool = False) -> None:
-        """Each hosted UAV's NodeStats about once a second; the first one's also count what the process receives
-        once for all of them (beacons, status)."""
+        """The process's NodeStats about once a second, with each hosted UAV's counters as a row."""
         now = time.monotonic()
         if not force and now - self._last_stats < STATS_INTERVAL_S:
             return
         self._last_stats = now
+        rows, rates = [], []
         for i, h in enumerate(self.uavs):
             start, steps = h.stats_window
             step = max(h.last_step, 0)
-            h.node.publish_stats(h.mode, step, step * self.scenario.world.step_s,
-                                 (step - steps) / max(now - start, 1e-9), h.reward,
-                                 also=self.shared if i == 0 else None, policy_errors=int(self.policy_errors[i]))
+            rates.append(max((step - steps) / max(now - start, 1e-9), 0.0))
+            rows.append({"uav": h.k, "mode": h.mode, "cycles": h.cycles, "last_step": h.last_step,
+                         "steps_per_s": rates[-1], "reward": float(h.reward),
+                         "link_lost": h.node.link_lost, "policy_errors": int(self.policy_errors[i])})
             h.stats_window = (now, step)
+        step = max(max(h.last_step for h in self.uavs), 0)
+        mode = "test" if any(h.mode == "test" for h in self.uavs) else "train"
+        self.shared.publish_stats(mode, step, step * self.scenario.world.step_s, max(rates),
+                                  float(np.mean([h.reward for h in self.uavs])), int(self.policy_errors.sum()),
+                                  sum(h.node.link_lost for h in self.uavs), rows)
 
 
 def load_resumes(scenario: Scenario, run: str, checkpoints: dict[int, Path | None],
@@ -295,17 +336,19 @@ def main(scenario: Scenario, run: str, uavs: list[int], connect: str, checkpoint
     config = load_config("client", connect=[connect], certs=certs, identity=identity)
     session = open_session(config, identity, stop)
     run_host(scenario, ZenohTransport(session), run, hosted, labels, checkpoints, resumes, stop, log, decision_delay_s,
-             policy)
+             policy, carried=uavs)
     return ExitCode.BAD_INPUT if refused else ExitCode.OK
 
 
 def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int], labels: PolicyLabels | None,
              checkpoints: dict[int, Path | None], resumes: dict[int, Checkpoint], stop: threading.Event,
-             log: logging.Logger, decision_delay_s: float = 0.0, policy: Policy | None = None) -> None:
+             log: logging.Logger, decision_delay_s: float = 0.0, policy: Policy | None = None,
+             carried: list[int] | None = None) -> None:
     """The hosted UAVs on a transport (zenoh, or common.transport.MemoryTransport: no router): they join once the
     world's scenario is checked, run until the mission is done or they are stopped, then publish their final
     stats; the transport is closed at the end. With `policy` they fly it instead of the fuzzy learner (whose
-    `labels` it then needs not)."""
+    `labels` it then needs not). `carried`: the UAVs the process's identity names, if more than `uavs` (its keys
+    name them all)."""
     probe = Node(transport, run, "host", "probe", Limits.of(scenario), owns_transport=False)
     try:
         joined = await_world_scenario(probe, scenario, f"agent {uavs[0]}", stop, log)
@@ -324,7 +367,7 @@ def run_host(scenario: Scenario, transport: Transport, run: str, uavs: list[int]
         brain = lambda host: FuzzyBrain(host, labels, resumes)     # noqa: E731
     else:
         raise PrlError("the fuzzy learner needs its labels")
-    host = AgentHost(scenario, transport, uavs, checkpoints, brain, stop, log, decision_delay_s, run)
+    host = AgentHost(scenario, transport, uavs, checkpoints, brain, stop, log, decision_delay_s, run, carried)
     try:
         host.run()
         host.publish_final_stats()

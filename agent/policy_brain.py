@@ -19,10 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from agent.brain import Batch, BrainHost, observations
-from common import keys
 from common.decision import Decision, Policy, action_masks, aim_nothing, flat_observations
 from common.geometry import N_MOVES, candidate_points, distances, fov_sets, reward
-from common.messages import Beacon, Command
+from common.messages import BeaconBundle, CommandBundle
 from common.node import put_all
 from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 
@@ -105,10 +104,9 @@ class PolicyBrain:
             h = self.host.uavs[i]
             a = int(actions[b])
             destination = decision.candidates[b, a].tolist() if a >= 0 else m.own_pos
-            commands.append(h.node.prepare(keys.cmd(self.host.run_id, h.k), Command, m.step, m.sim_time,
-                                           {"phase": MOVE, "destination": destination, "aim": -1}))
+            commands.append((i, m, (MOVE, destination, -1)))
             h.moved_at = h.last_step = m.step
-        put_all(commands)
+        put_all(self.host.bundles(CommandBundle, commands))
 
     def decide_align(self, batch: Batch) -> None:
         decision, rows = self._decision(batch, ALIGN)
@@ -119,19 +117,17 @@ class PolicyBrain:
         views &= obs.target_seen[:, None, :]
         target_dist = distances(obs.own_pos, obs.target_pos)
         nothing = aim_nothing(w.n_targets)
-        messages = []
+        commands, beacons = [], []
         for b, (i, m) in enumerate(batch):
             h, pos = self.host.uavs[i], m.own_pos
             slot = int(actions[b]) - N_MOVES if N_MOVES <= actions[b] < nothing else -1     # -1: aim at nothing
             aim = int(obs.target_ids[b, slot]) if slot >= 0 else EMPTY
             tracked = views[b, slot] if slot >= 0 else np.zeros(obs.target_ids.shape[1], dtype=bool)
             self.held[i] = (obs.target_ids[b], tracked, target_dist[b], obs.target_values[b])
-            messages.append(h.node.prepare(keys.cmd(self.host.run_id, h.k), Command, m.step, m.sim_time,
-                                           {"phase": ALIGN, "destination": pos, "aim": aim}))
-            messages.append(h.node.prepare(keys.beacon(self.host.run_id, h.k), Beacon, m.step, m.sim_time,
-                                           {"pos": pos, "aim": aim, "tracked": obs.target_ids[b, tracked].tolist()}))
+            commands.append((i, m, (ALIGN, pos, aim)))
+            beacons.append((i, m, (pos, aim, obs.target_ids[b, tracked].tolist())))
             h.last_step = m.step
-        put_all(messages)
+        put_all(self.host.bundles(CommandBundle, commands) + self.host.bundles(BeaconBundle, beacons))
 
     def finish_cycle(self, batch: Batch, counted: np.ndarray) -> None:
         """Each UAV's reward from its tracked set and the beacons of the peers `counted` (as the fuzzy learner's),

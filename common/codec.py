@@ -45,41 +45,73 @@ class Message(Protocol):
 # ---- decoding: the one checker ---------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class _Codec:
-    decoder: msgspec.msgpack.Decoder
-    arrays: tuple[tuple[str, Any, int], ...]                 # (field, numpy dtype, trailing fixed size or 0)
+class _Checks:
+    """What a type annotation cannot say of one struct (a message, or one row of a bundle)."""
+
     letters: tuple[tuple[str, ...], ...]                     # groups of fields sharing a variable length
     lengths: tuple[Callable[[Any], tuple], ...]              # per group: its fields' values
     increasing: tuple[str, ...]                              # fields of strictly increasing ids
     increasing_values: Callable[[Any], tuple]
 
+    def refusal(self, where: str, struct: Any) -> str | None:
+        """Why `struct` does not fit (named `where`), or None: the valid path as lean as can be (every node's)."""
+        for group in self.lengths:
+            if len(set(map(len, group(struct)))) != 1:
+                return _length_refusal(where, self, struct)
+        for ids in self.increasing_values(struct):
+            if not all(map(operator.lt, ids, ids[1:])):
+                return _increasing_refusal(where, self, struct)
+        return None
+
+
+@dataclass(frozen=True)
+class _Codec:
+    decoder: msgspec.msgpack.Decoder
+    arrays: tuple[tuple[str, Any, int], ...]                 # (field, numpy dtype, trailing fixed size or 0)
+    checks: _Checks
+    rows: tuple[tuple[str, _Checks], ...]                    # a bundle's rows field and each row's checks
+    max_bytes: int
+
 
 def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
     """The payload decoded and fully checked, as the compiled codec's struct (plain lists, no arrays); raises
     MessageError naming the field and the value that do not fit."""
-    if len(payload) > MAX_MESSAGE_BYTES:
-        raise MessageError(f"{cls.TYPE}: {len(payload)} bytes is over the {MAX_MESSAGE_BYTES} byte limit")
     codec = _codec(cls, limits)
+    if len(payload) > codec.max_bytes:
+        raise MessageError(f"{cls.TYPE}: {len(payload)} bytes is over the {codec.max_bytes} byte limit")
     try:
         struct = codec.decoder.decode(payload)
     except msgspec.ValidationError as exc:
         raise MessageError(_refusal(cls.TYPE, cls.specs(), payload, str(exc))) from None
     except msgspec.DecodeError as exc:
         raise MessageError(f"{cls.TYPE}: not a msgpack map ({exc})") from None
-    for group in codec.lengths:                        # the valid path as lean as can be: every node's hot path
-        if len(set(map(len, group(struct)))) != 1:
-            raise MessageError(_length_refusal(cls.TYPE, codec, struct))
-    for ids in codec.increasing_values(struct):
+    refusal = codec.checks.refusal(cls.TYPE, struct)
+    if refusal is not None:
+        raise MessageError(refusal)
+    for name, checks in codec.rows:
+        rows = getattr(struct, name)
+        ids = [row.uav for row in rows]
         if not all(map(operator.lt, ids, ids[1:])):
-            raise MessageError(_increasing_refusal(cls.TYPE, codec, struct))
+            raise MessageError(f"{cls.TYPE}.{name}: rows' UAV ids must be strictly increasing, got {short(ids)}")
+        step, sim_time = struct.step, struct.sim_time
+        for i, row in enumerate(rows):
+            refusal = checks.refusal(f"{cls.TYPE}.{name}[{i}]", row)
+            if refusal is not None:
+                raise MessageError(refusal)
+            row.step, row.sim_time = step, sim_time      # each row read on its own, as the UAV's message
     return struct
+
+
+def wire_struct(cls: type[Message], limits: Limits) -> Any:
+    """The compiled struct type of a message type for a run (`msgspec.convert` checks a plain map against it)."""
+    return _codec(cls, limits).decoder.type
 
 
 def message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
     """The message object of a checked struct, its array fields as numpy arrays."""
     values = msgspec.structs.asdict(struct)
     del values["v"]
-    for name, dtype, inner in _codec(cls, limits).arrays:
+    for name, dtype, inner in _codec(cls, limits).arrays:       # a bundle's rows stay checked structs
         value = values[name]
         if inner:                                # rows of checked length: flattened in C
             values[name] = np.fromiter(itertools.chain.from_iterable(value), dtype=dtype,
@@ -93,7 +125,7 @@ def message_of(cls: type[Message], struct: Any, limits: Limits) -> Any:
     return msg
 
 
-def _length_refusal(type_name: str, codec: _Codec, struct: Any) -> str:
+def _length_refusal(type_name: str, codec: _Checks, struct: Any) -> str:
     """Which field's length differs from the first of its group's."""
     for names, values in zip(codec.letters, codec.lengths):
         sizes = list(map(len, values(struct)))
@@ -104,7 +136,7 @@ def _length_refusal(type_name: str, codec: _Codec, struct: Any) -> str:
     raise AssertionError("no group of fields differs in length")
 
 
-def _increasing_refusal(type_name: str, codec: _Codec, struct: Any) -> str:
+def _increasing_refusal(type_name: str, codec: _Checks, struct: Any) -> str:
     """Which field's ids are not strictly increasing."""
     for name, ids in zip(codec.increasing, codec.increasing_values(struct)):
         if not all(map(operator.lt, ids, ids[1:])):
@@ -124,6 +156,8 @@ def _refusal(type_name: str, specs: dict[str, Spec], payload: bytes, text: str) 
     if refusal.path == ("v",):
         return f"{type_name}.v: this code speaks schema version {VERSION}, got {short(refusal.value)}"
     spec = specs.get(str(refusal.path[0]))
+    if spec is not None and spec.kind == "rows" and len(refusal.path) > 2:
+        spec = dict(spec.row).get(str(refusal.path[2]))
     return f"{refusal.where(type_name)}: {refusal.got(spec.choices if spec is not None else ())}"
 
 
@@ -132,6 +166,9 @@ def _wire_type(spec: Spec, limits: Limits) -> Any:
     if spec.kind == "counts":
         key = Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
         return Annotated[dict[key, Annotated[int, msgspec.Meta(ge=0)]], msgspec.Meta(max_length=MAX_COUNTS)]
+    if spec.kind == "rows":
+        row: Any = _row_struct(spec, limits)
+        return Annotated[list[row], msgspec.Meta(max_length=limits.n_uavs)]
     lo, hi = spec.bounds(limits)
     if spec.kind == "str":
         item: Any = Literal[spec.choices] if spec.choices else Annotated[str, msgspec.Meta(max_length=MAX_KEY_LEN)]
@@ -154,20 +191,42 @@ def _wire_type(spec: Spec, limits: Limits) -> Any:
 
 
 @functools.cache
+def _row_struct(spec: Spec, limits: Limits) -> type:
+    """The struct of one row of a bundle: its fields typed as a message's are; read with the bundle's `step` and
+    `sim_time` set on it (`checked`), as the UAV's own message would carry them."""
+    return msgspec.defstruct("RowWire", [(name, _wire_type(s, limits)) for name, s in spec.row],
+                             forbid_unknown_fields=True, dict=True)
+
+
+def _checks(specs: dict[str, Spec]) -> _Checks:
+    letters: dict[str, list[str]] = {}
+    for name, spec in specs.items():
+        if spec.shape and spec.shape[0] in VARIABLE and spec.kind != "rows":
+            letters.setdefault(str(spec.shape[0]), []).append(name)
+    groups = tuple(tuple(g) for g in letters.values() if len(g) > 1)
+    increasing = tuple(name for name, spec in specs.items() if spec.increasing)
+    return _Checks(groups, tuple(_getter(list(g)) for g in groups), increasing, _getter(list(increasing)))
+
+
+def max_bytes(specs: dict[str, Spec], limits: Limits) -> int:
+    """The largest payload of a message type: MAX_MESSAGE_BYTES, and for a bundle as much again per possible row
+    (a row lists at most N peers and T targets, each in well under ROW_ENTRY_BYTES)."""
+    rows = any(spec.kind == "rows" for spec in specs.values())
+    return MAX_MESSAGE_BYTES + (limits.n_uavs * ROW_ENTRY_BYTES * (limits.n_uavs + limits.n_targets) if rows else 0)
+
+
+ROW_ENTRY_BYTES = 64
+
+
+@functools.cache
 def _codec(cls: type[Message], limits: Limits) -> _Codec:
     specs = cls.specs()
     struct = msgspec.defstruct(f"{cls.TYPE}Wire", [(name, _wire_type(spec, limits)) for name, spec in specs.items()],
                                forbid_unknown_fields=True)
-    letters: dict[str, list[str]] = {}
-    for name, spec in specs.items():
-        if spec.shape and spec.shape[0] in VARIABLE:
-            letters.setdefault(str(spec.shape[0]), []).append(name)
-    groups = tuple(tuple(g) for g in letters.values() if len(g) > 1)
     arrays = tuple((name, _DTYPES[spec.kind], int(spec.shape[1]) if len(spec.shape) > 1 else 0)
-                   for name, spec in specs.items() if spec.shape)
-    increasing = tuple(name for name, spec in specs.items() if spec.increasing)
-    return _Codec(msgspec.msgpack.Decoder(struct), arrays, groups, tuple(_getter(list(g)) for g in groups),
-                  increasing, _getter(list(increasing)))
+                   for name, spec in specs.items() if spec.shape and spec.kind != "rows")
+    rows = tuple((name, _checks(dict(spec.row))) for name, spec in specs.items() if spec.kind == "rows")
+    return _Codec(msgspec.msgpack.Decoder(struct), arrays, _checks(specs), rows, max_bytes(specs, limits))
 
 
 def _getter(names: list[str]) -> Callable[[Any], tuple]:
@@ -193,6 +252,19 @@ def encode_map(content: dict[str, Any]) -> bytes:
     return _ENCODE(content)
 
 
+def row_out(cls: type[Message]) -> Any:
+    """The struct a bundle's rows are encoded from, untyped, fields in wire order (`uav` first): `row_out(cls)(k,
+    *values)` for each row of the `rows` list `encode_row` takes (msgspec encodes each as a map)."""
+    out = _ROW_OUT.get(cls.TYPE)
+    if out is None:
+        spec = cls.specs()["rows"]
+        out = _ROW_OUT[cls.TYPE] = msgspec.defstruct(f"{cls.TYPE}RowOut", [(name, Any) for name, _ in spec.row])
+    return out
+
+
+_ROW_OUT: dict[str, Any] = {}
+
+
 def encoded_once(value: Any) -> msgspec.Raw:
     """A plain field value encoded once, for `encode_row` to put as it is into many messages (the same bytes
     as the value itself: a team-wide list need not be encoded once per message)."""
@@ -216,10 +288,12 @@ def plain(value: Any) -> Any:
         return float(value)
     if isinstance(value, np.bool_):
         return bool(value)
-    if isinstance(value, tuple):
+    if isinstance(value, (tuple, list)):
         return [plain(v) for v in value]
     if isinstance(value, dict):
         return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, msgspec.Struct):         # a bundle's row
+        return {k: plain(v) for k, v in msgspec.structs.asdict(value).items()}
     return value
 
 
@@ -227,17 +301,26 @@ def plain(value: Any) -> Any:
 
 def json_schema(cls: type[Message]) -> dict[str, Any]:
     """The JSON schema of a message type as the recorder writes it (JSON encoding of `to_dict`)."""
-    props = {name: _schema(spec) for name, spec in cls.specs().items()}
-    for name, spec in cls.specs().items():
-        if spec.doc:
-            props[name]["description"] = spec.doc + (f" ({spec.unit})" if spec.unit else "")
+    props = {name: _described(spec) for name, spec in cls.specs().items()}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"prl.{cls.TYPE}",
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
+
+
+def _described(spec: Spec) -> dict[str, Any]:
+    """A field's schema with its doc and unit as its description."""
+    out = _schema(spec)
+    if spec.doc:
+        out["description"] = spec.doc + (f" ({spec.unit})" if spec.unit else "")
+    return out
 
 
 def _schema(spec: Spec) -> dict[str, Any]:
     if spec.kind == "counts":
         return {"type": "object", "additionalProperties": {"type": "integer", "minimum": 0}}
+    if spec.kind == "rows":
+        props = {name: _described(s) for name, s in spec.row}
+        return {"type": "array", "items": {"type": "object", "properties": props, "required": list(props),
+                                           "additionalProperties": False}}
     item: dict[str, Any] = {"int": {"type": "integer"}, "float": {"type": "number"}, "bool": {"type": "boolean"},
                             "str": {"type": "string"}}[spec.kind].copy()
     if spec.choices:

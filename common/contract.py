@@ -9,9 +9,9 @@ from typing import Any
 
 from common.errors import PrlError
 
-VERSION = 6
-READABLE_VERSIONS = (4, 5, 6)   # recordings of these are read (v4's Sensors carried the team as N booleans; v6's
-                                # NodeStats count policy errors)
+VERSION = 7
+READABLE_VERSIONS = (4, 5, 6, 7)   # recordings of these are read (v4's Sensors carried the team as N booleans; v6's
+                                   # NodeStats count policy errors; v7 bundles a process's UAV messages)
 MAX_MESSAGE_BYTES = 1 << 20
 MAX_KEY_LEN = 256               # characters of a string field
 MAX_COUNTS = 4096               # keys of a `counts` map
@@ -52,17 +52,19 @@ class Spec:
     share.
     """
 
-    kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int)
+    kind: str                       # "int", "float", "bool", "str", "counts" (map str -> int), "rows" (a bundle's)
     shape: tuple[int | str, ...] = ()
     lo: float | str | None = None   # a number, or a name Limits resolves: "arena", "T-1", "N-1"
     hi: float | str | None = None
     choices: tuple[str, ...] = ()
     increasing: bool = False        # a list of ids: strictly increasing (so no id twice)
+    row: tuple[tuple[str, Spec], ...] = ()    # kind "rows": each row's fields, `uav` first (ids strictly increasing)
     doc: str = ""
     unit: str = ""
 
     def bounds(self, limits: Limits) -> tuple[float | None, float | None]:
-        resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1, "N-1": limits.n_uavs - 1}
+        resolve = {"arena": limits.arena_side, "T-1": limits.n_targets - 1, "N-1": limits.n_uavs - 1,
+                   "N": limits.n_uavs}
         lo = resolve[self.lo] if isinstance(self.lo, str) else self.lo
         hi = resolve[self.hi] if isinstance(self.hi, str) else self.hi
         return lo, hi
@@ -76,6 +78,12 @@ PHASE = Spec("str", choices=("move", "align"))
 MODE = Spec("str", choices=("train", "test"))
 
 VERSION_SPEC = Spec("int", lo=VERSION, hi=VERSION, doc="schema version of the message contract")
+UAV = Spec("int", lo=1, hi="N", doc="the UAV the row is about (its id, 1..N)")
+
+
+def rows_of(fields: dict[str, Spec]) -> Spec:
+    """A bundle's rows: one per UAV (at most N, UAV ids strictly increasing), each the UAV's id and `fields`."""
+    return Spec("rows", ("n",), row=(("uav", UAV), *fields.items()))
 
 
 def wire(spec: Spec, doc: str, unit: str = "") -> Any:

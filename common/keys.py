@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from common.errors import PrlError
@@ -40,15 +41,16 @@ class Topic:
     name: str
     pattern: tuple[str, ...]
     message: str | None
-    publisher: str          # "world", "agent" (agent k on UAV k's keys), "node" (the node the key names)
+    publisher: str          # "world", "agent" (the process of the key's UAVs), "node" (the node the key names)
     doc: str
 
 
 TOPICS: tuple[Topic, ...] = (
-    Topic("sensors", ("uav", "{k}", "sensors"), "Sensors", "world", "what UAV k senses, per phase"),
-    Topic("cmd", ("uav", "{k}", "cmd"), "Command", "agent", "UAV k's move destination or camera target"),
-    Topic("beacon", ("uav", "{k}", "beacon"), "Beacon", "agent", "UAV k's pose, aim and tracked targets, to peers"),
-    Topic("learning", ("uav", "{k}", "learning"), "Learning", "agent", "UAV k's reward, epsilon and q-values"),
+    Topic("sensors", ("uav", "{uavs}", "sensors"), "SensorsBundle", "world", "what each UAV senses, per phase"),
+    Topic("cmd", ("uav", "{uavs}", "cmd"), "CommandBundle", "agent", "each UAV's move destination or camera target"),
+    Topic("beacon", ("uav", "{uavs}", "beacon"), "BeaconBundle", "agent",
+          "each UAV's pose, aim and tracked targets, to peers"),
+    Topic("learning", ("uav", "{uavs}", "learning"), "LearningBundle", "agent", "each UAV's reward, epsilon, q-values"),
     Topic("state", ("world", "state"), "WorldState", "world", "ground truth after each cycle"),
     Topic("status", ("world", "status"), "Status", "world", "where the mission is, and its scenario fingerprint"),
     Topic("info", ("world", "info"), None, "world", "queryable: the scenario (JSON), for joiners and recorders"),
@@ -56,7 +58,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("alive", ("alive", "{role}", "{id}"), None, "node", "every node's liveliness token"),
 )
 BY_NAME = {t.name: t for t in TOPICS}
-UAV_TOPICS = tuple(t.name for t in TOPICS if t.pattern[:2] == ("uav", "{k}"))
+UAV_TOPICS = tuple(t.name for t in TOPICS if t.pattern[:2] == ("uav", "{uavs}"))
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ class KeyParts:
 
     run: str
     topic: str
-    k: int | None = None
+    uavs: tuple[int, ...] = ()        # the UAVs a `{uavs}` chunk names
     role: str | None = None
     ident: str | None = None
 
@@ -78,36 +80,67 @@ def check_run(run: str) -> str:
 
 
 @functools.lru_cache(maxsize=KEYS_CACHED)
-def key(topic: str, run: str, k: int | None = None, role: str | None = None, ident: int | str | None = None) -> str:
-    """The key of `topic` in `run`; a field left None becomes the wildcard `*` (keys repeat: results are cached)."""
+def key(topic: str, run: str, uavs: str | None = None, role: str | None = None, ident: int | str | None = None) -> str:
+    """The key of `topic` in `run` (`uavs` a chunk, `chunk_of`); a field left None becomes the wildcard `*` (keys
+    repeat: results are cached)."""
     if topic not in BY_NAME:
         raise KeyExpressionError(f"unknown topic {topic!r}")
-    fields = {"{k}": k if k is None else int(k), "{role}": role, "{id}": ident}
+    fields = {"{uavs}": uavs, "{role}": role, "{id}": ident}
     chunks = [str(fields[c]) if c in fields and fields[c] is not None else "*" if c in fields else c
               for c in BY_NAME[topic].pattern]
     return "/".join([PREFIX, run, *chunks])
 
 
-def uav(run: str, k: int, topic: str) -> str:
+UavIds = int | Sequence[int]
+"""One UAV id, or the ids an agent process carries (sorted)."""
+
+
+def chunk_of(uavs: UavIds) -> str:
+    """The key chunk naming these UAVs: `3`, `1-500`, `1_4_7-9` (`uav_spec` with `_` for `,`)."""
+    return str(int(uavs)) if isinstance(uavs, int) else _chunk(tuple(uavs))
+
+
+@functools.lru_cache(maxsize=KEYS_CACHED)
+def _chunk(uavs: tuple[int, ...]) -> str:
+    return uav_spec(list(uavs)).replace(",", "_")
+
+
+@functools.lru_cache(maxsize=KEYS_CACHED)
+def uavs_of_chunk(chunk: str) -> tuple[int, ...] | None:
+    """The UAV ids a key chunk names (`chunk_of` read back exactly, so each set of UAVs has one chunk), or None."""
+    ids: list[int] = []
+    for part in chunk.split("_"):
+        low, dash, high = part.partition("-")
+        if not low.isdigit() or (dash and not high.isdigit()):
+            return None
+        first, last = int(low), int(high if dash else low)
+        if first < 1 or first > last or last > KEYS_CACHED:      # no team is larger
+            return None
+        ids.extend(range(first, last + 1))
+    uavs = tuple(ids)
+    return uavs if all(a < b for a, b in zip(uavs, uavs[1:])) and _chunk(uavs) == chunk else None
+
+
+def uav(run: str, uavs: UavIds, topic: str) -> str:
     if topic not in UAV_TOPICS:
         raise KeyExpressionError(f"unknown UAV topic {topic!r}")
-    return key(topic, run, k=k)
+    return key(topic, run, uavs=chunk_of(uavs))
 
 
-def sensors(run: str, k: int) -> str:
-    return key("sensors", run, k=k)
+def sensors(run: str, uavs: UavIds) -> str:
+    return uav(run, uavs, "sensors")
 
 
-def cmd(run: str, k: int) -> str:
-    return key("cmd", run, k=k)
+def cmd(run: str, uavs: UavIds) -> str:
+    return uav(run, uavs, "cmd")
 
 
-def beacon(run: str, k: int) -> str:
-    return key("beacon", run, k=k)
+def beacon(run: str, uavs: UavIds) -> str:
+    return uav(run, uavs, "beacon")
 
 
-def learning(run: str, k: int) -> str:
-    return key("learning", run, k=k)
+def learning(run: str, uavs: UavIds) -> str:
+    return uav(run, uavs, "learning")
 
 
 def world_state(run: str) -> str:
@@ -131,15 +164,20 @@ def alive(run: str, role: str, ident: int | str) -> str:
 
 
 def all_uavs(run: str, topic: str) -> str:
-    """The wildcard for one topic of every UAV, e.g. every beacon."""
+    """The wildcard for one topic of every agent process, e.g. every beacon."""
     if topic not in UAV_TOPICS:
         raise KeyExpressionError(f"unknown UAV topic {topic!r}")
     return key(topic, run)
 
 
-def each_uav(run: str, topic: str, n: int) -> list[str]:
-    """The key of one topic of each of UAVs 1..n: what a subscription to `all_uavs` will receive."""
-    return [uav(run, k, topic) for k in range(1, n + 1)]
+def host_stats(run: str, uavs: UavIds) -> str:
+    """The NodeStats key of the agent process carrying `uavs`."""
+    return key("stats", run, role="host", ident=chunk_of(uavs))
+
+
+def host_alive(run: str, uavs: UavIds) -> str:
+    """The liveliness token of the agent process carrying `uavs` (the world sends it their sensors)."""
+    return key("alive", run, role="host", ident=chunk_of(uavs))
 
 
 def all_stats(run: str) -> str:
@@ -156,12 +194,13 @@ def everything(run: str) -> str:
     return f"{PREFIX}/{run}/**"
 
 
-@functools.lru_cache(maxsize=KEYS_CACHED)
-def published_by_agent(k: int) -> list[str]:
-    """The key expressions (any run) the process carrying UAV k may put or declare a token on: UAV k's keys that
-    its agent publishes, and its node's stats and liveliness (the router's access control)."""
-    out = [key(t.name, "*", k=k) for t in TOPICS if t.publisher == "agent"]
-    return out + [key(t.name, "*", role="agent", ident=k) for t in TOPICS if t.publisher == "node"]
+def published_by_agent(uavs: Sequence[int]) -> list[str]:
+    """The key expressions (any run) the process carrying `uavs` may put or declare a token on (the router's
+    access control): its bundles, its stats and host token, and each of its UAVs' liveliness token."""
+    chunk = chunk_of(uavs)
+    out = [key(t.name, "*", uavs=chunk) for t in TOPICS if t.publisher == "agent"]
+    out += [key(t.name, "*", role="host", ident=chunk) for t in TOPICS if t.publisher == "node"]
+    return out + [key("alive", "*", role="agent", ident=k) for k in uavs]
 
 
 def parse(key_str: str) -> KeyParts | None:
@@ -179,22 +218,22 @@ def parse(key_str: str) -> KeyParts | None:
             elif want != got:
                 break
         else:
-            k = fields.get("{k}")
-            if k is not None and not k.isdigit():
+            chunk = fields.get("{uavs}")
+            uavs = uavs_of_chunk(chunk) if chunk is not None else ()
+            if uavs is None:
                 continue
-            return KeyParts(parts[1], topic.name, int(k) if k is not None else None, fields.get("{role}"),
-                            fields.get("{id}"))
+            return KeyParts(parts[1], topic.name, uavs, fields.get("{role}"), fields.get("{id}"))
     return None
 
 
-def parse_uav(key_str: str) -> tuple[str, int, str] | None:
-    """(run, k, topic) of a UAV key, or None if it is not one."""
+def parse_uav(key_str: str) -> tuple[str, tuple[int, ...], str] | None:
+    """(run, UAV ids, topic) of a UAV key, or None if it is not one."""
     p = parse(key_str)
-    return (p.run, p.k, p.topic) if p is not None and p.k is not None else None
+    return (p.run, p.uavs, p.topic) if p is not None and p.uavs else None
 
 
-def uav_of(key_str: str) -> int:
-    """The UAV id of a key known to be a UAV key (delivered by a subscription to UAV keys)."""
+def uavs_of(key_str: str) -> tuple[int, ...]:
+    """The UAV ids of a key known to be a UAV key (delivered by a subscription to UAV keys)."""
     parsed = parse_uav(key_str)
     if parsed is None:
         raise KeyExpressionError(f"{key_str} is not a UAV key")
@@ -210,24 +249,35 @@ def parse_alive(key_str: str) -> tuple[str, str, str] | None:
 
 
 def alive_uav(key_str: str, n: int) -> int | None:
-    """The UAV id (1..n) an agent's liveliness key names, or None for any other key."""
+    """The UAV id (1..n) a hosted UAV's liveliness key names, or None for any other key."""
     parsed = parse_alive(key_str)
     if parsed is None or parsed[1] != "agent" or not parsed[2].isdigit() or not 1 <= int(parsed[2]) <= n:
         return None
     return int(parsed[2])
 
 
+def alive_host(key_str: str, n: int) -> tuple[int, ...] | None:
+    """The UAVs (within 1..n) an agent process's liveliness key names, or None for any other key."""
+    parsed = parse_alive(key_str)
+    uavs = uavs_of_chunk(parsed[2]) if parsed is not None and parsed[1] == "host" else None
+    return uavs if uavs and uavs[-1] <= n else None
+
+
 @functools.lru_cache(maxsize=KEYS_CACHED)
 def sender_of(key_str: str) -> str | None:
-    """The only sender allowed to publish on `key_str`: "world", "agent-K", or the node a stats key names
-    ("world" for the world, else "ROLE-ID"); None for keys that are not ours or carry no messages."""
+    """The only sender allowed to publish on `key_str`: "world"; an agent process's identity (`identity_of` its
+    UAVs: "agent-K" for one, "host-SPEC" for more) on its bundles and stats; else the node a stats key names
+    ("ROLE-ID"). None for keys that are not ours or carry no messages."""
     p = parse(key_str)
     if p is None or BY_NAME[p.topic].message is None:
         return None
     publisher = BY_NAME[p.topic].publisher
     if publisher == "agent":
-        return f"agent-{p.k}"
+        return identity_of(list(p.uavs))
     if publisher == "node":
+        if p.role == "host":
+            uavs = uavs_of_chunk(p.ident or "")
+            return identity_of(list(uavs)) if uavs else None
         return "world" if p.role == "world" else f"{p.role}-{p.ident}"
     return publisher
 

@@ -1,6 +1,10 @@
 """The messages nodes exchange, each declared once: a dataclass whose every field is one line,
 `name: type = wire(SPEC, doc, unit)`, where SPEC (`common.contract.Spec`) says its kind, shape and range.
 
+A process's messages about its UAVs go as bundles: one message per process, kind and step, one row per UAV (its
+id, then the fields of that UAV's own message: `SensorsBundle` rows are `Sensors` without the header). A bundle is
+declared once like any message, from its row type (`rows_of`); `unbundle` reads it back as the UAVs' own messages.
+
 The codec that checks every received message, the encoder and the JSON schema the recorder writes to MCAP are
 compiled from these declarations (`common.codec`); so is the table `prl messages` prints. Every message carries
 the header of `Message` and the schema version `v`; `decode` refuses anything that does not fit the run's
@@ -14,10 +18,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
+import msgspec
 import numpy as np
 
 from common import codec
-from common.codec import HEADER, encoded_once
+from common.codec import HEADER, encoded_once, plain
 from common.contract import (
     FINITE,
     INT,
@@ -31,12 +36,14 @@ from common.contract import (
     Limits,
     MessageError,
     Spec,
+    rows_of,
     wire,
 )
 
-__all__ = ["HEADER", "MESSAGE_TYPES", "VERSION", "Beacon", "Command", "Learning", "Limits", "Message", "MessageError",
-           "NodeStats", "Sensors", "Spec", "Status", "WorldState", "encoded_once", "sent_counting_itself",
-           "tracked_sets", "upgrade", "wire"]
+__all__ = ["BUNDLE_TYPES", "HEADER", "MESSAGE_TYPES", "VERSION", "Beacon", "BeaconBundle", "Bundle", "Command",
+           "CommandBundle", "Learning", "LearningBundle", "Limits", "Message", "MessageError", "NodeStats", "Sensors",
+           "SensorsBundle", "Spec", "Status", "WorldState", "encoded_once", "row_message", "sent_counting_itself",
+           "tracked_sets", "unbundle", "upgrade", "wire"]
 
 
 @dataclass(frozen=True)
@@ -164,6 +171,76 @@ class Learning(Message):
 
 
 @dataclass(frozen=True)
+class Bundle(Message):
+    """Base of a bundle: the messages of one kind and step a process sends about its UAVs (`ROW` each), one row
+    per UAV in increasing id order; every row is checked as strictly as the UAV's own message would be."""
+
+    ROW: ClassVar[type[Message]]
+
+    @classmethod
+    def row(cls, k: int, values: Sequence[Any]) -> Any:
+        """UAV k's row to encode, from its own fields as plain values in their declared order (`ROW.own_specs`)."""
+        return codec.row_out(cls)(k, *values)
+
+
+@dataclass(frozen=True)
+class SensorsBundle(Bundle):
+    """world -> an agent process: what each of its UAVs senses at the start of a phase (a `Sensors` row each)."""
+
+    rows: list = wire(rows_of(Sensors.own_specs()), "one Sensors per UAV of the process that takes part")
+
+    TYPE = "SensorsBundle"
+    ROW = Sensors
+
+
+@dataclass(frozen=True)
+class CommandBundle(Bundle):
+    """an agent process -> world: its UAVs' commands of one phase (a `Command` row each)."""
+
+    rows: list = wire(rows_of(Command.own_specs()), "one Command per UAV that decided this phase")
+
+    TYPE = "CommandBundle"
+    ROW = Command
+
+
+@dataclass(frozen=True)
+class BeaconBundle(Bundle):
+    """an agent process -> peers: its UAVs' beacons after the align phase (a `Beacon` row each)."""
+
+    rows: list = wire(rows_of(Beacon.own_specs()), "one Beacon per UAV that aligned")
+
+    TYPE = "BeaconBundle"
+    ROW = Beacon
+
+
+@dataclass(frozen=True)
+class LearningBundle(Bundle):
+    """an agent process -> anyone: its UAVs' learning after a cycle (a `Learning` row each; for plots)."""
+
+    rows: list = wire(rows_of(Learning.own_specs()), "one Learning per UAV that finished the cycle")
+
+    TYPE = "LearningBundle"
+    ROW = Learning
+
+
+def unbundle(cls: type[Bundle], bundle: Any, limits: Limits) -> list[Message]:
+    """A checked bundle (struct or object) as its UAVs' own messages (`row_message` each)."""
+    return [row_message(cls.ROW, bundle, row, limits) for row in bundle.rows]
+
+
+def row_message(cls: type[Message], bundle: Any, row: Any, limits: Limits) -> Any:
+    """One checked row of a bundle as its UAV's own message of type `cls` (the bundle's row type), array fields as
+    numpy arrays: the bundle's header, the row's fields, and the sender the UAV's own agent would have (the world's
+    sensors stay the world's)."""
+    fields = plain(row) if not isinstance(row, dict) else dict(row)
+    k = fields.pop("uav")
+    header = {"run": bundle.run, "sender": bundle.sender if bundle.sender == "world" else f"agent-{k}",
+              "step": bundle.step, "seq": bundle.seq, "sim_time": bundle.sim_time, "wall_time": bundle.wall_time}
+    struct: Any = msgspec.convert({"v": VERSION, **header, **fields}, codec.wire_struct(cls, limits))
+    return codec.message_of(cls, struct, limits)
+
+
+@dataclass(frozen=True)
 class WorldState(Message):
     """world -> anyone: ground truth after a cycle (the recorder and viewers; agents never read it)."""
 
@@ -209,6 +286,18 @@ class Status(Message):
     TYPE = "Status"
 
 
+UAV_COUNTERS = {
+    "mode": Spec("str", choices=("train", "test"), doc="the phase the UAV is in"),
+    "cycles": Spec("int", lo=0, doc="training cycles it finished"),
+    "last_step": Spec("int", lo=-1, doc="the newest cycle it sensed (-1: none yet)"),
+    "steps_per_s": Spec("float", lo=0.0, doc="its cycles per wall second over the last interval", unit="1/s"),
+    "reward": Spec("float", doc="its latest reward"),
+    "link_lost": Spec("int", lo=0, doc="messages its [link] model dropped on receipt"),
+    "policy_errors": Spec("int", lo=0, doc="decisions its policy failed (it held still or aimed at nothing)"),
+}
+"""What a NodeStats says of each UAV an agent process hosts."""
+
+
 @dataclass(frozen=True)
 class NodeStats(Message):
     """every node -> anyone, about once a second: health and counters."""
@@ -224,6 +313,7 @@ class NodeStats(Message):
     sent: dict[str, int] = wire(Spec("counts"), "messages published per key before this one")
     policy_errors: int = wire(INT, "an agent's decisions its policy failed (raised, or chose an action outside the "
                                    "mask): the UAV held still or aimed at nothing")
+    uavs: list = wire(rows_of(UAV_COUNTERS), "an agent process's counters per UAV it hosts; none for other nodes")
 
     TYPE = "NodeStats"
 
@@ -235,14 +325,19 @@ def sent_counting_itself(sent: dict[str, int], stats_key: str) -> dict[str, int]
     return out
 
 
-MESSAGE_TYPES: tuple[type[Message], ...] = (Sensors, Command, Beacon, Learning, WorldState, Status, NodeStats)
+BUNDLE_TYPES: tuple[type[Bundle], ...] = (SensorsBundle, CommandBundle, BeaconBundle, LearningBundle)
+MESSAGE_TYPES: tuple[type[Message], ...] = (*BUNDLE_TYPES, WorldState, Status, NodeStats)
+"""What goes on the wire (and into recordings); the bundles' row types, Sensors, Command, Beacon and Learning, are
+what each row means."""
 
 
-def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
-    """A recorded message's content (JSON) in this schema version: v4's Sensors said who took part in the cycle
-    as N booleans per message (`team`, N * N booleans a phase); v5 lists who did not (`absent`); v6's NodeStats
-    count policy errors (none before: only the fuzzy learner flew). Nothing else changed. Raises MessageError for a
-    version this code cannot read."""
+def upgrade(type_name: str, content: dict[str, Any], uavs: tuple[int, ...] = ()) -> dict[str, Any]:
+    """A recorded message's content (JSON) in this schema version, `type_name` the type its key carries now and
+    `uavs` the UAVs the key names. v4's Sensors said who took part in the cycle as N booleans per message (`team`,
+    N * N booleans a phase); v5 lists who did not (`absent`); v6's NodeStats count policy errors (none before: only
+    the fuzzy learner flew); v7 sends a process's UAV messages as bundles (before, one message per UAV: it reads as
+    a bundle of that one row) and its NodeStats count per UAV. Raises MessageError for a version this code cannot
+    read."""
     version = content.get("v")
     if version == VERSION:
         return content
@@ -252,9 +347,16 @@ def upgrade(type_name: str, content: dict[str, Any]) -> dict[str, Any]:
     out = {**content, "v": VERSION}
     if type_name == "NodeStats":
         out.setdefault("policy_errors", 0)
-    if type_name == "Sensors" and version == 4:
+        out.setdefault("uavs", [])
+    if type_name == "SensorsBundle" and version == 4:
         team = out.pop("team", None)
         if not isinstance(team, list):
             raise MessageError("Sensors: a v4 message without its team list cannot be read")
         out["absent"] = [i for i, taking_part in enumerate(team) if not taking_part]
+    bundle = next((cls for cls in BUNDLE_TYPES if cls.TYPE == type_name), None)
+    if bundle is not None:
+        if len(uavs) != 1:
+            raise MessageError(f"{type_name}: a v{version} message names one UAV, its key {len(uavs)}")
+        out = {**{name: out[name] for name in ("v", *HEADER) if name in out}, "rows": [
+            {"uav": uavs[0], **{name: out[name] for name in bundle.ROW.own_specs() if name in out}}]}
     return out

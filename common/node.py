@@ -15,13 +15,14 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from common import keys
 from common.config import LinkConfig
 from common.inbox import PUMP_BATCH, Inbox, Received, Source
 from common.link import LinkModel
-from common.messages import Limits, Message, MessageError, NodeStats
+from common.messages import Bundle, Limits, Message, MessageError, NodeStats
 from common.transport import Fifo, Publisher, Transport
 
 log = logging.getLogger("prl.bus")
@@ -37,7 +38,7 @@ class Node:
 
     def __init__(self, transport: Transport, run: str, role: str, ident: int | str, limits: Limits,
                  link: LinkConfig | None = None, link_rng: np.random.Generator | None = None, inbox: Inbox | None = None,
-                 owns_transport: bool = True):
+                 owns_transport: bool = True, sender: str | None = None):
         self.transport = transport
         self.owns_transport = owns_transport    # False: nodes of one agent host share its session
         if link is not None and link.impaired and link_rng is None:
@@ -48,7 +49,7 @@ class Node:
         self._closing = False
         self.run = keys.check_run(run)
         self.role, self.ident = role, ident
-        self.sender = f"{role}-{ident}" if role != "world" else "world"
+        self.sender = sender or (f"{role}-{ident}" if role != "world" else "world")
         self.limits = limits
         self.inbox = Inbox() if inbox is None else inbox     # shared by the nodes of one agent host
         self.msgs_in = 0
@@ -67,6 +68,10 @@ class Node:
         """Declare this node's liveliness token. Call it last, once every subscription is declared: peers
         start talking to a node as soon as they see its token."""
         self._declared.append(self.transport.token(keys.alive(self.run, self.role, self.ident)))
+
+    def declare_token(self, key: str) -> None:
+        """Declare another liveliness token of this node's (an agent process's, for each UAV it carries)."""
+        self._declared.append(self.transport.token(key))
 
     # -- publishing ------------------------------------------------------------------------------
     def publish(self, key: str, cls: type[Message], step: int, sim_time: float, **fields: Any) -> Message:
@@ -135,18 +140,32 @@ class Node:
             expected = keys.sender_of(key)
             if source.check_sender and expected is not None and msg.sender != expected:
                 raise MessageError(f"sender {msg.sender!r} may not publish on this key")
+            if issubclass(cls, Bundle):
+                check_rows(cls, key, msg.rows)
         except MessageError as exc:
             self.reject(key, str(exc))
             return
         with self._lock:
             self.msgs_in += 1
-            delay = self.link.delay_of(key) if self.link is not None else 0.0
-            if delay is None:
-                return
-            if delay > 0:
-                self._delay_locked(Received(key, msg), delay)
-                return
         self.inbox.ready.append(Received(key, msg))
+
+    def through_link(self, item: Received) -> list[Any]:
+        """The rows of a received bundle that this node's link model lets through now: each row (its UAV's message)
+        is lost, delayed (it comes back later as a bundle of that row, `Received.to` its UAV) or passed. A row
+        that comes back is passed as it is."""
+        rows = item.message.rows
+        if self.link is None or item.to is not None:
+            return rows
+        now = []
+        for row in rows:
+            delay = self.link_delay(item.key)
+            if delay is None:
+                continue
+            if delay > 0:
+                self.delay(Received(item.key, msgspec.structs.replace(item.message, rows=[row]), to=row.uav), delay)
+            else:
+                now.append(row)
+        return now
 
     def subscribe_polled(self, key_expr: str, capacity: int) -> Fifo:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (a full FIFO
@@ -240,15 +259,14 @@ class Node:
 
     # -- stats and shutdown ----------------------------------------------------------------------
     def publish_stats(self, state: str, step: int, sim_time: float, steps_per_s: float, reward: float,
-                      also: Node | None = None, policy_errors: int = 0) -> None:
-        """Publish NodeStats; its `sent` counts the messages put on each key before this one. `also`: a node whose
-        received, dropped and lost counts are added (the subscriptions an agent host shares among its UAVs)."""
-        extra = (also.msgs_in, also.dropped, also.link_lost) if also is not None else (0, 0, 0)
+                      policy_errors: int = 0, link_lost: int = 0, uavs: Sequence[Any] = ()) -> None:
+        """Publish NodeStats; its `sent` counts the messages put on each key before this one. An agent process adds
+        what its UAVs' link models lost (`link_lost`) and their counters (`uavs`, NodeStats rows)."""
         self.publish_plain(keys.stats(self.run, self.role, self.ident), NodeStats, step, sim_time, {
-            "role": self.role, "state": state, "msgs_in": self.msgs_in + extra[0], "msgs_out": self.msgs_out,
-            "dropped": self.dropped + extra[1], "link_lost": self.link_lost + extra[2],
+            "role": self.role, "state": state, "msgs_in": self.msgs_in, "msgs_out": self.msgs_out,
+            "dropped": self.dropped, "link_lost": self.link_lost + link_lost,
             "steps_per_s": float(max(steps_per_s, 0.0)), "reward": float(reward) if reward == reward else 0.0,
-            "sent": self.sent, "policy_errors": policy_errors})       # encoded at once: `sent` needs no copy
+            "sent": self.sent, "policy_errors": policy_errors, "uavs": list(uavs)})   # encoded at once: no copies
 
     def close(self, linger: bool = True) -> None:
         """Give the last puts time to leave, undeclare everything, then close the session if this node owns it
@@ -271,6 +289,16 @@ class Node:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def check_rows(cls: type[Bundle], key: str, rows: list[Any]) -> None:
+    """Every row of a bundle on `key` is about one of the UAVs the key names (its sender's), or MessageError."""
+    parts = keys.parse(key)
+    carried = set(parts.uavs) if parts is not None else set()
+    for i, row in enumerate(rows):
+        if row.uav not in carried:
+            raise MessageError(f"{cls.TYPE}.rows[{i}].uav: UAV {row.uav} is not one of this key's UAVs "
+                               f"({keys.uav_spec(sorted(carried))})")
 
 
 def put_all(prepared: list[tuple[Publisher, bytes]]) -> None:

@@ -80,7 +80,8 @@ def _apply_credentials(config: zenoh.Config, role: str, certs: Path, identity: s
 
 def grant_agents(config: zenoh.Config, identities: list[str]) -> None:
     """Add to the router's access control one rule, subject and policy per agent identity: `agent-K` may publish
-    for UAV K only, an agent host `host-SPEC` for exactly the UAVs of SPEC (keys.identity_of)."""
+    for UAV K only, an agent host `host-SPEC` for exactly the UAVs of SPEC (keys.identity_of): its own bundle keys,
+    stats and tokens (keys.published_by_agent)."""
     acl = "access_control"
     rules, subjects, policies = (json.loads(config.get_json(f"{acl}/{part}")) for part in
                                  ("rules", "subjects", "policies"))
@@ -90,7 +91,7 @@ def grant_agents(config: zenoh.Config, identities: list[str]) -> None:
         if uavs is None:
             continue
         rules.append({"id": name, "permission": "allow", "flows": ["ingress"], "messages": ["put", "liveliness_token"],
-                      "key_exprs": [key for k in uavs for key in keys.published_by_agent(k)]})
+                      "key_exprs": keys.published_by_agent(uavs)})
         subjects.append({"id": name, "cert_common_names": [name], "usernames": [name]})
         policies.append({"id": name, "rules": [name], "subjects": [name]})
         everyone["subjects"].append(name)

@@ -25,7 +25,7 @@ MAX_WAIT_S = 0.1                # the loop wakes at least this often (housekeepi
 LATENCY_WINDOW = 50             # cycles a sensor publish time is kept to match commands against
 MAX_LATENCY_SAMPLES = 100_000
 CommandStruct = Any
-"""A checked Command as the world receives it: the compiled codec's struct (`Message.wire`), fields as lists."""
+"""One UAV's checked Command as the world receives it: a row of a CommandBundle (fields as lists, `step` set)."""
 
 
 class ClockedWorld(Protocol):
@@ -55,7 +55,7 @@ class WorldClock(Protocol):
 
     def begin(self, t: int) -> None: ...
 
-    def on_command(self, k: int, cmd: CommandStruct) -> None: ...
+    def on_command(self, k: int, step: int, cmd: CommandStruct) -> None: ...
 
     def wait_s(self) -> float: ...
 
@@ -96,8 +96,8 @@ class WorldLockstepClock:
         self.waiting = None         # the live agents of the phase not heard yet (made lazily)
         self.deadline = time.monotonic() + self.w.scenario.run.lockstep_timeout_s
 
-    def on_command(self, k: int, cmd: CommandStruct) -> None:
-        if cmd.step == self.t and cmd.phase == self.phase:
+    def on_command(self, k: int, step: int, cmd: CommandStruct) -> None:
+        if step == self.t and cmd.phase == self.phase:
             self.got[k] = cmd
             if self.waiting is not None:
                 self.waiting.discard(k)
@@ -173,16 +173,16 @@ class WorldAsyncClock:
         self.sent_at.pop(t - LATENCY_WINDOW, None)
         self.next_tick += self.period
 
-    def on_command(self, k: int, cmd: CommandStruct) -> None:
-        if cmd.step < self.epoch:
+    def on_command(self, k: int, step: int, cmd: CommandStruct) -> None:
+        if step < self.epoch:
             return
         if cmd.phase == MOVE:
             self.latest_dest[k] = cmd.destination
             self.decisions[k] = self.decisions.get(k, 0) + 1
-            if cmd.step > self.last_decided.get(k, -1):
-                self.last_decided[k] = cmd.step
+            if step > self.last_decided.get(k, -1):
+                self.last_decided[k] = step
                 self.w.attendance.decided_one(k)
-            sent = self.sent_at.get(cmd.step)
+            sent = self.sent_at.get(step)
             if sent is not None and len(self.latencies_s) < MAX_LATENCY_SAMPLES:
                 self.latencies_s.append(time.monotonic() - sent)
         elif cmd.aim >= 0:

@@ -1,9 +1,10 @@
 """The world node (`prl world`): the simulator as a process — physics, targets and every UAV's sensors.
 
-Publishes:  prl/{run}/uav/{k}/sensors (Sensors, per phase in lockstep, per tick in async)
-            prl/{run}/world/state (WorldState, every cycle), prl/{run}/world/status (Status),
-            prl/{run}/stats/world/0 (NodeStats, about once a second)
-Subscribes: prl/{run}/uav/*/cmd (Command), liveliness prl/{run}/alive/agent/*
+Publishes:  prl/{run}/uav/{uavs}/sensors (SensorsBundle: per agent process, a row per live UAV it carries; per
+            phase in lockstep, per tick in async), prl/{run}/world/state (WorldState, every cycle),
+            prl/{run}/world/status (Status), prl/{run}/stats/world/0 (NodeStats, about once a second)
+Subscribes: prl/{run}/uav/*/cmd (CommandBundle), liveliness prl/{run}/alive/agent/* (which UAVs are live) and
+            prl/{run}/alive/host/* (which agent process carries which UAVs: where their sensors go)
 Queryable:  prl/{run}/world/info (the scenario as JSON with its fingerprint and resolved TOML, for agents and
             recorders to check they run the same scenario, and for late joiners)
 Liveliness: prl/{run}/alive/world/0
@@ -31,7 +32,7 @@ from common.errors import DISK_FULL, CheckpointError, ExitCode
 from common.exact_sum import ExactSum, exact_mean
 from common.inbox import Received
 from common.keys import uav_spec
-from common.messages import Command, Limits, Sensors, Status, WorldState, encoded_once
+from common.messages import CommandBundle, Limits, SensorsBundle, Status, WorldState, encoded_once
 from common.node import Node, put_all
 from common.rng import make_rng
 from common.transport import Transport
@@ -57,6 +58,7 @@ class WorldNode:
         self.n = scenario.world.n_uavs
         self.live: set[int] = set()
         self.live_version = 0         # counts liveliness changes (the lockstep clock's cue to look again)
+        self.host_of: dict[int, str] = {}     # UAV -> the key chunk of the agent process carrying it (its token)
         self.attendance = Attendance(self.n)
         self.started = False          # the mission began: from now on a lost agent is a loss
         self.world = self._new_world("world")
@@ -72,9 +74,9 @@ class WorldNode:
         self.mission_start = time.monotonic()      # set again when the mission's first cycle begins
         if resume is not None:
             self._resume(resume)
+        node.watch_liveliness(keys.all_alive(node.run, "host"), self._on_host)
         node.watch_liveliness(keys.all_alive(node.run, "agent"), self._on_alive)
-        node.subscribe(keys.all_uavs(node.run, "cmd"), Command, expected=keys.each_uav(node.run, "cmd", self.n),
-                       structs=True)
+        node.subscribe(keys.all_uavs(node.run, "cmd"), CommandBundle, structs=True)
         node.declare_queryable(keys.world_info(node.run), self._info)
         node.announce()
 
@@ -129,6 +131,21 @@ class WorldNode:
                            "fingerprint": s.fingerprint, "canonical": s.canonical_toml(), "seed": s.run.seed,
                            "clock": s.run.clock, "start_time": self.start_time,
                            "pid": os.getpid(), **provenance.machine()}).encode()
+
+    def _on_host(self, key: str, alive: bool) -> None:
+        """An agent process came or went: its UAVs' sensors go to its key from the next phase on (the newest
+        process carrying a UAV has it)."""
+        uavs = keys.alive_host(key, self.n)
+        if uavs is None:
+            return
+        chunk = keys.chunk_of(uavs)
+        if alive:
+            self.log.info("agent process %s is alive", keys.identity_of(list(uavs)))
+            self.host_of.update(dict.fromkeys(uavs, chunk))
+        else:
+            for k in uavs:
+                if self.host_of.get(k) == chunk:
+                    del self.host_of[k]
 
     def _on_alive(self, key: str, alive: bool) -> None:
         k = keys.alive_uav(key, self.n)
@@ -213,21 +230,28 @@ class WorldNode:
             self.node.pump(self.clock.wait_s(), self._on_command)
 
     def _on_command(self, item: Received) -> None:
-        k = keys.uav_of(item.key)
-        if 1 <= k <= self.n:
-            self.clock.on_command(k, item.message)
+        """A process's commands, each row its UAV's, through the world's link (a row it delays comes back alone)."""
+        bundle = item.message
+        for row in self.node.through_link(item):
+            self.clock.on_command(row.uav, bundle.step, row)
 
     # -- publishing -----------------------------------------------------------------------------
     def _sim_time(self, t: int) -> float:
         return t * self.scenario.world.step_s
 
     def publish_sensors(self, t: int, phase: str, team: set[int]) -> None:
-        """Every UAV's sensor message of this phase: the listings of all of them made in one pass (batched), then
-        one message per UAV key."""
-        absent = encoded_once([k - 1 for k in range(1, self.n + 1) if k not in team])   # the same in every message
+        """The sensors of this phase: the listings of every UAV made in one pass, then one bundle per agent
+        process with a row for each of its UAVs that is live, put back to back."""
+        absent = encoded_once([k - 1 for k in range(1, self.n + 1) if k not in team])   # the same in every row
+        rows: dict[str, list] = {}
+        host_of, live, mode, row = self.host_of, self.live, self.mode, SensorsBundle.row
+        for k, listed in enumerate(listings(self.world), 1):
+            chunk = host_of.get(k)
+            if chunk is not None and k in live:
+                rows.setdefault(chunk, []).append(row(k, (phase, mode, *listed, absent)))
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
-        put_all([self.node.prepare_row(keys.sensors(run, k), Sensors, t, sim_time, (phase, self.mode, *row, absent),
-                                       now) for k, row in enumerate(listings(self.world), 1)])
+        put_all([self.node.prepare_row(keys.key("sensors", run, uavs=chunk), SensorsBundle, t, sim_time, (bundle,),
+                                       now) for chunk, bundle in rows.items()])
 
     def publish_state(self, t: int) -> None:
         tracked, rewards = ground_truth(self.world, self.scenario, self.aims[None])

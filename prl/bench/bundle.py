@@ -134,7 +134,7 @@ def main(endpoint: str, scenario: str, k: int, bursts: int, out: Path) -> int:
     """The receiver: K * BURSTS per-UAV samples, then BURSTS bundles; its CPU for each, as JSON."""
     limits = Limits.of(load_scenario(scenario))
     session = open_session(load_config("client", connect=[endpoint]), "bundle", threading.Event())
-    names = [session.declare_keyexpr(key) for key in keys.each_uav(RUN, "sensors", k)]
+    names = [session.declare_keyexpr(key) for key in [keys.sensors(RUN, j) for j in range(1, k + 1)]]
     one = session.declare_subscriber(keys.all_uavs(RUN, "sensors"), zenoh.handlers.FifoChannel(k * bursts + 16))
     whole = session.declare_subscriber(BUNDLE_KEY, zenoh.handlers.FifoChannel(bursts + 16))
     token = session.liveliness().declare_token(ALIVE_KEY)
@@ -188,7 +188,7 @@ def bench_bundle(scenario: str = "team1000", k: int | None = None, bursts: int =
             wait_alive(router.endpoint, ALIVE_KEY, receiver, log)
             transport = ZenohTransport(open_session(load_config("client", connect=[router.endpoint]), "sender",
                                                     threading.Event()))
-            pubs = [transport.publisher(key) for key in keys.each_uav(RUN, "sensors", k)]
+            pubs = [transport.publisher(key) for key in [keys.sensors(RUN, j) for j in range(1, k + 1)]]
             bundle_pub = transport.publisher(BUNDLE_KEY)
             time.sleep(1.0)                           # the receiver's subscriptions reach this session
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from common.errors import PrlError
 from common.zenoh_config import DEFAULT_ENDPOINT
 
 
@@ -19,16 +20,27 @@ def add_inspect(sub: Any) -> None:
     ins = sub.add_parser("inspect", help="topics, counts, time range, metadata, gaps and rewards of MCAP files")
     ins.add_argument("files", nargs="+", metavar="FILE.mcap", help="files, or folders: all their recordings in order")
     ins.add_argument("--json", action="store_true", help="machine-readable output")
+    ins.add_argument("--uav", type=int, metavar="K", help="list UAV K's own stream instead: every recorded row about "
+                     "it (sensors, commands, beacons, learning) as its own message, one JSON object per line")
     ins.set_defaults(fn=cmd_inspect)
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prl.recording.inspect import inspect_dict, print_inspection
+    from prl.recording.inspect import inspect_dict, print_inspection, recorded_scenario, uav_stream
     from prl.recording.reading import open_recordings
 
-    infos = [inspect_dict(r) for r in open_recordings(_recording_files(args.files))]
+    recordings = open_recordings(_recording_files(args.files))
+    if args.uav is not None:
+        n = recorded_scenario(recordings[0]).world.n_uavs
+        if not 1 <= args.uav <= n:
+            raise PrlError(f"--uav {args.uav}: the recorded scenario's UAVs are 1..{n}")
+        for recording in recordings:
+            for line in uav_stream(recording, args.uav):
+                print(json.dumps(line))
+        return 0
+    infos = [inspect_dict(r) for r in recordings]
     if args.json:
         print(json.dumps(infos if len(infos) > 1 else infos[0], indent=2))
     else:

@@ -22,6 +22,7 @@ recorder's drain and the outcome.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -38,7 +39,7 @@ from common import keys
 from common.config import Scenario
 from common.errors import ExitCode, PrlError, RuntimeFailure
 from common.keys import uav_spec
-from common.messages import Learning, Limits, NodeStats, Status
+from common.messages import Learning, LearningBundle, Limits, NodeStats, Status, row_message
 from common.node import Node
 from common.policy_spec import team_policies
 from common.provenance import utc_stamp
@@ -65,6 +66,20 @@ def process_name(role: str, ident: str) -> str:
     return f"{role}-{ident}" if role == "agent" else role
 
 
+def per_uav_stats(msg: NodeStats) -> dict[str, NodeStats]:
+    """An agent process's NodeStats as one per UAV ("agent-K"), each with its row's counters; the process's
+    message counts go on its first UAV's (the status view sums a process's UAVs)."""
+    out = {}
+    for i, row in enumerate(msg.uavs):
+        first = i == 0
+        out[f"agent-{row.uav}"] = dataclasses.replace(
+            msg, role="agent", state=row.mode, step=max(row.last_step, 0), steps_per_s=row.steps_per_s,
+            reward=row.reward, link_lost=row.link_lost, policy_errors=row.policy_errors, uavs=[],
+            msgs_in=msg.msgs_in if first else 0, msgs_out=msg.msgs_out if first else 0,
+            dropped=msg.dropped if first else 0)
+    return out
+
+
 class Supervisor:
     def __init__(self, scenario: Scenario, options: UpOptions):
         self.scenario, self.opt = scenario, options
@@ -74,7 +89,7 @@ class Supervisor:
         self.manager = ProcessManager(self.procs, options.max_restarts, self.console.print)
         self.members = status.Members({})
         self.stats: dict[str, NodeStats] = {}
-        self.learning: dict[int, Any] = {}      # each UAV's latest Learning as its checked struct: its q-values
+        self.learning: dict[int, Any] = {}      # each UAV's latest Learning: (its bundle, its row), checked
         self.heard: dict[str, list[loss.Report]] = {}   # per sender: its last report of each start
         self.recording_lost: dict[str, int] | None = None          # counted once a recorder failed
         self.recording_unwritable = False                          # its disk was full: nothing to count on it
@@ -150,7 +165,7 @@ class Supervisor:
         node = Node(ZenohTransport(session), self.opt.run, "supervisor", 0, Limits.of(self.scenario))
         node.subscribe(keys.all_stats(self.opt.run), NodeStats)
         node.subscribe(keys.world_status(self.opt.run), Status)
-        node.subscribe(keys.all_uavs(self.opt.run, "learning"), Learning, structs=True)     # read at the end only
+        node.subscribe(keys.all_uavs(self.opt.run, "learning"), LearningBundle, structs=True)   # read at the end only
         node.watch_liveliness(keys.all_alive(self.opt.run), self._on_alive)
         node.announce()
         return node
@@ -239,12 +254,16 @@ class Supervisor:
                 if msg.state.startswith("write error") and (previous is None or previous.state != msg.state):
                     self.console.print(f"[red]prl up: {name}: {msg.state}; the recording stopped, the mission goes "
                                        f"on[/red]")
-                self.stats[name] = msg
+                if msg.role == "host":
+                    self.stats.update(per_uav_stats(msg))
+                else:
+                    self.stats[name] = msg
                 self._note_report(item.key, msg)
             elif isinstance(msg, Status):
                 self.world_state = msg.state
-            else:             # a Learning, as the codec's checked struct: a large team sends a thousand a cycle
-                self.learning[keys.uav_of(item.key)] = msg
+            else:             # a LearningBundle, as the codec's checked struct: its rows are the UAVs' Learning
+                for row in msg.rows:
+                    self.learning[row.uav] = (msg, row)
 
     def _mission_complete(self) -> bool:
         """Where the world runs: it finished the mission. Elsewhere: every agent of this machine finished (they
@@ -265,8 +284,8 @@ class Supervisor:
 
     def _final(self, k: int) -> bool:
         """Whether UAV k's last Learning message carries its final q-values (end of training, or the test)."""
-        msg = self.learning.get(k)
-        return msg is not None and (msg.mode == "test" or msg.step >= self.scenario.run.train_steps - 1)
+        got = self.learning.get(k)
+        return got is not None and (got[1].mode == "test" or got[1].step >= self.scenario.run.train_steps - 1)
 
     def _await_final_learning(self, node: Node) -> None:
         deadline = time.monotonic() + FINAL_LEARNING_WAIT_S
@@ -409,7 +428,8 @@ class Supervisor:
             self.console.print(f"[red]prl up: no final q-values from UAVs {missing}: the summary leaves them out[/red]")
             incomplete = [*incomplete, f"no final q-values from UAVs {uav_spec(missing)}"]
         limits = Limits.of(self.scenario)
-        finals = {k: Learning.of_wire(self.learning[k], limits) for k in uavs if k not in missing}
+        finals = {k: row_message(Learning, self.learning[k][0], self.learning[k][1], limits) for k in uavs
+                  if k not in missing}
         team = self._summary_uavs()
         errors = {k: self.stats[f"agent-{k}"].policy_errors for k in team if f"agent-{k}" in self.stats}
         self.summary = summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,

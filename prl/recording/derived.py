@@ -2,7 +2,7 @@
 registered for the message type it derives from (`@derived(WorldState, "foxglove.SceneUpdate")`).
 
 A derived channel gets the message's key, the decoded message, its log time and the scenario, and returns the
-channel's topic and content (or None to write nothing). Its schema is a JSON schema given at registration, or,
+messages to write, each as its topic and content (none: write nothing). Its schema is a JSON schema given at registration, or,
 for a `foxglove.*` name, the official Foxglove schema shipped in prl/foxglove_schemas.
 """
 
@@ -12,12 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from common import keys
 from common.config import Scenario
-from common.messages import Learning, Message, WorldState
+from common.messages import LearningBundle, Message, WorldState
 from prl.recording.scene import frame_transform, scene_update
 
-Derive = Callable[[str, Any, int, Scenario], "tuple[str, dict[str, Any]] | None"]
+Derive = Callable[[str, Any, int, Scenario], "list[tuple[str, dict[str, Any]]]"]
 
 
 @dataclass(frozen=True)
@@ -57,15 +56,15 @@ def derived_schema(name: str) -> dict[str, Any] | None:
 
 
 @derived(WorldState, "foxglove.SceneUpdate")
-def scene(key: str, msg: WorldState, log_time: int, scenario: Scenario) -> tuple[str, dict[str, Any]]:
+def scene(key: str, msg: WorldState, log_time: int, scenario: Scenario) -> list[tuple[str, dict[str, Any]]]:
     """/scene: the arena, UAVs, camera cones, targets and rays (the paper's Figure 2, live)."""
-    return "/scene", scene_update(msg, scenario, log_time)
+    return [("/scene", scene_update(msg, scenario, log_time))]
 
 
 @derived(WorldState, "foxglove.FrameTransform")
-def world_frame(key: str, msg: WorldState, log_time: int, scenario: Scenario) -> tuple[str, dict[str, Any]]:
+def world_frame(key: str, msg: WorldState, log_time: int, scenario: Scenario) -> list[tuple[str, dict[str, Any]]]:
     """/tf: the world -> arena frame."""
-    return "/tf", frame_transform(log_time)
+    return [("/tf", frame_transform(log_time))]
 
 
 PLOT_FIELDS = ("reward", "epsilon", *(f"sensor_q{i}" for i in range(1, 5)), *(f"motion_q{i}" for i in range(1, 5)),
@@ -75,11 +74,17 @@ PLOT_SCHEMA = {"type": "object", "title": "prl.LearningPlot", "required": ["uav"
                               **{f: {"type": "number"} for f in PLOT_FIELDS}}}
 
 
-@derived(Learning, "prl.LearningPlot", PLOT_SCHEMA)
-def learning_plot(key: str, msg: Learning, log_time: int, scenario: Scenario) -> tuple[str, dict[str, Any]]:
-    """/plot/uav/K: one named field per plotted value (Foxglove plots a JSON array as one series)."""
-    k = keys.uav_of(key)
-    values = {"reward": msg.reward, "epsilon": msg.epsilon, "td_sensor": msg.td_sensor, "td_motion": msg.td_motion,
-              **{f"sensor_q{i + 1}": float(msg.q_sensor[i]) for i in range(4)},
-              **{f"motion_q{i + 1}": float(msg.q_motion[i]) for i in range(4)}}
-    return f"/plot/uav/{k}", {"uav": k, "step": msg.step, "mode": msg.mode, **values}
+@derived(LearningBundle, "prl.LearningPlot", PLOT_SCHEMA)
+def learning_plot(key: str, msg: LearningBundle, log_time: int, scenario: Scenario
+                  ) -> list[tuple[str, dict[str, Any]]]:
+    """/plot/uav/K of a lone agent's Learning: one named field per plotted value (Foxglove plots a JSON array as one
+    series). An agent host's UAVs are plotted from its bundle itself, through a message path that picks one row
+    (`.rows[:]{uav==K}.reward`, docs/recording.md): a channel per UAV would cost the recorder a write per UAV and
+    cycle."""
+    if len(msg.rows) != 1:
+        return []
+    row = msg.rows[0]
+    values = {"reward": row.reward, "epsilon": row.epsilon, "td_sensor": row.td_sensor, "td_motion": row.td_motion,
+              **{f"sensor_q{i + 1}": float(row.q_sensor[i]) for i in range(4)},
+              **{f"motion_q{i + 1}": float(row.q_motion[i]) for i in range(4)}}
+    return [(f"/plot/uav/{row.uav}", {"uav": row.uav, "step": msg.step, "mode": row.mode, **values})]

@@ -45,29 +45,36 @@ class _Topic:
 @dataclass
 class Tally:
     """What `prl inspect` and `prl plot` keep of one pass over a recording: per topic its count and log-time
-    range; per learning topic the rewards by mode and its UAV; the train q-values of the lowest-numbered UAV's
-    topics; the last message of each world-state topic. Topics in order of first appearance."""
+    range; per UAV its rewards by mode (from the learning rows); the train q-values of the lowest-numbered UAV; the
+    last message of each world-state topic. Topics in order of first appearance."""
 
     topics: dict[str, _Topic] = field(default_factory=dict)
-    rewards: dict[str, dict[str, list[float]]] = field(default_factory=dict)
-    uav: dict[str, int] = field(default_factory=dict)
-    q: dict[str, list[tuple[list[float], list[float]]]] = field(default_factory=dict)
+    rewards: dict[int, dict[str, list[float]]] = field(default_factory=dict)
+    q_uav: int | None = None
+    q: list[tuple[list[float], list[float]]] = field(default_factory=list)
     last_state: dict[str, bytes] = field(default_factory=dict)
 
-    def learned(self, topic: str, content: dict[str, Any]) -> None:
-        """A learning message on `topic`: its reward; its q-values too while its UAV is the lowest-numbered."""
-        if topic not in self.rewards:
-            self.rewards[topic] = {"train": [], "test": []}
-            self.uav[topic] = k = keys.uav_of(topic)
-            held = self.uav[next(iter(self.q))] if self.q else None
-            if held is None or k < held:
-                self.q = {topic: []}
-            elif k == held:
-                self.q[topic] = []
-        if content["mode"] in self.rewards[topic]:
-            self.rewards[topic][content["mode"]].append(content["reward"])
-        if content["mode"] == "train" and topic in self.q:
-            self.q[topic].append((content["q_sensor"], content["q_motion"]))
+    def learned(self, content: dict[str, Any]) -> None:
+        """A learning bundle: each row's reward; its q-values too while its UAV is the lowest-numbered."""
+        for row in content["rows"]:
+            k = int(row["uav"])
+            if k not in self.rewards:
+                self.rewards[k] = {"train": [], "test": []}
+                if self.q_uav is None or k < self.q_uav:
+                    self.q_uav, self.q = k, []
+            if row["mode"] in self.rewards[k]:
+                self.rewards[k][row["mode"]].append(row["reward"])
+            if row["mode"] == "train" and k == self.q_uav:
+                self.q.append((row["q_sensor"], row["q_motion"]))
+
+
+def recorded_content(topic: str, data: bytes) -> dict[str, Any] | None:
+    """A recorded message of ours as this schema version reads it (older recordings' per-UAV messages as bundles of
+    one row), or None for a channel that is not one of our message keys."""
+    cls, parts = message_type(topic), keys.parse(topic)
+    if cls is None or parts is None:
+        return None
+    return upgrade(cls.TYPE, json.loads(data), parts.uavs)
 
 
 def tally(recording: Recording) -> Tally:
@@ -82,21 +89,43 @@ def tally(recording: Recording) -> Tally:
         row.first_log_time_ns = min(row.first_log_time_ns, m.log_time)
         row.last_log_time_ns = max(row.last_log_time_ns, m.log_time)
         if topic.endswith("/learning"):
-            t.learned(topic, json.loads(m.data))
+            content = recorded_content(topic, m.data)
+            if content is not None:
+                t.learned(content)
         elif topic.endswith("/world/state"):
             t.last_state[topic] = m.data
     return t
 
 
+def uav_stream(recording: Recording, k: int) -> list[dict[str, Any]]:
+    """UAV k's own stream: each recorded row about it (its sensors, commands, beacons and learning), as the UAV's own
+    message (the bundle's header, the row's fields), with its topic and log time, in recorded order."""
+    out = []
+    for m in recording.iter_messages():
+        topic = recording.topic(m)
+        parts = keys.parse(topic)
+        if parts is None or k not in parts.uavs:
+            continue
+        content = recorded_content(topic, m.data)
+        if content is None:
+            continue
+        for row in content["rows"]:
+            if row["uav"] == k:
+                header = {name: content[name] for name in ("step", "seq", "sender", "sim_time")}
+                out.append({"topic": topic, "log_time_ns": m.log_time, "type": keys.message_type_name(topic),
+                            **header, **row})
+    return out
+
+
 def reward_summary(t: Tally) -> dict[str, dict[str, Any]]:
     """Per UAV: cycles and mean reward in training and test, from its learning messages."""
     out = {}
-    for topic, by_mode in sorted(t.rewards.items()):
+    for k, by_mode in sorted(t.rewards.items()):
         row: dict[str, Any] = {}
         for mode, rewards in by_mode.items():
             row[f"{mode}_cycles"] = len(rewards)
             row[f"{mode}_mean_reward"] = float(np.mean(rewards)) if rewards else None
-        out[str(t.uav[topic])] = row
+        out[str(k)] = row
     return out
 
 
@@ -164,7 +193,7 @@ def plot_file(recording: Recording, out: Path) -> list[Path]:
     t = tally(recording)
     scenario = recorded_scenario(recording)
     written = []
-    learning = {t.uav[topic]: by_mode["train"] for topic, by_mode in t.rewards.items()}
+    learning = {k: by_mode["train"] for k, by_mode in t.rewards.items()}
     if learning:
         length = min(len(v) for v in learning.values())
         if length:
@@ -172,10 +201,9 @@ def plot_file(recording: Recording, out: Path) -> list[Path]:
             plots.plot_learning_curves(curves, out / "reward.png", f"{scenario.name}: reward per UAV during training",
                                        window=min(50, length))
             written.append(out / "reward.png")
-        first = t.q[list(t.q)[-1]]      # of two topics of one UAV, the later one's, as in `learning`
-        if first:
+        if t.q:
             for i, (policy, fig) in enumerate((("sensor", "fig3_sensor_q.png"), ("motion", "fig4_motion_q.png"))):
-                plots.plot_q_values(np.array([q[i] for q in first]), out / fig,
+                plots.plot_q_values(np.array([q[i] for q in t.q]), out / fig,
                                     f"{policy} q-values, UAV {min(learning)} (lambda = {scenario.learning.td_lambda:g})")
                 written.append(out / fig)
     if t.last_state:
@@ -215,8 +243,8 @@ def replay(contents: McapContents, session: Any, run: str, speed: float, stop: A
             break
         key = keys.with_run(contents.topic(m), run)
         cls = message_type(contents.topic(m))
-        assert cls is not None                  # `ours` holds messages of our types only
-        content = upgrade(cls.TYPE, json.loads(m.data))     # v4 recordings too
+        content = recorded_content(contents.topic(m), m.data)     # older recordings too
+        assert content is not None              # `ours` holds messages of our types only
         content["run"] = run
         counts = republished.setdefault(str(content.get("sender")), {})
         if "sent" in content and cls is NodeStats:

@@ -38,6 +38,7 @@ from common import keys
 from common.config import Scenario, check_world_info
 from common.errors import ExitCode, PrlError
 from common.messages import (
+    Bundle,
     Limits,
     Message,
     MessageError,
@@ -45,7 +46,7 @@ from common.messages import (
     Status,
     sent_counting_itself,
 )
-from common.node import Node
+from common.node import Node, check_rows
 from common.provenance import cpu_model, git_revision, numpy_simd, pkg_version, utc_stamp
 from common.zenoh_config import load_config
 from common.zenoh_session import ZenohTransport, open_session
@@ -289,6 +290,8 @@ class Recorder:
             wire = cls.wire(payload, self.limits)        # checked at C speed
             if wire.run != self.run:
                 raise MessageError(f"run {wire.run!r} is not this run")
+            if issubclass(cls, Bundle):
+                check_rows(cls, key, wire.rows)
         except MessageError as exc:
             self._record_invalid(key, payload, str(exc), arrival)
             return
@@ -306,9 +309,8 @@ class Recorder:
             return                       # most messages: no message object is built at all
         msg = cls.of_wire(wire, self.limits)
         for channel in plan.derived:
-            out = channel.derive(key, msg, log_time, self.scenario)
-            if out is not None:
-                self.mcap.write(out[0], channel.schema_name, schema_bytes(channel.schema_name), out[1], log_time,
+            for topic, content in channel.derive(key, msg, log_time, self.scenario):
+                self.mcap.write(topic, channel.schema_name, schema_bytes(channel.schema_name), content, log_time,
                                 publish_time)
         if isinstance(msg, NodeStats):
             self._note_stats(key, msg)

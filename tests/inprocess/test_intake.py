@@ -97,8 +97,7 @@ def test_a_subscription_that_names_its_expected_keys_still_takes_every_key_and_u
     transport = isolated_session()
     node = Node(transport, RUN, "world", 0, Limits(3, 6, 2.0))
     try:
-        node.subscribe(keys.all_uavs(RUN, "cmd"), Command, expected=keys.each_uav(RUN, "cmd", 2))
-        assert keys.each_uav(RUN, "cmd", 2) == [keys.cmd(RUN, 1), keys.cmd(RUN, 2)]
+        node.subscribe(keys.all_uavs(RUN, "cmd"), Command, expected=[keys.cmd(RUN, 1), keys.cmd(RUN, 2)])
         for k, seq in ((2, 0), (3, 1), (1, 2)):      # UAV 3 was not named: it is received all the same
             node.transport.publisher(keys.cmd(RUN, k)).put(
                 Command(run=RUN, sender=f"agent-{k}", step=1, seq=seq, sim_time=1.2, wall_time=time.time(),

@@ -219,7 +219,7 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     above): being in one process gives a UAV nothing its own messages do not."""
     from agent.labels import load_labels
     from common.config import load_scenario
-    from common.messages import Learning
+    from common.messages import LearningBundle
     from tests.support.equality import assert_equals_runner
 
     steps, test_steps = 40, 8
@@ -230,7 +230,7 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     try:
         watcher = listener(m.hub, scenario, 1)   # a plain listener
         watcher.subscribe(keys.world_state(RUN), WorldState)
-        watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
+        watcher.subscribe(keys.all_uavs(RUN, "learning"), LearningBundle)
         m.world()
         for first, last in hosts:
             m.agent(*range(first, last + 1))
@@ -244,8 +244,8 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
     finally:
         m.close()
     states = {i.message.step: i.message for i in received if isinstance(i.message, WorldState)}
-    own = {(keys.parse_uav(i.key)[1], i.message.step): i.message.reward for i in received
-           if isinstance(i.message, Learning)}
+    own = {(row.uav, i.message.step): row.reward for i in received if isinstance(i.message, LearningBundle)
+           for row in i.message.rows}
     assert_equals_runner(scenario, states, tmp_path, tmp_path / "world-result.json")
     n = scenario.world.n_uavs
     assert len(own) == n * (steps + test_steps)
@@ -258,7 +258,7 @@ def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path
     delay line."""
     from agent.labels import load_labels
     from common.config import load_scenario
-    from common.messages import Learning, NodeStats
+    from common.messages import LearningBundle, NodeStats
 
     scenario = load_scenario("team10", {"run.clock": "async", "run.train_steps": 60, "run.test_steps": 0,
                                         "run.time_scale": 60.0, "link.loss": 0.2, "link.beacon_loss": 0.2,
@@ -266,7 +266,7 @@ def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path
     m = Mission(scenario, load_labels(scenario), tmp_path)
     try:
         watcher = listener(m.hub, load_scenario("team10"), 1)     # an unimpaired listener
-        watcher.subscribe(keys.all_uavs(RUN, "learning"), Learning)
+        watcher.subscribe(keys.all_uavs(RUN, "learning"), LearningBundle)
         watcher.subscribe(keys.all_stats(RUN), NodeStats)
         m.world()
         m.agent(1, 2, 3, 4, 5)
@@ -280,11 +280,11 @@ def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path
         watcher.close()
     finally:
         m.close()
-    learned = {int(msg.sender.split("-")[1]) for msg in received if isinstance(msg, Learning)}
-    lost = {}
+    learned = {row.uav for msg in received if isinstance(msg, LearningBundle) for row in msg.rows}
+    lost: dict[str, int] = {}
     for msg in received:
-        if isinstance(msg, NodeStats) and msg.sender.startswith("agent-"):
-            lost[msg.sender] = max(lost.get(msg.sender, 0), msg.link_lost)
+        for row in msg.uavs if isinstance(msg, NodeStats) else ():
+            lost[f"agent-{row.uav}"] = max(lost.get(f"agent-{row.uav}", 0), row.link_lost)
     assert learned == set(range(1, 11))
     assert all(lost.get(f"agent-{k}", 0) > 0 for k in range(1, 11)), lost
     assert len(set(lost.values())) > 1, f"every UAV lost the same count, as if they shared one link: {lost}"

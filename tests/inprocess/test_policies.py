@@ -26,6 +26,7 @@ from common.transport import MemoryHub, MemoryTransport
 from prl.env import parallel_env
 from prl.experiments.teams import PolicyTeam, run_episode
 from prl.mission.plan import agent_groups
+from prl.mission.supervisor import per_uav_stats
 from world.node import run_world, world_node
 
 RUN = "pol"
@@ -47,7 +48,7 @@ def fly(scenario, policies_of_groups, folder, timeout_s=120):
             if item is not None and isinstance(item.message, WorldState):
                 states[item.message.step] = item.message
             elif item is not None:
-                stats[item.message.sender] = item.message
+                stats.update(per_uav_stats(item.message))
 
     def world():
         with world_node(MemoryTransport(hub), scenario, RUN) as node:

@@ -11,7 +11,7 @@ from prl.runtime.processes import Proc
 def _stats(name: str, role: str, step: int, state: str = "train", reward: float = 1.0) -> NodeStats:
     return NodeStats(run="r", sender=name, step=step, seq=0, sim_time=0.0, wall_time=0.0, role=role, state=state,
                      msgs_in=10, msgs_out=10, dropped=0, link_lost=0, steps_per_s=4.0, reward=reward, sent={},
-                     policy_errors=0)
+                     policy_errors=0, uavs=[])
 
 
 def test_a_plain_status_line_is_short_names_only_the_processes_that_changed_and_the_full_table_comes_each_minute():
