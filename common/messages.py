@@ -234,7 +234,7 @@ def row_message(cls: type[Message], bundle: Any, row: Any, limits: Limits) -> An
     sensors stay the world's)."""
     fields = plain(row) if not isinstance(row, dict) else dict(row)
     k = fields.pop("uav")
-    header = {"run": bundle.run, "sender": bundle.sender if bundle.sender == "world" else f"agent-{k}",
+    header = {"run": bundle.run, "sender": bundle.sender if cls is Sensors else f"agent-{k}",
               "step": bundle.step, "seq": bundle.seq, "sim_time": bundle.sim_time, "wall_time": bundle.wall_time}
     struct: Any = msgspec.convert({"v": VERSION, **header, **fields}, codec.wire_struct(cls, limits))
     return codec.message_of(cls, struct, limits)

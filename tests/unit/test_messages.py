@@ -12,15 +12,20 @@ from hypothesis import strategies as st
 from common import keys
 from common.contract import VARIABLE
 from common.messages import (
+    BUNDLE_TYPES,
     HEADER,
     MESSAGE_TYPES,
     Beacon,
+    BeaconBundle,
     Command,
+    CommandBundle,
     Learning,
+    LearningBundle,
     Limits,
     MessageError,
     NodeStats,
     Sensors,
+    SensorsBundle,
     Status,
     WorldState,
 )
@@ -74,17 +79,39 @@ STRATEGIES = {
                       clock=st.sampled_from(["lockstep", "async"]), train_steps=st.integers(0, 10**6),
                       test_steps=st.integers(0, 10**6), start_time=nonneg, step_s=nonneg,
                       fingerprint=st.text("0123456789abcdef", min_size=16, max_size=16)),
-    NodeStats: st.builds(NodeStats, **header, role=st.just("agent"), state=st.just("train"),
-                         msgs_in=st.integers(0, 10**9), msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9),
-                         link_lost=st.integers(0, 10**9), policy_errors=st.integers(0, 10**9),
-                         steps_per_s=nonneg, reward=finite,
-                         sent=st.dictionaries(st.text(min_size=1, max_size=30), st.integers(0, 10**9), max_size=5)),
 }
+ROW_TYPES = tuple(STRATEGIES)
+TYPES = (*ROW_TYPES, *MESSAGE_TYPES)
+"""Every declared message: those on the wire, and the row types of the bundles (each checked as a message too)."""
+
+
+def uav_rows(fields, max_size=N):
+    """Rows for distinct UAVs 1..N in increasing order, each its id then the fields `fields` draws."""
+    return st.sets(st.integers(1, N), max_size=max_size).flatmap(
+        lambda uavs: st.tuples(*[fields for _ in uavs]).map(
+            lambda drawn: [{"uav": k, **row} for k, row in zip(sorted(uavs), drawn)]))
+
+
+def row_fields(cls):
+    """A row type's own fields, plain, drawn from its message strategy."""
+    return STRATEGIES[cls].map(lambda m: {name: m.to_dict()[name] for name in cls.own_specs()})
+
+
+STRATEGIES.update({bundle: st.builds(bundle, **header, rows=uav_rows(row_fields(bundle.ROW))) for bundle in BUNDLE_TYPES})
+STRATEGIES[NodeStats] = st.builds(
+    NodeStats, **header, role=st.just("agent"), state=st.just("train"), msgs_in=st.integers(0, 10**9),
+    msgs_out=st.integers(0, 10**9), dropped=st.integers(0, 10**9), link_lost=st.integers(0, 10**9),
+    policy_errors=st.integers(0, 10**9), steps_per_s=nonneg, reward=finite,
+    sent=st.dictionaries(st.text(min_size=1, max_size=30), st.integers(0, 10**9), max_size=5),
+    uavs=uav_rows(st.fixed_dictionaries({"mode": st.sampled_from(["train", "test"]), "cycles": st.integers(0, 10**6),
+                                         "last_step": st.integers(-1, 10**6), "steps_per_s": nonneg,
+                                         "reward": finite, "link_lost": st.integers(0, 10**6),
+                                         "policy_errors": st.integers(0, 10**6)})))
 any_message = st.one_of(*STRATEGIES.values())
 
 
 def test_every_type_has_a_strategy():
-    assert set(STRATEGIES) == set(MESSAGE_TYPES)
+    assert set(STRATEGIES) == set(TYPES)
 
 
 @settings(max_examples=300, deadline=None)
@@ -117,7 +144,7 @@ def test_truncated_payloads_are_rejected(msg, data):
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=300))
 def test_random_bytes_never_raise_anything_but_message_error(blob):
-    for cls in MESSAGE_TYPES:
+    for cls in TYPES:
         try:
             cls.decode(blob, LIMITS)
         except MessageError:
@@ -132,7 +159,7 @@ def valid_command(**changes):
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"v": 1}, r"Command\.v: this code speaks schema version 6, got 1"),
+    ({"v": 1}, r"Command\.v: this code speaks schema version 7, got 1"),
     ({"destination": [1.0, 2.5]}, r"Command\.destination\[1\]: expected float <= 2\.0, got 2\.5"),
     ({"destination": [1.0]}, r"Command\.destination: expected array of length >= 2, got \[1\.0\]"),
     ({"destination": [1.0, math.nan]}, r"Command\.destination\[1\]: .*got nan"),
@@ -188,11 +215,21 @@ def test_missing_field_and_oversized_payloads():
 
 def test_keys_are_built_parsed_and_owned():
     assert keys.cmd("r1", 2) == "prl/r1/uav/2/cmd"
-    assert keys.parse_uav("prl/r1/uav/2/beacon") == ("r1", 2, "beacon")
-    assert keys.parse_uav("prl/r1/uav/x/beacon") is None
+    assert keys.cmd("r1", [1, 2, 3, 7, 9, 10]) == "prl/r1/uav/1-3_7_9-10/cmd"
+    assert keys.parse_uav("prl/r1/uav/2/beacon") == ("r1", (2,), "beacon")
+    assert keys.parse_uav("prl/r1/uav/1-3_7/beacon") == ("r1", (1, 2, 3, 7), "beacon")
+    for chunk in ("x", "0", "02", "1-1", "2_1", "1_2", "1-2_3", "3-1", "1-99999999", "", "1__2"):
+        assert keys.parse_uav(f"prl/r1/uav/{chunk}/beacon") is None, chunk      # each set of UAVs has one name
     assert keys.sender_of(keys.sensors("r1", 3)) == "world"
     assert keys.sender_of(keys.cmd("r1", 3)) == "agent-3"
-    assert keys.sender_of(keys.stats("r1", "agent", 3)) == "agent-3"
+    assert keys.sender_of(keys.cmd("r1", [1, 2])) == "host-1-2"
+    assert keys.sender_of(keys.host_stats("r1", [1, 4, 7, 8, 9])) == "host-1_4_7-9" == keys.identity_of([1, 4, 7, 8, 9])
+    assert keys.sender_of(keys.host_stats("r1", 3)) == "agent-3"
+    assert keys.alive_host(keys.host_alive("r1", [2, 3]), 3) == (2, 3)
+    assert keys.alive_host(keys.host_alive("r1", [2, 3]), 2) is None
+    assert keys.published_by_agent([1, 2]) == ["prl/*/uav/1-2/cmd", "prl/*/uav/1-2/beacon", "prl/*/uav/1-2/learning",
+                                                "prl/*/stats/host/1-2", "prl/*/alive/host/1-2", "prl/*/alive/agent/1",
+                                                "prl/*/alive/agent/2"]
     assert keys.everything("r1") == "prl/r1/**"
     assert keys.alive_uav(keys.alive("r1", "agent", 3), 3) == 3
     assert [keys.alive_uav(k, 3) for k in (keys.alive("r1", "agent", 4), keys.alive("r1", "agent", 0),
@@ -242,10 +279,20 @@ def test_a_field_encoded_once_gives_the_same_bytes():
 
 def fits(msg, limits=LIMITS):
     """An accepted message fits its declarations (an oracle on the output, independent of the codec): every field
-    of its kind, shape and range, fields sharing a variable length of one length, id lists strictly increasing."""
+    of its kind, shape and range, fields sharing a variable length of one length, id lists strictly increasing; a
+    bundle's rows each so, their UAV ids strictly increasing."""
+    return fits_fields(type(msg).specs(), msg.to_dict(), limits)
+
+
+def fits_fields(specs, plain, limits):
     lengths = {}
-    for name, spec in type(msg).specs().items():
-        value = msg.to_dict()[name]
+    for name, spec in specs.items():
+        value = plain[name]
+        if spec.kind == "rows":
+            assert type(value) is list and len(value) <= limits.n_uavs, name
+            assert all(fits_fields(dict(spec.row), row, limits) for row in value)
+            assert all(a["uav"] < b["uav"] for a, b in zip(value, value[1:])), name
+            continue
         if spec.kind == "counts":
             assert all(type(k) is str and type(v) is int and v >= 0 for k, v in value.items()), name
             continue
@@ -333,8 +380,13 @@ EXAMPLES = {m.TYPE: m for m in (
                tracked_targets=np.array([0, 5]), rewards=np.array([0.0, 1.0, 2.0]), live=np.array([True, False, True])),
     Status(**HEAD, state="running", clock="lockstep", train_steps=10, test_steps=2, start_time=1.7e9, step_s=1.2,
            fingerprint="0123456789abcdef"),
-    NodeStats(**HEAD, role="agent", state="train", msgs_in=1, msgs_out=2, dropped=0, link_lost=0, steps_per_s=3.0,
-              reward=1.0, sent={"prl/r1/uav/1/cmd": 3}, policy_errors=2))}
+    NodeStats(**HEAD, role="host", state="train", msgs_in=1, msgs_out=2, dropped=0, link_lost=0, steps_per_s=3.0,
+              reward=1.0, sent={"prl/r1/uav/1/cmd": 3}, policy_errors=2,
+              uavs=[{"uav": 1, "mode": "train", "cycles": 3, "last_step": 3, "steps_per_s": 3.0, "reward": 1.0,
+                     "link_lost": 0, "policy_errors": 2}]))}
+for _bundle in BUNDLE_TYPES:       # two rows each, UAVs 1 and 3, of the row type's example
+    _row = {name: EXAMPLES[_bundle.ROW.TYPE].to_dict()[name] for name in _bundle.ROW.own_specs()}
+    EXAMPLES[_bundle.TYPE] = _bundle(**HEAD, rows=[{"uav": 1, **_row}, {"uav": 3, **_row}])
 
 CORPUS = [None, True, False, 0, 1, -1, 2, 5, 6, 2**63, 2**64 - 1, 0.0, 1.5, -0.5, 2.0, 2.5, math.nan, math.inf,
           -math.inf, "", "move", "align", "test", "x" * 257, [], [0], [1, 1], [2, 1], [0, 1], [0, 2, 5], [0, 6],
@@ -343,7 +395,7 @@ CORPUS = [None, True, False, 0, 1, -1, 2, 5, 6, 2**63, 2**64 - 1, 0.0, 1.5, -0.5
           [2**63], [0.0, 1.0, 2.0, 3.0], [0.0, math.nan, 1.0, 2.0], {"a": 1}, {"a": -1}, {"a": True}]
 
 
-@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+@pytest.mark.parametrize("cls", TYPES, ids=lambda c: c.TYPE)
 def test_every_field_set_to_each_hostile_value_is_refused_naming_it_or_fits(cls):
     """Every field of a valid message set, in turn, to each value of a corpus of right and wrong kinds, shapes,
     lengths (shared with other fields or not), orders and ranges: refused naming that field (or a field sharing
@@ -362,35 +414,95 @@ def test_every_field_set_to_each_hostile_value_is_refused_naming_it_or_fits(cls)
     assert not wrong, wrong[:5]
 
 
+@pytest.mark.parametrize("cls", [*BUNDLE_TYPES, NodeStats], ids=lambda c: c.TYPE)
+def test_every_field_of_a_row_set_to_each_hostile_value_is_refused_naming_the_row_and_field_or_fits(cls):
+    """A bundle is checked row by row as strictly as its row type's message: each field of its second row set, in
+    turn, to each value of the corpus is refused naming `TYPE.rows[1].field` (or a field sharing its length), or
+    accepted as a bundle that fits and keeps the value."""
+    base = EXAMPLES[cls.TYPE].to_dict()
+    field = "uavs" if cls is NodeStats else "rows"
+    row_specs = dict(cls.specs()[field].row)
+    wrong = []
+    for name in row_specs:
+        for value in CORPUS:
+            rows = [dict(r) for r in base[field]] + [dict(base[field][0], uav=3)]
+            rows[-1][name] = value
+            verdict, result = outcome(cls, msgpack.packb({**base, field: rows[:1] + rows[-1:]}, use_bin_type=True))
+            where = f"{cls.TYPE}.{field}[1]."
+            shared = {other for other, spec in row_specs.items() if row_specs[name].shape and spec.shape
+                      and spec.shape[0] == row_specs[name].shape[0] and spec.shape[0] in VARIABLE} | {name}
+            if verdict == "ok":
+                kept = result.to_dict()[field][1][name]
+                if not (fits(result) and (value != value or kept == value or kept == float(value))):
+                    wrong.append((name, value, "accepted", kept))
+            elif not (any(result.startswith(where + other) for other in shared) or
+                      (name == "uav" and result.startswith(f"{cls.TYPE}.{field}: rows' UAV ids"))):
+                wrong.append((name, value, result))
+    assert not wrong, wrong[:5]
+
+
+def test_a_bundle_row_for_a_uav_its_key_does_not_name_is_refused():
+    """The rows of a process's bundle are its UAVs': a row for another UAV is refused by key, naming it."""
+    from common.node import check_rows
+
+    bundle = CommandBundle.decode(EXAMPLES["CommandBundle"].encode(), LIMITS)
+    check_rows(CommandBundle, keys.cmd("r1", [1, 2, 3]), bundle.rows)
+    with pytest.raises(MessageError, match=r"CommandBundle\.rows\[1\]\.uav: UAV 3 is not one of this key's UAVs \(1-2\)"):
+        check_rows(CommandBundle, keys.cmd("r1", [1, 2]), bundle.rows)
+
+
+def test_a_bundle_reads_back_as_its_uavs_own_messages():
+    """Each row of a bundle, with the bundle's header, is the message the UAV's own agent would have sent."""
+    from common.messages import unbundle
+    bundle = SensorsBundle.decode(EXAMPLES["SensorsBundle"].encode(), LIMITS)
+    one, three = unbundle(SensorsBundle, bundle, LIMITS)
+    assert one.to_dict() == three.to_dict() == EXAMPLES["Sensors"].to_dict()        # the world's sensors: its own
+    beacons = unbundle(BeaconBundle, BeaconBundle.decode(EXAMPLES["BeaconBundle"].encode(), LIMITS), LIMITS)
+    assert [b.sender for b in beacons] == ["agent-1", "agent-3"]
+    assert all(b.step == HEAD["step"] and np.array_equal(b.tracked, [0, 2, 5]) for b in beacons)
+
+
 def test_refusals_of_a_fixed_corpus_read_as_before():
     """Each kind of refusal, once, in full: the texts operators see in a node's log."""
     cases = [(Command, {"destination": [1.0, 2.5]}, "Command.destination[1]: expected float <= 2.0, got 2.5"),
              (Command, {"aim": "x"}, "Command.aim: expected int, got str 'x'"),
              (Sensors, {"uav_ids": [2, 0]}, "Sensors.uav_ids: ids must be strictly increasing, got [2, 0]"),
              (Beacon, {"tracked": [0, 9]}, "Beacon.tracked[1]: expected int <= 5, got 9"),
-             (NodeStats, {"sent": {"k": -1}}, "NodeStats.sent: expected int >= 0, got {'k': -1}")]
+             (NodeStats, {"sent": {"k": -1}}, "NodeStats.sent: expected int >= 0, got {'k': -1}"),
+             (CommandBundle, {"rows": [{**EXAMPLES["CommandBundle"].to_dict()["rows"][0], "aim": 9}]},
+              "CommandBundle.rows[0].aim: expected int <= 5, got 9"),
+             (CommandBundle, {"rows": EXAMPLES["CommandBundle"].to_dict()["rows"][::-1]},
+              "CommandBundle.rows: rows' UAV ids must be strictly increasing, got [3, 1]"),
+             (SensorsBundle, {"rows": [{**EXAMPLES["SensorsBundle"].to_dict()["rows"][0], "uav_ids": [2, 0]}]},
+              "SensorsBundle.rows[0].uav_ids: ids must be strictly increasing, got [2, 0]")]
     for cls, change, text in cases:
         assert outcome(cls, msgpack.packb({**EXAMPLES[cls.TYPE].to_dict(), **change}))[1] == text
 
 
-def test_v4_and_v5_messages_are_read_as_v6_and_other_versions_are_refused():
+def test_older_messages_are_read_as_v7_and_other_versions_are_refused():
+    """v4-v6 sent one message per UAV: it reads as a bundle of that one row (the UAV its key names), checked."""
     from common.messages import upgrade
-    v6 = EXAMPLES["Sensors"].to_dict()
+    one = {**EXAMPLES["SensorsBundle"].to_dict(), "rows": EXAMPLES["SensorsBundle"].to_dict()["rows"][1:]}
+    v6 = {**EXAMPLES["Sensors"].to_dict(), "v": 6}
     v4 = {**{k: v for k, v in v6.items() if k != "absent"}, "v": 4, "team": [True, True, False]}
-    assert upgrade("Sensors", v4) == v6 and list(upgrade("Sensors", v4)) == list(v6)   # the same fields, in order
-    assert upgrade("Sensors", {**v6, "v": 5}) == v6
-    stats = {**EXAMPLES["NodeStats"].to_dict(), "policy_errors": 0}
-    v5_stats = {k: v for k, v in stats.items() if k != "policy_errors"}
+    for old in (v4, v6, {**v6, "v": 5}):
+        assert upgrade("SensorsBundle", old, (3,)) == one and list(upgrade("SensorsBundle", old, (3,))) == list(one)
+        assert SensorsBundle.decode(msgpack.packb(upgrade("SensorsBundle", old, (3,))), LIMITS).rows[0].uav == 3
+    stats = {**EXAMPLES["NodeStats"].to_dict(), "policy_errors": 0, "uavs": []}
+    v5_stats = {k: v for k, v in stats.items() if k not in ("policy_errors", "uavs")}
     assert upgrade("NodeStats", {**v5_stats, "v": 5}) == stats == upgrade("NodeStats", {**v5_stats, "v": 4})
     assert list(upgrade("NodeStats", {**v5_stats, "v": 5})) == list(stats)
-    assert upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 4}) == EXAMPLES["Beacon"].to_dict()
+    beacon = {**EXAMPLES["Beacon"].to_dict(), "v": 4}
+    assert upgrade("BeaconBundle", beacon, (1,))["rows"] == [EXAMPLES["BeaconBundle"].to_dict()["rows"][0]]
     with pytest.raises(MessageError, match="without its team list"):
-        upgrade("Sensors", {k: v for k, v in v4.items() if k != "team"})
+        upgrade("SensorsBundle", {k: v for k, v in v4.items() if k != "team"}, (3,))
+    with pytest.raises(MessageError, match="names one UAV, its key 2"):
+        upgrade("BeaconBundle", beacon, (1, 2))
     with pytest.raises(MessageError, match="schema version 3 cannot be read"):
-        upgrade("Beacon", {**EXAMPLES["Beacon"].to_dict(), "v": 3})
+        upgrade("BeaconBundle", {**beacon, "v": 3}, (1,))
 
 
-@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.TYPE)
+@pytest.mark.parametrize("cls", TYPES, ids=lambda c: c.TYPE)
 def test_a_message_nested_deeper_than_pythons_stack_is_refused_not_raised(cls):
     """1 KB of nested arrays, or a valid map with one field nested 5000 deep: a MessageError, never a
     RecursionError out of the node that received it."""
