@@ -37,7 +37,9 @@ def test_benchmark_runs_and_reports(tmp_path, name, args, expected):
         assert figures["record_lost_messages"] == 0 and figures["lockstep3_recorded_lost_messages"] == 0
     elif name == "lockstep" and "--record" in args:     # hosts of 4, 4 and 2 UAVs, recorded whole
         assert figures["team10_k4_agent_processes"] == 3 and figures["team10_k4_recorded_lost"] == 0
-        assert figures["team10_k4_msgs_per_cycle"] >= 6 * 10 and figures["team10_k4_rss_host_max_mb"] > 0
+        # a bundle per process and kind (sensors and commands twice, a beacon, learning) and the world state
+        assert 6 * 3 + 1 <= figures["team10_k4_msgs_per_cycle"] < 6 * 10
+        assert figures["team10_k4_rss_host_max_mb"] > 0
         per_msg = [figures[f"team10_k4_cpu_per_msg_{p}_us"] for p in ("world", "host-1-4", "recorder", "router")]
         assert all(us > 0 for us in per_msg) and figures["team10_k4_cpu_over_model"] > 1, per_msg
     elif name == "lockstep":  # the parts of a cycle are disjoint intervals within it

@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 
 from common import keys
 from common.messages import (
-    Command,
-    Learning,
+    CommandBundle,
+    LearningBundle,
     Limits,
     MessageError,
     NodeStats,
@@ -52,7 +52,8 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
         c.router()
         with client_session(c.endpoint) as session:
             subs = [collect(session, keys.world_state(RUN), WorldState, Limits.of(scenario), states, lock),
-                    collect(session, keys.all_uavs(RUN, "learning"), Learning, Limits.of(scenario), learning, lock)]
+                    collect(session, keys.all_uavs(RUN, "learning"), LearningBundle, Limits.of(scenario), learning,
+                            lock)]
             time.sleep(0.3)
             world, agents = start_team(c, tmp_path, args)
             assert c.wait(world, 120) == 0
@@ -76,7 +77,7 @@ def test_lockstep_equals_in_process_bit_for_bit(tmp_path, paper, labels):
         assert np.array_equal(by_step[t].rewards, ref_reward[t]), f"ground-truth reward differs at cycle {t}"
     for i in range(test_steps):
         assert np.array_equal(by_step[steps + i].rewards, ref_test[i, 0]), f"test reward differs at test cycle {i}"
-    agent_rewards = {(keys.parse_uav(key)[1], m.step): m.reward for key, m in learning}
+    agent_rewards = {(row.uav, m.step): row.reward for _, m in learning for row in m.rows}
     assert len(agent_rewards) == 3 * (steps + test_steps)
     for (k, t), r in agent_rewards.items():
         assert r == by_step[t].rewards[k - 1], f"agent {k}'s own reward differs from the world's at cycle {t}"
@@ -132,16 +133,18 @@ junk = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**63 - 1), st.fl
 
 
 def _valid_examples() -> list[dict]:
-    """One valid message of each type that the nodes subscribe to (as msgpack maps)."""
-    from common.messages import Beacon, Sensors, Status
+    """One valid message of each type that the nodes subscribe to (as msgpack maps): bundles of one row, as lone
+    agents send them and the world sends them sensors."""
+    from common.messages import BeaconBundle, SensorsBundle, Status
     head = dict(run=RUN, step=1, seq=1, sim_time=1.2, wall_time=1.0)
-    z2, z6 = np.array([1.0, 1.0]), np.zeros(6)
+    z2 = [1.0, 1.0]
     return [m.to_dict() for m in (
-        Command(**head, sender="agent-1", phase="move", destination=z2, aim=-1),
-        Beacon(**head, sender="agent-2", pos=z2, aim=0, tracked=np.array([0, 3])),
-        Sensors(**head, sender="world", phase="move", mode="train", episode=0, own_pos=z2, uav_ids=np.array([1, 2]),
-                uav_pos=np.ones((2, 2)), target_ids=np.arange(6), target_pos=np.ones((6, 2)), target_values=z6,
-                absent=np.array([], dtype=np.int64)),
+        CommandBundle(**head, sender="agent-1", rows=[{"uav": 1, "phase": "move", "destination": z2, "aim": -1}]),
+        BeaconBundle(**head, sender="agent-2", rows=[{"uav": 2, "pos": z2, "aim": 0, "tracked": [0, 3]}]),
+        SensorsBundle(**head, sender="world", rows=[{
+            "uav": 3, "phase": "move", "mode": "train", "episode": 0, "own_pos": z2, "uav_ids": [0, 1],
+            "uav_pos": [z2, z2], "target_ids": list(range(6)), "target_pos": [z2] * 6, "target_values": [0.0] * 6,
+            "absent": []}]),
         Status(**head, sender="world", state="running", clock="lockstep", train_steps=1, test_steps=1, fingerprint="0" * 16,
                start_time=1.0, step_s=1.2))]
 
@@ -169,15 +172,16 @@ def test_bad_message_flood_is_dropped_and_counted(tmp_path, paper, labels, wrong
                                 "run.seed": seed})
     args = ["--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps),
             "--seed", str(seed)]
-    good = Command(run=RUN, sender="agent-1", step=0, seq=0, sim_time=0.0, wall_time=0.0, phase="move",
-                   destination=np.array([1.0, 1.0]), aim=-1).to_dict()
+    good = _valid_examples()[0]
     from common.messages import Status
     foreign_done = Status(run=RUN, sender="world", step=5, seq=0, sim_time=6.0, wall_time=0.0, state="done",
                           clock="lockstep", train_steps=steps, test_steps=test_steps, start_time=1.0, step_s=1.2,
                           fingerprint="0123456789abcdef").encode()     # valid, but of another scenario
     hostile = [foreign_done, os.urandom(40), b"", msgpack.packb([1, 2, 3]), msgpack.packb({**good, "v": 99}),
                msgpack.packb({**good, "run": "other-run"}), msgpack.packb({**good, "sender": "agent-9"}),
-               msgpack.packb({**good, "destination": [5.0, -1.0]}), msgpack.packb({**good, "step": "x"}),
+               msgpack.packb({**good, "rows": [{**good["rows"][0], "destination": [5.0, -1.0]}]}),
+               msgpack.packb({**good, "rows": [{**good["rows"][0], "uav": 2}]}),      # a row that is not its own
+               msgpack.packb({**good, "step": "x"}),
                b"\x00" * (2 << 20), *wrong]
     stats, lock = [], threading.Lock()
     with cluster(tmp_path) as c:

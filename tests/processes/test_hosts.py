@@ -12,11 +12,10 @@ import threading
 import time
 
 import msgpack
-import numpy as np
 
 from common import keys
 from common.config import load_scenario
-from common.messages import Command, Limits, NodeStats, WorldState
+from common.messages import BeaconBundle, Limits, NodeStats, WorldState
 from tests.support.cluster import client_session, cluster, mission_args
 from tests.support.equality import assert_equals_runner
 from tests.support.traffic import collect, flood
@@ -29,11 +28,14 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
     scenario = load_scenario("team10", {"run.clock": "lockstep", "run.train_steps": steps,
                                         "run.test_steps": test_steps})
     args = ["team10", "--set", "run.clock=lockstep", "--set", f"run.test_steps={test_steps}", "--steps", str(steps)]
-    good = Command(run=RUN, sender="agent-4", step=0, seq=0, sim_time=0.0, wall_time=0.0, phase="move",
-                   destination=np.array([1.0, 1.0]), aim=-1).to_dict()
+    good = BeaconBundle(run=RUN, sender="host-4-10", step=0, seq=0, sim_time=0.0, wall_time=0.0,
+                        rows=[{"uav": 5, "pos": [1.0, 1.0], "aim": 0, "tracked": [0]}]).to_dict()
     hostile = [os.urandom(40), b"", msgpack.packb([1, 2]), msgpack.packb({**good, "v": 99}),
-               msgpack.packb({**good, "sender": "agent-9"}), msgpack.packb({**good, "step": "x"})]
-    targets = [keys.uav(RUN, k, topic) for k in (2, 5, 9) for topic in ("sensors", "beacon")]
+               msgpack.packb({**good, "sender": "agent-9"}), msgpack.packb({**good, "step": "x"}),
+               msgpack.packb({**good, "rows": [{**good["rows"][0], "uav": 2}]})]     # a row of another's UAV
+    # each host's own sensors, and beacons on the hosts' keys and on keys of UAVs of theirs
+    targets = [keys.sensors(RUN, uavs) for uavs in ([1, 2, 3], list(range(4, 11)))] + [
+        keys.beacon(RUN, uavs) for uavs in ([1, 2, 3], list(range(4, 11)), [2], [5, 6], [9])]
     states, stats, lock = [], [], threading.Lock()
     with cluster(tmp_path) as c:
         c.router()
@@ -56,7 +58,7 @@ def test_hosts_equal_the_in_process_runner_under_a_hostile_flood(tmp_path):
     dropped = {}
     for _, m in stats:
         dropped[m.sender] = max(dropped.get(m.sender, 0), m.dropped)
-    assert sent > 100 and all(dropped.get(f"agent-{k}", 0) > 0 for k in (2, 5, 9)), dropped
+    assert sent > 100 and all(dropped.get(host, 0) > 0 for host in ("host-1-3", "host-4-10")), dropped
     assert_equals_runner(scenario, {m.step: m for _, m in states}, tmp_path / "ckpt",
                          tmp_path / "out" / "world-result.json")
 

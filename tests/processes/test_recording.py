@@ -251,22 +251,20 @@ def test_a_derived_channel_is_one_registered_function(tmp_path, paper):
     import logging
     from types import SimpleNamespace
 
-    import numpy as np
-
-    from common.messages import Beacon
+    from common.messages import BeaconBundle
     from prl.recording import derived
     from prl.recording.recorder import Recorder
 
-    @derived.derived(Beacon, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
+    @derived.derived(BeaconBundle, "prl.TrackedCount", {"type": "object", "properties": {"n": {"type": "integer"}}})
     def tracked_count(key, msg, log_time, scenario):
-        return f"/tracked/uav/{keys.parse_uav(key)[1]}", {"n": len(msg.tracked)}
+        return [(f"/tracked/uav/{row.uav}", {"n": len(row.tracked)}) for row in msg.rows]
 
     node = SimpleNamespace(run="r1", subscribe_polled=lambda key, capacity: (lambda: None, SimpleNamespace()),
                            watch_liveliness=lambda key, callback: None, announce=lambda: None)
     try:
         rec = Recorder(paper, node, tmp_path / "d.mcap", threading.Event(), logging.getLogger("test"))
-        beacon = Beacon(run="r1", sender="agent-2", step=3, seq=0, sim_time=3.6, wall_time=1.0,
-                        pos=np.array([1.0, 1.0]), aim=0, tracked=np.array([0, 3]))
+        beacon = BeaconBundle(run="r1", sender="agent-2", step=3, seq=0, sim_time=3.6, wall_time=1.0,
+                              rows=[{"uav": 2, "pos": [1.0, 1.0], "aim": 0, "tracked": [0, 3]}])
         rec._record(keys.beacon("r1", 2), beacon.encode(), 1.0)
         rec.mcap.finish({})
     finally:
@@ -413,7 +411,7 @@ def test_inspect_in_one_streaming_pass_says_what_the_whole_file_in_memory_holds(
     assert info["messages"] == len(times) and info["time_range_ns"] == [min(times), max(times)]
     assert info["metadata"] == {r.name: dict(r.metadata) for r in contents.metadata} and info["complete"]
     for k in (1, 2, 3):
-        learning = [json.loads(m.data) for m in by_topic[keys.uav(run, k, "learning")]]
+        learning = [json.loads(m.data)["rows"][0] for m in by_topic[keys.uav(run, k, "learning")]]    # lone agents
         for mode in ("train", "test"):
             rewards = [m["reward"] for m in learning if m["mode"] == mode]
             assert info["rewards"][str(k)][f"{mode}_cycles"] == len(rewards)

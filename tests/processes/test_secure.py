@@ -16,12 +16,11 @@ import time
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 import pytest
 import zenoh
 
 from common import keys
-from common.messages import Command, Limits, Sensors
+from common.messages import CommandBundle, Limits, SensorsBundle
 from common.zenoh_config import load_config
 from prl.experiments.runner import RunBatch
 from tests.support.cluster import PRL, cluster, free_endpoint
@@ -84,29 +83,34 @@ def test_only_the_right_ca_and_password_get_in(certs, tmp_path):
         assert not opens(plain)
 
 
-def forge_commands(session, stop: threading.Event, victim: int = 2) -> list[int]:
-    """With another node's credentials, answer every sensor message of UAV `victim` at once with a forged command
-    for it (claiming to be its agent) for the same cycle and phase, so it races ahead of the real agent's."""
-    pub = session.declare_publisher(keys.cmd(RUN, victim))
+def forge_commands(session, stop: threading.Event, victim: int, own: list[int]) -> list[int]:
+    """With the credentials of the process carrying `own`, answer every sensor bundle of lone UAV `victim` at once
+    with a forged command for it for the same cycle and phase, so it races ahead of the real agent's: by key (on the
+    victim's key, claiming its sender) and by row (on its own key, as itself, a row for the victim)."""
+    pubs = [(session.declare_publisher(keys.cmd(RUN, uavs)), keys.identity_of(uavs)) for uavs in ([victim], own)]
     sent = [0]
 
     def on_sensors(sample) -> None:
-        msg = Sensors.decode(sample.payload.to_bytes(), Limits(3, 6, 2.0))
-        pub.put(Command(run=RUN, sender=f"agent-{victim}", step=msg.step, seq=sent[0], sim_time=msg.sim_time,
-                        wall_time=time.time(), phase=msg.phase, destination=np.array([0.0, 0.0]),
-                        aim=-1 if msg.phase == "move" else 0).encode())
+        bundle = SensorsBundle.decode(sample.payload.to_bytes(), Limits(3, 6, 2.0))
+        phase = bundle.rows[0].phase
+        row = CommandBundle.row(victim, (phase, [0.0, 0.0], -1 if phase == "move" else 0))
+        for pub, sender in pubs:
+            pub.put(CommandBundle.encode_row((RUN, sender, bundle.step, sent[0], bundle.sim_time, time.time()),
+                                             ([row],)))
         sent[0] += 1
 
     sub = session.declare_subscriber(keys.sensors(RUN, victim), on_sensors)
     stop.wait(120)
     sub.undeclare()
-    pub.undeclare()
+    for pub, _ in pubs:
+        pub.undeclare()
     return sent
 
 
-def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config, victim: int = 2,
-                        processes: tuple[str, ...] = ("1", "2", "3")) -> tuple[dict, int]:
-    """A paper mission of agent processes hosting `processes` (--uav each) while a forger commands UAV `victim`."""
+def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config, victim: int = 2, own: tuple = (1,),
+                        processes: tuple[str, ...] = ("1", "2", "3")) -> tuple[dict, int, str]:
+    """A paper mission of agent processes hosting `processes` (--uav each) while a forger with the credentials of
+    the process carrying `own` commands UAV `victim`: the checkpoints, the forgeries sent, the world's log."""
     args = ["--set", "run.clock=lockstep", "--set", "run.test_steps=0", "--steps", str(STEPS), "--seed", "3",
             "--run", RUN]
     with cluster(tmp_path) as c:
@@ -117,7 +121,7 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config, victi
         secure = ["--secure", str(certs)] if certs is not None else []
         stop, sent = threading.Event(), []
         with zenoh.open(forger_config(c.endpoint)) as session:
-            forger = threading.Thread(target=lambda: sent.append(forge_commands(session, stop, victim)))
+            forger = threading.Thread(target=lambda: sent.append(forge_commands(session, stop, victim, list(own))))
             forger.start()
             time.sleep(0.3)
             world = c.start("world", "world", *args, "--connect", c.endpoint, *secure)
@@ -128,7 +132,8 @@ def mission_with_forger(tmp_path: Path, certs: Path | None, forger_config, victi
                 assert c.wait(a, 30) == 0
             stop.set()
             forger.join(30)
-    return {k: json.loads((tmp_path / f"uav-{k}.ckpt.json").read_text()) for k in (1, 2, 3)}, sent[0][0]
+            log = c.log("world")
+    return {k: json.loads((tmp_path / f"uav-{k}.ckpt.json").read_text()) for k in (1, 2, 3)}, sent[0][0], log
 
 
 def reference(paper, labels) -> RunBatch:
@@ -138,32 +143,41 @@ def reference(paper, labels) -> RunBatch:
     return team
 
 
+ROW_REFUSED = "CommandBundle.rows[0].uav: UAV {victim} is not one of this key's UAVs ({own})"
+
+
 def test_agent_1_cannot_command_uav_2(certs, tmp_path, paper, labels):
-    ckpts, sent = mission_with_forger(
+    ckpts, sent, log = mission_with_forger(
         tmp_path, certs, lambda ep: load_config("client", connect=[ep], certs=certs, identity="agent-1"))
     team = reference(paper, labels)
     assert sent >= STEPS   # the forger saw UAV 2's sensors (subscribing is allowed) and answered each one
     for k in (1, 2, 3):
         assert ckpts[k]["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k} was steered by the forger"
+    assert ROW_REFUSED.format(victim=2, own=1) in log       # by key: the router dropped it; by row: the world
 
 
 def test_a_host_cannot_command_a_uav_it_does_not_carry(host_certs, tmp_path, paper, labels):
-    """The credentials of the host of UAVs 1 and 2 grant their keys only: its forged commands for UAV 3 never
-    reach the world, and the mission (a host of 1-2 and a lone agent 3) equals the in-process run."""
-    ckpts, sent = mission_with_forger(
+    """The credentials of the host of UAVs 1 and 2 grant their keys only: its forged commands for UAV 3, on UAV 3's
+    key (the router drops them) or as a row of its own bundle (the world refuses and counts them), never reach the
+    world's physics, and the mission (a host of 1-2 and a lone agent 3) equals the in-process run."""
+    ckpts, sent, log = mission_with_forger(
         tmp_path, host_certs, lambda ep: load_config("client", connect=[ep], certs=host_certs, identity="host-1-2"),
-        victim=3, processes=("1-2", "3"))
+        victim=3, own=(1, 2), processes=("1-2", "3"))
     team = reference(paper, labels)
     assert sent >= STEPS
     for k in (1, 2, 3):
         assert ckpts[k]["q_motion"] == team.agents.motion.q[k - 1].tolist(), f"UAV {k} was steered by the forger"
+    assert ROW_REFUSED.format(victim=3, own="1-2") in log
 
 
 def test_without_the_profile_the_same_forgery_takes_effect(tmp_path, paper, labels):
-    ckpts, sent = mission_with_forger(tmp_path, None, lambda ep: load_config("client", connect=[ep]))
+    """In open mode the router checks nothing: a command on UAV 2's key claiming its sender steers it; a row for
+    UAV 2 in agent 1's bundle is still refused, by the world."""
+    ckpts, sent, log = mission_with_forger(tmp_path, None, lambda ep: load_config("client", connect=[ep]))
     team = reference(paper, labels)
     assert sent >= STEPS
     assert ckpts[2]["q_motion"] != team.agents.motion.q[1].tolist(), "the control forgery had no effect"
+    assert ROW_REFUSED.format(victim=2, own=1) in log
 
 
 def test_prl_up_secure_runs_a_recorded_mission(tmp_path):

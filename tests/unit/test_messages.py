@@ -20,7 +20,6 @@ from common.messages import (
     Command,
     CommandBundle,
     Learning,
-    LearningBundle,
     Limits,
     MessageError,
     NodeStats,
