@@ -53,15 +53,19 @@ class _Checks:
     increasing: tuple[str, ...]                              # fields of strictly increasing ids
     increasing_values: Callable[[Any], tuple]
 
-    def refusal(self, where: str, struct: Any) -> str | None:
-        """Why `struct` does not fit (named `where`), or None: the valid path as lean as can be (every node's)."""
+    def fits(self, struct: Any) -> bool:
+        """Whether `struct` fits: the valid path as lean as can be (every node's)."""
+        for group in self.lengths:
+            if len(set(map(len, group(struct)))) != 1:
+                return False
+        return all(all(map(operator.lt, ids, ids[1:])) for ids in self.increasing_values(struct))
+
+    def refusal(self, where: str, struct: Any) -> str:
+        """Why `struct` (named `where`) does not fit."""
         for group in self.lengths:
             if len(set(map(len, group(struct)))) != 1:
                 return _length_refusal(where, self, struct)
-        for ids in self.increasing_values(struct):
-            if not all(map(operator.lt, ids, ids[1:])):
-                return _increasing_refusal(where, self, struct)
-        return None
+        return _increasing_refusal(where, self, struct)
 
 
 @dataclass(frozen=True)
@@ -85,19 +89,17 @@ def checked(cls: type[Message], payload: bytes, limits: Limits) -> Any:
         raise MessageError(_refusal(cls.TYPE, cls.specs(), payload, str(exc))) from None
     except msgspec.DecodeError as exc:
         raise MessageError(f"{cls.TYPE}: not a msgpack map ({exc})") from None
-    refusal = codec.checks.refusal(cls.TYPE, struct)
-    if refusal is not None:
-        raise MessageError(refusal)
+    if not codec.checks.fits(struct):
+        raise MessageError(codec.checks.refusal(cls.TYPE, struct))
     for name, checks in codec.rows:
         rows = getattr(struct, name)
         ids = [row.uav for row in rows]
         if not all(map(operator.lt, ids, ids[1:])):
             raise MessageError(f"{cls.TYPE}.{name}: rows' UAV ids must be strictly increasing, got {short(ids)}")
-        step, sim_time = struct.step, struct.sim_time
+        step, sim_time, fits = struct.step, struct.sim_time, checks.fits
         for i, row in enumerate(rows):
-            refusal = checks.refusal(f"{cls.TYPE}.{name}[{i}]", row)
-            if refusal is not None:
-                raise MessageError(refusal)
+            if not fits(row):
+                raise MessageError(checks.refusal(f"{cls.TYPE}.{name}[{i}]", row))
             row.step, row.sim_time = step, sim_time      # each row read on its own, as the UAV's message
     return struct
 

@@ -51,7 +51,8 @@ class Message:
     """Base of every message: the header fields, and encode/decode through the compiled codec."""
 
     run: str = wire(Spec("str"), "run id the message belongs to")
-    sender: str = wire(Spec("str"), "the publishing node: world, agent-K, recorder, supervisor")
+    sender: str = wire(Spec("str"), "the publishing node: world, an agent process (agent-K, host-SPEC), recorder, "
+                                    "supervisor")
     step: int = wire(INT, "decision cycle")
     seq: int = wire(INT, "per-publisher, per-key sequence number, from 0")
     sim_time: float = wire(NONNEG, "simulated time since the run's start", "s")

@@ -1,5 +1,6 @@
 """`prl messages`: the wire contract as the code declares it — every topic of the table in common/keys.py, and
-every message type's fields with their kind, shape, range, unit and doc from common/messages.py."""
+every message type's fields (a bundle's rows' too) with their kind, shape, range, unit and doc from
+common/messages.py."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from common import keys
 from common.messages import MESSAGE_TYPES, Message, Spec
 
 SHAPE_LETTERS = {"N": "N (UAVs)", "T": "T (targets)", "n": "n <= N", "t": "t <= T", "p": "p <= N * T"}
+KIND_WORDS = {"rows": "rows, UAV ids strictly increasing"}
 
 
 def describe(spec: Spec) -> tuple[str, str, str]:
@@ -20,10 +22,10 @@ def describe(spec: Spec) -> tuple[str, str, str]:
     elif spec.lo is None and spec.hi is None:
         bounds = "finite" if spec.kind == "float" else ""
     else:
-        names = {"arena": "arena side", "T-1": "T-1", "N-1": "N-1"}
+        names = {"arena": "arena side", "T-1": "T-1", "N-1": "N-1", "N": "N"}
         lo, hi = (names.get(b, b) if isinstance(b, str) else b for b in (spec.lo, spec.hi))
         bounds = f"[{'' if lo is None else lo}, {'' if hi is None else hi}]"
-    return spec.kind + (", ids strictly increasing" if spec.increasing else ""), shape, bounds
+    return KIND_WORDS.get(spec.kind, spec.kind) + (", ids strictly increasing" if spec.increasing else ""), shape, bounds
 
 
 def print_contract(console: Console) -> None:
@@ -41,4 +43,6 @@ def print_contract(console: Console) -> None:
             table.add_column(h)
         for name, spec in specs.items():
             table.add_row(name, *describe(spec), spec.unit, spec.doc)
+            for field, row_spec in spec.row:         # a bundle's rows: each row's fields
+                table.add_row(f"{name}[].{field}", *describe(row_spec), row_spec.unit, row_spec.doc)
         console.print(table)
