@@ -211,20 +211,21 @@ def test_the_async_world_never_runs_ahead_of_its_clock(mission):
     assert set(result["async_decisions_per_s"]) == {"1", "2", "3"}
 
 
-@pytest.mark.parametrize("team, hosts", [("team10", [(1, 5), (6, 10)]), ("team10", [(1, 3), (4, 10)]),
-                                         ("team30", [(1, 10), (11, 20), (21, 30)])])
-def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hosts):
-    """Hosts of many UAVs (even and uneven splits): positions and world rewards every cycle, every UAV's own reward
-    and final q-values, and the mission's averages are those of the in-process runner (which lone agents equal,
-    above): being in one process gives a UAV nothing its own messages do not."""
+@pytest.mark.parametrize("team, hosts, steps", [("team10", [(1, 5), (6, 10)], 40), ("team10", [(1, 3), (4, 10)], 40),
+                                                ("team30", [(1, 10), (11, 20), (21, 30)], 40),
+                                                ("team300", [(1, 150), (151, 300)], 10)])
+def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hosts, steps):
+    """Hosts of many UAVs (even and uneven splits), their traffic in bundles: positions and world rewards every
+    cycle, every UAV's own reward and final q-values, and the mission's averages are those of the in-process runner
+    (which lone agents equal, above): being in one process gives a UAV nothing its own messages do not."""
     from agent.labels import load_labels
     from common.config import load_scenario
     from common.messages import LearningBundle
     from tests.support.equality import assert_equals_runner
 
-    steps, test_steps = 40, 8
+    test_steps = steps // 5
     scenario = load_scenario(team, {"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
-                                    "run.checkpoint_every": 20})
+                                    "run.checkpoint_every": steps // 2})
     labels = load_labels(scenario)
     m = Mission(scenario, labels, tmp_path)
     try:

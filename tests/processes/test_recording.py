@@ -297,6 +297,44 @@ def _replay_recorded(tmp_path: Path, source: Path, run: str) -> dict:
     return {"log": log, "counts": counts}
 
 
+def test_a_hosted_uavs_own_stream_reads_back_from_its_hosts_bundles(tmp_path, paper):
+    """A host's bundles are recorded as they came; `prl inspect --uav K` lists K's rows of them (its sensors and its
+    learning), each as K's own message with the bundle's step and seq, and nothing of the other UAVs. A UAV outside
+    the recorded team is refused, exit 2."""
+    import logging
+    from types import SimpleNamespace
+
+    from common.messages import LearningBundle, SensorsBundle
+    from prl.recording.inspect import uav_stream
+    from prl.recording.reading import Recording
+    from prl.recording.recorder import Recorder
+
+    node = SimpleNamespace(run="r1", subscribe_polled=lambda key, capacity: (lambda: None, SimpleNamespace()),
+                           watch_liveliness=lambda key, callback: None, announce=lambda: None)
+    rec = Recorder(paper, node, tmp_path / "h.mcap", threading.Event(), logging.getLogger("test"))
+    q = [1.0, 2.0, 3.0, 4.0]
+    for step in range(4):
+        header = ("r1", "host-1-3", step, step, 1.2 * step, 1.0 + step)
+        learning = [LearningBundle.row(k, ("train", float(10 * k + step), 0.5, q, q, 0.0, 0.0)) for k in (1, 2, 3)]
+        rec._record(keys.learning("r1", [1, 2, 3]), LearningBundle.encode_row(header, (learning,)), 1.0)
+        sensors = [SensorsBundle.row(k, ("move", "train", 0, [1.0, 1.0], [], [], [0], [[0.5, 0.5]], [2.0], []))
+                   for k in (2, 3)]
+        rec._record(keys.sensors("r1", [1, 2, 3]), SensorsBundle.encode_row(("r1", "world", *header[2:]), (sensors,)),
+                    1.0)
+    rec.mcap.finish({})
+    stream = uav_stream(Recording(tmp_path / "h.mcap"), 2)
+    assert [(line["type"], line["step"], line["uav"]) for line in stream] == [
+        (kind, step, 2) for step in range(4) for kind in ("LearningBundle", "SensorsBundle")]
+    assert [line["reward"] for line in stream if line["type"] == "LearningBundle"] == [20.0, 21.0, 22.0, 23.0]
+    assert all(line["topic"] in (keys.learning("r1", [1, 2, 3]), keys.sensors("r1", [1, 2, 3])) for line in stream)
+    out = subprocess.run([*PRL, "inspect", str(tmp_path / "h.mcap"), "--uav", "2"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and [json.loads(line) for line in out.stdout.splitlines()] == stream
+    refused = subprocess.run([*PRL, "inspect", str(tmp_path / "h.mcap"), "--uav", "9"], capture_output=True,
+                             text=True, timeout=60)
+    assert refused.returncode == 2 and "--uav 9: the recorded scenario's UAVs are 1..3" in refused.stderr
+
+
 def test_a_replayed_recording_is_as_complete_as_its_source_and_keeps_its_real_gaps(lockstep_recording, tmp_path):
     from mcap.writer import CompressionType, Writer
 
