@@ -56,8 +56,9 @@ class WorldNode:
         self.checkpoint_path = checkpoint
         self.first_step = 0
         self.n = scenario.world.n_uavs
-        self.live: set[int] = set()
+        self.live: set[int] = set()   # the UAVs whose agent is alive and whose process is known: they are sent to
         self.live_version = 0         # counts liveliness changes (the lockstep clock's cue to look again)
+        self.tokens: set[int] = set()         # the UAVs whose own liveliness token is there
         self.host_of: dict[int, str] = {}     # UAV -> the key chunk of the agent process carrying it (its token)
         self.attendance = Attendance(self.n)
         self.started = False          # the mission began: from now on a lost agent is a loss
@@ -146,11 +147,23 @@ class WorldNode:
             for k in uavs:
                 if self.host_of.get(k) == chunk:
                     del self.host_of[k]
+        for k in uavs:
+            self._look_again(k)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         k = keys.alive_uav(key, self.n)
         if k is None:
             return
+        if alive:
+            self.tokens.add(k)
+        else:
+            self.tokens.discard(k)
+        self._look_again(k)
+
+    def _look_again(self, k: int) -> None:
+        """UAV k is live while its token is there and its process is known (the world could not send it its
+        sensors otherwise); the two tokens come in either order, a restarted world's in any."""
+        alive = k in self.tokens and k in self.host_of
         if alive and k not in self.live:
             self.log.info("agent %d is alive", k)
             self.live.add(k)
@@ -161,6 +174,8 @@ class WorldNode:
             self.live.discard(k)
             if self.started:
                 self.attendance.lost(k, self.step)
+        else:
+            return
         self.live_version += 1
 
     # -- the mission --------------------------------------------------------------------------------

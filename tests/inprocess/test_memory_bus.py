@@ -66,7 +66,7 @@ class Mission:
             resumes, _ = load_resumes(self.scenario, RUN, ckpts, self.log)
             run_host(self.scenario, MemoryTransport(self.hub), RUN, list(uavs), self.labels, ckpts, resumes, stop,
                      self.log)
-        self._start(f"agent-{uavs[0]}" if len(uavs) == 1 else f"host-{uavs[0]}-{uavs[-1]}", body)
+        self._start(keys.identity_of(list(uavs)), body)
 
     def stop(self, name, timeout_s=30):
         thread, stop = self.threads[name]
@@ -142,7 +142,8 @@ def test_a_silent_agent_is_held_still_and_the_mission_goes_on(mission):
     watcher = listener(m.hub, m.scenario, 9)   # a plain listener of the world's states
     watcher.subscribe(keys.world_state(RUN), WorldState)
     silent = listener(m.hub, m.scenario, 3)
-    silent.announce()                                   # alive, but it never answers
+    silent.declare_token(keys.host_alive(RUN, 3))       # a process carrying UAV 3, alive, that never answers
+    silent.announce()
     m.world()
     m.agent(1)
     m.agent(2)
@@ -211,9 +212,9 @@ def test_the_async_world_never_runs_ahead_of_its_clock(mission):
     assert set(result["async_decisions_per_s"]) == {"1", "2", "3"}
 
 
-@pytest.mark.parametrize("team, hosts, steps", [("team10", [(1, 5), (6, 10)], 40), ("team10", [(1, 3), (4, 10)], 40),
-                                                ("team30", [(1, 10), (11, 20), (21, 30)], 40),
-                                                ("team300", [(1, 150), (151, 300)], 10)])
+@pytest.mark.parametrize("team, hosts, steps", [
+    ("team10", ["1-5", "6-10"], 40), ("team10", ["1-3", "4-10"], 40), ("team10", ["1,4,7-9", "2-3,5-6,10"], 40),
+    ("team30", ["1-10", "11-20", "21-30"], 40), ("team300", ["1-150", "151-300"], 10)])
 def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hosts, steps):
     """Hosts of many UAVs (even and uneven splits), their traffic in bundles: positions and world rewards every
     cycle, every UAV's own reward and final q-values, and the mission's averages are those of the in-process runner
@@ -233,11 +234,12 @@ def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hos
         watcher.subscribe(keys.world_state(RUN), WorldState)
         watcher.subscribe(keys.all_uavs(RUN, "learning"), LearningBundle)
         m.world()
-        for first, last in hosts:
-            m.agent(*range(first, last + 1))
+        groups = [keys.parse_uav_ids(spec, scenario.world.n_uavs) for spec in hosts]   # as `prl agent --uav` reads
+        for uavs in groups:
+            m.agent(*uavs)
         m.join("world", 120)
-        for first, last in hosts:
-            m.join(f"host-{first}-{last}")
+        for uavs in groups:
+            m.join(keys.identity_of(uavs))
         received = []
         while (item := watcher.next(0.0)) is not None:
             received.append(item)
