@@ -138,6 +138,9 @@ class RunConfig:
     policies: str = _f("fuzzy", "the policy flying each UAV in the distributed runtime: fuzzy (the paper's learner), "
                        "random, greedy or module:Class, for the whole team or per UAV as IDS=NAME items joined by ';' "
                        "(e.g. 1-2=fuzzy;3=greedy); UAVs not named fly fuzzy")
+    deployment: str = _f("", "the fingerprint of the deployment file of a mission across machines (`prl up --deploy` "
+                             "sets it on every machine, so a machine started with another file is refused); empty: "
+                             "none")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +73,11 @@ def add_up(sub: Any) -> None:
                     "access control (certificates made in --certs, default OUT/certs, if absent)")
     up.add_argument("--certs", help="certificates folder for --secure (default OUT/certs)")
     up.add_argument("--max-restarts", type=int, default=MAX_RESTARTS, help="restarts of a crashed process before giving up")
+    up.add_argument("--deploy", metavar="FILE", help="a mission across machines from one deployment file (TOML: the "
+                    "machines, their routers and links, who runs the world and the recorder, which UAVs each "
+                    "carries); with --machine NAME, start that machine's part")
+    up.add_argument("--machine", metavar="NAME", help="with --deploy: the machine of the file this command runs")
+    up.add_argument("--json", action="store_true", help="with --dry-run: the plan as JSON")
     up.add_argument("--dry-run", action="store_true", help="print the plan (processes, their commands, endpoints, "
                     "output and record folders) and start nothing")
     up.set_defaults(fn=cmd_up)
@@ -87,17 +93,22 @@ def cmd_up(args: argparse.Namespace) -> int:
     from prl.mission.supervisor import Supervisor, default_run_id
 
     scenario = load(args, Runner.MISSION)
+    deployment = _deployment(args, scenario.world.n_uavs)
+    overrides = overrides_of(args)
+    if deployment is not None:            # its fingerprint is every process's: another file's machine is refused
+        overrides["run.deployment"] = deployment.fingerprint
+        scenario = scenario.replace(**{"run.deployment": deployment.fingerprint})
     if args.run:
         check_run(args.run)
     if args.resume and not args.out:
         raise ScenarioError("--resume: give the mission's folder with --out")
-    run = args.run or default_run_id(scenario)
+    run = deployment.run if deployment is not None else args.run or default_run_id(scenario)
     out = Path(args.out or f"logs/runs/{check_run(run)}")
     agents = [] if args.no_agents else parse_uav_ids(args.agents, scenario.world.n_uavs, "--agents") \
         if args.agents else list(range(1, scenario.world.n_uavs + 1))
     record_to = Path(args.record_to).resolve() if args.record_to else None
     options = UpOptions(
-        scenario_spec=args.scenario, overrides=overrides_of(args), out=out, run=run,
+        scenario_spec=args.scenario, overrides=overrides, out=out, run=run,
         listen=check_endpoint(args.listen, args.secure) if args.listen else None,
         connect=check_endpoint(args.connect, args.secure) if args.connect else None,
         agents=agents, agents_per_process=args.agents_per_process or default_per_process(len(agents)),
@@ -109,13 +120,49 @@ def cmd_up(args: argparse.Namespace) -> int:
         split_size_mb=args.split_size, split_duration_s=args.split_duration,
         policy_state=Path(args.policy_state).resolve() if args.policy_state else None)
     check_team(scenario, options.policy_state)        # an outside policy that cannot be made stops nothing
+    if deployment is not None:
+        from prl.mission.deployment import DeploymentError, describe_deployment, machine_options
+
+        if args.machine is None:
+            if args.dry_run:
+                print(describe_deployment(scenario, options, deployment, args.json))
+                return 0
+            raise DeploymentError(f"--deploy {args.deploy}: name this machine's part with --machine NAME (machines: "
+                                  f"{', '.join(deployment.machines)}), or see every part with --dry-run")
+        options = machine_options(options, deployment, args.machine)
     if args.dry_run:
+        from prl.mission.deployment import plan_data
         from prl.mission.plan import describe_plan
 
-        print(describe_plan(scenario, options))
+        print(json.dumps(plan_data(scenario, options), indent=2) if args.json else describe_plan(scenario, options))
         return 0
     mission = claim(out, args.run, scenario, args.resume, run, record_to)
     return Supervisor(scenario, dataclasses.replace(options, run=mission.run, resumed=mission.resumed)).run()
+
+
+DEPLOYED_FLAGS = (("--listen", "listen"), ("--connect", "connect"), ("--link", "link"), ("--agents", "agents"),
+                  ("--no-agents", "no_agents"), ("--no-world", "no_world"), ("--record/--no-record", "record"))
+"""`prl up` flags whose values a deployment file gives: refused beside --deploy."""
+
+
+def _deployment(args: argparse.Namespace, n_uavs: int) -> Any:
+    """The deployment file of `--deploy` checked for a team of `n_uavs`, or None; the flags it replaces are refused."""
+    from prl.mission.deployment import DeploymentError, load_deployment
+
+    if args.deploy is None:
+        if args.machine is not None:
+            raise DeploymentError("--machine: only with --deploy FILE")
+        return None
+    given = [flag for flag, name in DEPLOYED_FLAGS
+             if (getattr(args, name) is not None if name == "record" else getattr(args, name))]
+    if given:
+        raise DeploymentError(f"--deploy {args.deploy}: {', '.join(given)} come from the file; give them there")
+    deployment = load_deployment(Path(args.deploy), n_uavs)
+    if args.run and args.run != deployment.run:
+        raise DeploymentError(f"--run {args.run}: the deployment file {args.deploy} runs {deployment.run!r}")
+    if args.machine is not None:
+        deployment.part(args.machine)          # an unknown machine is refused before anything starts
+    return deployment
 
 
 def add_router(sub: Any) -> None:

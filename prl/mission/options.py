@@ -31,6 +31,7 @@ class UpOptions:
     split_size_mb: float | None = None     # the recording's next file after this many megabytes
     split_duration_s: float | None = None  # ... or after this many seconds of log time
     policy_state: Path | None = None       # the saved state the team's outside (module:Class) policy loads
+    deployment: dict[str, Any] | None = None   # the deployment file's machines (`--deploy`), for summary.json
 
     @property
     def recordings(self) -> Path:

@@ -16,11 +16,13 @@ UAVS_SHOWN = 10
 
 
 def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], with_world: bool,
-          incomplete: list[str], policies: dict[int, str], policy_errors: dict[int, int]) -> dict[str, Any]:
+          incomplete: list[str], policies: dict[int, str], policy_errors: dict[int, int],
+          deployment: dict[str, Any] | None = None) -> dict[str, Any]:
     """Write out/summary.json: the world's averages (where it ran; None elsewhere), the q-values of `finals`
     (UAV id -> its last Learning message: the fuzzy learners'), each UAV's policy and how many of its decisions the
     policy failed (`policy_errors`), and whether the result is complete: `uavs` (per UAV: cycles decided, loss
-    episodes; where the world ran) and `incomplete` (why not, beside the reasons given)."""
+    episodes; where the world ran) and `incomplete` (why not, beside the reasons given); `deployment`: the machines
+    of a mission across machines (`prl up --deploy`)."""
     r = scenario.run
     reasons = list(incomplete)
     if with_world:
@@ -39,6 +41,8 @@ def write(scenario: Scenario, run: str, out: Path, finals: dict[int, Learning], 
     summary["complete"], summary["incomplete"] = not reasons, reasons
     summary["policies"] = {str(k): name for k, name in sorted(policies.items())}
     summary["policy_errors"] = {str(k): int(n) for k, n in sorted(policy_errors.items())}
+    if deployment is not None:
+        summary["deployment"] = deployment
     if with_world:
         summary["world_machine"] = result.get("machine")
         summary["uavs"] = result.get("uavs", {})

@@ -433,7 +433,7 @@ class Supervisor:
         team = self._summary_uavs()
         errors = {k: self.stats[f"agent-{k}"].policy_errors for k in team if f"agent-{k}" in self.stats}
         self.summary = summary.write(self.scenario, self.opt.run, self.opt.out, finals, self.opt.start_world,
-                                     incomplete, {k: self.policies[k] for k in team}, errors)
+                                     incomplete, {k: self.policies[k] for k in team}, errors, self.opt.deployment)
 
     def _print_summary(self) -> None:
         assert self.summary is not None           # printed once written

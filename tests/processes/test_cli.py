@@ -177,6 +177,35 @@ def test_up_dry_run_prints_the_plan_and_starts_nothing(tmp_path):
     assert "  router:" not in connected and "  world:" not in connected and "  recorder:" not in connected
 
 
+def test_up_with_a_deployment_file_plans_every_machine_and_refuses_what_does_not_fit(tmp_path):
+    """`--deploy FILE --dry-run --json`: every machine's router, links and processes, the run and the deployment's
+    fingerprint on every process; a machine the file does not name, a flag the file gives and a broken file exit 2
+    before anything starts."""
+    example = Path(__file__).resolve().parents[2] / "deploy" / "deployments" / "three-machines.toml"
+    out = tmp_path / "mission"
+    plan = json.loads(prl("up", "team30", "--deploy", str(example), "--out", str(out), "--dry-run", "--json").stdout)
+    machines = plan["machines"]
+    assert list(machines) == ["a", "b", "c"] and not out.exists()
+    assert machines["b"]["router"] == {"listen": "tcp/10.0.0.2:7447", "links": ["tcp/10.0.0.1:7447"], "starts": True}
+    assert [p["name"] for p in machines["a"]["processes"]] == ["router", "recorder", "world"]
+    assert [p["name"] for p in machines["c"]["processes"]][1:] == ["host-16-23", "host-24-30"]
+    fingerprint = plan["deployment"]["fingerprint"]
+    assert all(f'run.deployment="{fingerprint}"' in " ".join(p["argv"]) and "mission1" in p["argv"]
+               for m in machines.values() for p in m["processes"][1:])
+    for args, message in [(["--machine", "z"], "no machine 'z' (machines: a, b, c)"),
+                          (["--machine", "b", "--agents", "1"], "--agents come from the file"),
+                          (["--machine", "b", "--run", "other"], "runs 'mission1'"),
+                          ([], "name this machine's part with --machine NAME")]:
+        refused = subprocess.run([*PRL, "up", "team30", "--deploy", str(example), *args], capture_output=True,
+                                 text=True, timeout=60)
+        assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
+    broken = tmp_path / "broken.toml"
+    broken.write_text(example.read_text().replace('runs = ["world", "recorder"]', 'runs = ["wrold"]'))
+    refused = subprocess.run([*PRL, "up", "team30", "--deploy", str(broken), "--machine", "a"], capture_output=True,
+                             text=True, timeout=60)
+    assert refused.returncode == 2 and f"{broken}: machines.a.runs[0]: not an allowed value" in refused.stderr
+
+
 def test_a_node_process_runs_with_the_nodes_gc_thresholds():
     """Every node (`_node_main`) sets the thresholds that BENCHMARKS.md measured, before its body runs (in a
     process of its own: a node's main also takes over SIGINT and SIGTERM)."""

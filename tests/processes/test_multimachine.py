@@ -1,30 +1,54 @@
-"""deploy/MULTI_MACHINE.md's three `prl up` commands, as written, with the three machines' routers on loopback
-ports: the world machine's summary holds every UAV's final q-values (gathered over zenoh) and equals the
-in-process runner in lockstep; the agent machines end with exit 0 and print their UAVs' summary; only the world
-machine records."""
+"""deploy/MULTI_MACHINE.md's three machines, with their routers on loopback ports, started by the three `prl up`
+commands as written and by one deployment file (`prl up --deploy FILE --machine NAME` on each): the world machine's
+summary holds every UAV's final q-values (gathered over zenoh) and equals the in-process runner in lockstep; the
+agent machines end with exit 0 and print their UAVs' summary; only the world machine records."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 
+import pytest
+
 from tests.support.cluster import PRL, free_endpoint, stop_all
 
 STEPS, TEST_STEPS, SEED = 200, 20, 0
 
 
-def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
+DEPLOYMENT = """run = "mission1"
+
+[machines.A]
+listen = "{a}"
+runs = ["world", "recorder"]
+
+[machines.B]
+listen = "{b}"
+uavs = "1,2"
+
+[machines.C]
+listen = "{c}"
+uavs = "3"
+"""
+
+
+@pytest.mark.parametrize("form", ["commands", "file"])
+def test_the_documented_three_machine_mission_completes_everywhere(tmp_path, form):
     from agent.labels import load_labels
     from common.config import load_scenario
     from prl.experiments.runner import RunBatch
 
     a, b, c = free_endpoint(), free_endpoint(), free_endpoint()
-    common = ["--run", "mission1", "--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]
+    mission = ["--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]
+    common = ["--run", "mission1", *mission]
     machines = {
         "A": ["paper", *common, "--listen", a, "--no-agents"],
         "B": ["paper", *common, "--agents", "1,2", "--no-world", "--listen", b, "--link", a],
         "C": ["paper", *common, "--agents", "3", "--no-world", "--listen", c, "--link", a],
     }
+    if form == "file":          # the same machines from one file: what it expands to is the commands above
+        deployment = tmp_path / "mission1.toml"
+        deployment.write_text(DEPLOYMENT.format(a=a, b=b, c=c))
+        machines = {m: ["paper", *mission, "--deploy", str(deployment), "--machine", m] for m in machines}
     procs = {m: subprocess.Popen([*PRL, "up", *args, "--out", str(tmp_path / m)], stdout=open(tmp_path / f"{m}.out", "wb"),
                                  stderr=open(tmp_path / f"{m}.err", "wb"), stdin=subprocess.DEVNULL)
              for m, args in machines.items()}
@@ -50,3 +74,6 @@ def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
         assert set(json.loads((tmp_path / m / "summary.json").read_text())["q"]) == uavs
     assert len(list((tmp_path / "A").glob("*.mcap"))) == 1
     assert not list((tmp_path / "B").glob("*.mcap")) and not list((tmp_path / "C").glob("*.mcap"))
+    if form == "file":          # the deployment is part of the mission's identity and its summary
+        assert set(summary["deployment"]["machines"]) == {"A", "B", "C"} and summary["deployment"]["machine"] == "A"
+        assert summary["deployment"]["machines"]["B"]["uavs"] == "1-2"
