@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import json
 import subprocess
-
-import pytest
+from pathlib import Path
 
 from tests.support.cluster import PRL, free_endpoint, stop_all
 
@@ -31,8 +30,21 @@ uavs = "3"
 """
 
 
-@pytest.mark.parametrize("form", ["commands", "file"])
-def test_the_documented_three_machine_mission_completes_everywhere(tmp_path, form):
+def planned(args: list[str], out: Path) -> list[list[str]]:
+    """The command lines `prl up ARGS --dry-run --json` plans, without the deployment's fingerprint."""
+    plan = json.loads(subprocess.run([*PRL, "up", *args, "--out", str(out), "--dry-run", "--json"], check=True,
+                                     capture_output=True, text=True, timeout=60).stdout)
+    out = []
+    for process in plan["processes"]:
+        argv = process["argv"]
+        drop = {i for i, arg in enumerate(argv) if arg.startswith("run.deployment=")}
+        out.append([arg for i, arg in enumerate(argv) if i not in drop and i + 1 not in drop])
+    return out
+
+
+def test_the_documented_three_machine_mission_completes_everywhere(tmp_path):
+    """The mission runs from the deployment file; the file plans, on each machine, exactly the processes of the
+    documented commands (their command lines, but the deployment's fingerprint every process is given)."""
     from agent.labels import load_labels
     from common.config import load_scenario
     from prl.experiments.runner import RunBatch
@@ -40,15 +52,16 @@ def test_the_documented_three_machine_mission_completes_everywhere(tmp_path, for
     a, b, c = free_endpoint(), free_endpoint(), free_endpoint()
     mission = ["--clock", "lockstep", "--steps", str(STEPS), "--set", f"run.test_steps={TEST_STEPS}"]
     common = ["--run", "mission1", *mission]
-    machines = {
+    commands = {
         "A": ["paper", *common, "--listen", a, "--no-agents"],
         "B": ["paper", *common, "--agents", "1,2", "--no-world", "--listen", b, "--link", a],
         "C": ["paper", *common, "--agents", "3", "--no-world", "--listen", c, "--link", a],
     }
-    if form == "file":          # the same machines from one file: what it expands to is the commands above
-        deployment = tmp_path / "mission1.toml"
-        deployment.write_text(DEPLOYMENT.format(a=a, b=b, c=c))
-        machines = {m: ["paper", *mission, "--deploy", str(deployment), "--machine", m] for m in machines}
+    deployment = tmp_path / "mission1.toml"
+    deployment.write_text(DEPLOYMENT.format(a=a, b=b, c=c))
+    machines = {m: ["paper", *mission, "--deploy", str(deployment), "--machine", m] for m in commands}
+    for m in machines:
+        assert planned(machines[m], tmp_path / m) == planned(commands[m], tmp_path / m), m
     procs = {m: subprocess.Popen([*PRL, "up", *args, "--out", str(tmp_path / m)], stdout=open(tmp_path / f"{m}.out", "wb"),
                                  stderr=open(tmp_path / f"{m}.err", "wb"), stdin=subprocess.DEVNULL)
              for m, args in machines.items()}
@@ -74,6 +87,7 @@ def test_the_documented_three_machine_mission_completes_everywhere(tmp_path, for
         assert set(json.loads((tmp_path / m / "summary.json").read_text())["q"]) == uavs
     assert len(list((tmp_path / "A").glob("*.mcap"))) == 1
     assert not list((tmp_path / "B").glob("*.mcap")) and not list((tmp_path / "C").glob("*.mcap"))
-    if form == "file":          # the deployment is part of the mission's identity and its summary
-        assert set(summary["deployment"]["machines"]) == {"A", "B", "C"} and summary["deployment"]["machine"] == "A"
-        assert summary["deployment"]["machines"]["B"]["uavs"] == "1-2"
+    # the deployment is part of the mission's identity and its summary
+    assert set(summary["deployment"]["machines"]) == {"A", "B", "C"} and summary["deployment"]["machine"] == "A"
+    assert summary["deployment"]["machines"]["B"]["uavs"] == "1-2"
+
