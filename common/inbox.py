@@ -35,7 +35,8 @@ class Received:
 
     key: str
     message: Any
-    to: int | None = None     # the hosted UAV (row) a delayed beacon is for; None: as the key says
+    to: int | None = None     # set on a bundle's row the link delayed (it is not drawn again): the hosted row it
+                              # is for (an agent host's), or the row's UAV (the world's); None: not delayed
 
 
 @dataclass

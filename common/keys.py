@@ -232,14 +232,6 @@ def parse_uav(key_str: str) -> tuple[str, tuple[int, ...], str] | None:
     return (p.run, p.uavs, p.topic) if p is not None and p.uavs else None
 
 
-def uavs_of(key_str: str) -> tuple[int, ...]:
-    """The UAV ids of a key known to be a UAV key (delivered by a subscription to UAV keys)."""
-    parsed = parse_uav(key_str)
-    if parsed is None:
-        raise KeyExpressionError(f"{key_str} is not a UAV key")
-    return parsed[1]
-
-
 def parse_alive(key_str: str) -> tuple[str, str, str] | None:
     """(run, role, id) of a liveliness key, or None."""
     p = parse(key_str)

@@ -77,6 +77,8 @@ def add_up(sub: Any) -> None:
                     "machines, their routers and links, who runs the world and the recorder, which UAVs each "
                     "carries); with --machine NAME, start that machine's part")
     up.add_argument("--machine", metavar="NAME", help="with --deploy: the machine of the file this command runs")
+    up.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="with --deploy and no --machine: run every "
+                    "machine's part on the Dask worker named after it (`dask worker ADDRESS --name NAME`)")
     up.add_argument("--json", action="store_true", help="with --dry-run: the plan as JSON")
     up.add_argument("--dry-run", action="store_true", help="print the plan (processes, their commands, endpoints, "
                     "output and record folders) and start nothing")
@@ -95,6 +97,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     scenario = load(args, Runner.MISSION)
     deployment = _deployment(args, scenario.world.n_uavs)
     overrides = overrides_of(args)
+    if deployment is not None and args.scheduler is not None:
+        return _up_everywhere(args, deployment, overrides)
     if deployment is not None:            # its fingerprint is every process's: another file's machine is refused
         overrides["run.deployment"] = deployment.fingerprint
         scenario = scenario.replace(**{"run.deployment": deployment.fingerprint})
@@ -145,13 +149,36 @@ DEPLOYED_FLAGS = (("--listen", "listen"), ("--connect", "connect"), ("--link", "
 """`prl up` flags whose values a deployment file gives: refused beside --deploy."""
 
 
+def _up_everywhere(args: argparse.Namespace, deployment: Any, overrides: dict[str, Any]) -> int:
+    """`--deploy FILE --scheduler ADDRESS`: every machine's part on its Dask worker, each given this command's
+    scenario, overrides and the file (by its absolute path: it must be there on every machine)."""
+    from common.config import toml_value
+    from prl.mission.dispatch import run_everywhere
+    from prl.runtime.lifecycle import stop_on_signals
+
+    if args.machine is not None or args.dry_run:
+        raise ScenarioError("--scheduler: runs every machine's part; leave out --machine and --dry-run")
+    if not str(args.scheduler).startswith(("tcp://", "tls://")):
+        raise ScenarioError(f"--scheduler {args.scheduler}: expected tcp://HOST:PORT (or tls://HOST:PORT)")
+    out = Path(args.out or f"logs/runs/{deployment.run}").resolve()
+    base = ([args.scenario] if args.scenario else []) + [
+        arg for field, value in overrides.items() for arg in ("--set", f"{field}={toml_value(value)}")]
+    base += ["--deploy", str(Path(args.deploy).resolve()), "--max-restarts", str(args.max_restarts)]
+
+    def argv_of(machine: str) -> list[str]:
+        return [*base, "--machine", machine, "--out", str(out / machine)]
+
+    return run_everywhere(deployment, argv_of, out, args.scheduler, print, stop_on_signals())
+
+
 def _deployment(args: argparse.Namespace, n_uavs: int) -> Any:
     """The deployment file of `--deploy` checked for a team of `n_uavs`, or None; the flags it replaces are refused."""
     from prl.mission.deployment import DeploymentError, load_deployment
 
     if args.deploy is None:
-        if args.machine is not None:
-            raise DeploymentError("--machine: only with --deploy FILE")
+        if args.machine is not None or args.scheduler is not None:
+            raise DeploymentError(f"{'--machine' if args.machine is not None else '--scheduler'}: only with "
+                                  f"--deploy FILE")
         return None
     given = [flag for flag, name in DEPLOYED_FLAGS
              if (getattr(args, name) is not None if name == "record" else getattr(args, name))]

@@ -1,0 +1,143 @@
+"""One command for every machine of a deployment: `prl up SCENARIO --deploy FILE --scheduler tcp://HEAD:8786` runs
+each machine's part (`prl up ... --deploy FILE --machine NAME`) on the Dask worker named after that machine
+(`dask worker tcp://HEAD:8786 --name NAME`), waits for them all and writes one summary of every part.
+
+- A machine with no worker of its name is refused before anything starts (exit 2).
+- Every part watches a heartbeat the head keeps in a Dask variable: Ctrl-C at the head, or a head that is gone
+  (SIGKILL included), stops every part in order within `HEAD_SILENCE_S` and the part's own stop time.
+- A part whose worker dies is reported lost, with its UAVs and when; the others go on and the mission ends
+  incomplete (exit 3).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from common.errors import ExitCode, RuntimeFailure
+from common.keys import uav_spec
+from prl.mission.deployment import Deployment, DeploymentError
+from prl.runtime.launch import prl_command
+from prl.runtime.lifecycle import PARENT_ENV
+
+HEARTBEAT_S = 1.0           # how often the head says it is there
+HEAD_SILENCE_S = 5.0        # a part stops when the head has been silent this long
+PART_STOP_S = 60.0          # after SIGTERM, how long a part's `prl up` may take to stop in order before it is killed
+POLL_S = 0.5
+LOG_TAIL = 2000
+
+
+def run_part(argv: list[str], heartbeat: str, out: str) -> dict[str, Any]:
+    """On a machine's worker: its `prl up` part, stopped (SIGTERM) when the head's heartbeat goes stale or says
+    stop; its exit code, its summary.json and the tail of its output."""
+    from distributed import Variable
+
+    beat = Variable(heartbeat)
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "prl-up.log"
+    with open(log, "ab") as sink:
+        proc = subprocess.Popen(prl_command("up", *argv), stdout=sink, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env={**os.environ, PARENT_ENV: str(os.getpid())})
+        stopping_since: float | None = None
+        while proc.poll() is None:
+            time.sleep(POLL_S)
+            if stopping_since is None and not _head_wants_it(beat):
+                proc.send_signal(signal.SIGTERM)
+                stopping_since = time.monotonic()
+            elif stopping_since is not None and time.monotonic() - stopping_since > PART_STOP_S:
+                proc.kill()
+    summary = folder / "summary.json"
+    return {"exit": proc.returncode, "summary": json.loads(summary.read_text()) if summary.is_file() else None,
+            "log": str(log), "tail": log.read_text(errors="replace")[-LOG_TAIL:]}
+
+
+def _head_wants_it(beat: Any) -> bool:
+    try:
+        value = beat.get(timeout=HEAD_SILENCE_S)
+    except Exception:          # noqa: BLE001 - the scheduler or head gone, a timeout: the head is not there
+        return False
+    return value != "stop" and time.time() - float(value) < HEAD_SILENCE_S
+
+
+def run_everywhere(deployment: Deployment, argv_of: Callable[[str], list[str]], out: Path, scheduler: str,
+                   say: Callable[[str], None], stop: Any) -> int:
+    """Every machine's part on its worker; one summary (`out/deployment-summary.json`) of every part. Returns the
+    mission's exit status: the worst of the parts', 3 (incomplete) if a part was lost."""
+    from distributed import Client, Variable
+
+    try:
+        client = Client(scheduler, timeout=30)
+    except OSError as exc:
+        raise RuntimeFailure(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})") from None
+    try:
+        workers = {info.get("name"): address for address, info in client.scheduler_info()["workers"].items()}
+        missing = [m for m in deployment.machines if m not in workers]
+        if missing:
+            raise DeploymentError(f"--scheduler {scheduler}: no Dask worker named {', '.join(missing)} (workers: "
+                                  f"{', '.join(map(str, workers)) or 'none'}); start one on each machine with "
+                                  f"`dask worker {scheduler} --name NAME`")
+        heartbeat = f"prl-{deployment.run}-head"
+        beat = Variable(heartbeat, client=client)
+        beat.set(str(time.time()))
+        started = time.time()
+        futures = {m: client.submit(run_part, argv_of(m), heartbeat, str(out / m), key=f"prl-{deployment.run}-{m}",
+                                    workers=[workers[m]], allow_other_workers=False, pure=False, retries=0)
+                   for m in deployment.machines}
+        say(f"prl up: {len(futures)} machines' parts started on their Dask workers ({', '.join(futures)})")
+        parts = _await_parts(futures, beat, say, stop, started, deployment)
+    finally:
+        client.close()
+    return _write_summary(deployment, parts, out, say)
+
+
+def _await_parts(futures: dict[str, Any], beat: Any, say: Callable[[str], None], stop: Any, started: float,
+                 deployment: Deployment) -> dict[str, dict[str, Any]]:
+    parts: dict[str, dict[str, Any]] = {}
+    stopped = False
+    while len(parts) < len(futures):
+        if stop.wait(HEARTBEAT_S) and not stopped:
+            say("prl up: stopping every machine's part")
+            beat.set("stop")
+            stopped = True
+        elif not stopped:
+            beat.set(str(time.time()))
+        for m, future in futures.items():
+            if m in parts or not future.done():
+                continue
+            try:
+                parts[m] = future.result()
+            except Exception as exc:      # noqa: BLE001 - its worker died, or the task failed: that part is lost
+                uavs = deployment.part(m).uavs
+                parts[m] = {"exit": None, "lost": f"{type(exc).__name__}: {exc}", "lost_after_s":
+                            round(time.time() - started, 1), "summary": None}
+                say(f"prl up: machine {m} lost after {parts[m]['lost_after_s']} s ({parts[m]['lost']}); its UAVs "
+                    f"{uav_spec(list(uavs)) if uavs else 'none'} are missing from the mission")
+                continue
+            say(f"prl up: machine {m}'s part exited {parts[m]['exit']}")
+    return parts
+
+
+def _write_summary(deployment: Deployment, parts: dict[str, dict[str, Any]], out: Path,
+                   say: Callable[[str], None]) -> int:
+    codes = [p["exit"] for p in parts.values()]
+    lost = [m for m, p in parts.items() if p["exit"] is None]
+    if any(c == ExitCode.BAD_INPUT for c in codes):
+        code = ExitCode.BAD_INPUT
+    elif any(c not in (None, ExitCode.OK, ExitCode.INCOMPLETE) for c in codes):
+        code = ExitCode.FAILED
+    elif lost or any(c == ExitCode.INCOMPLETE for c in codes):
+        code = ExitCode.INCOMPLETE
+    else:
+        code = ExitCode.OK
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"deployment": deployment.describe(), "exit": int(code), "lost": lost, "parts": parts}
+    (out / "deployment-summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    say(f"prl up: every machine's part in {out / 'deployment-summary.json'}; mission exit {int(code)}")
+    return code
