@@ -91,14 +91,18 @@ def run_everywhere(deployment: Deployment, argv_of: Callable[[str], list[str]], 
                                     workers=[workers[m]], allow_other_workers=False, pure=False, retries=0)
                    for m in deployment.machines}
         say(f"prl up: {len(futures)} machines' parts started on their Dask workers ({', '.join(futures)})")
-        parts = _await_parts(futures, beat, say, stop, started, deployment)
+        parts = _await_parts(client, futures, {m: workers[m] for m in futures}, beat, say, stop, started,
+                             deployment)
     finally:
         client.close()
     return _write_summary(deployment, parts, out, say)
 
 
-def _await_parts(futures: dict[str, Any], beat: Any, say: Callable[[str], None], stop: Any, started: float,
-                 deployment: Deployment) -> dict[str, dict[str, Any]]:
+def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str], beat: Any,
+                 say: Callable[[str], None], stop: Any, started: float, deployment: Deployment
+                 ) -> dict[str, dict[str, Any]]:
+    """Each part's result as it ends. A part whose worker left the cluster is lost at once (its task, bound to that
+    worker, would wait for it forever)."""
     parts: dict[str, dict[str, Any]] = {}
     stopped = False
     while len(parts) < len(futures):
@@ -108,20 +112,34 @@ def _await_parts(futures: dict[str, Any], beat: Any, say: Callable[[str], None],
             stopped = True
         elif not stopped:
             beat.set(str(time.time()))
+        present = set(client.scheduler_info()["workers"])
         for m, future in futures.items():
-            if m in parts or not future.done():
+            if m in parts:
                 continue
-            try:
-                parts[m] = future.result()
-            except Exception as exc:      # noqa: BLE001 - its worker died, or the task failed: that part is lost
-                uavs = deployment.part(m).uavs
-                parts[m] = {"exit": None, "lost": f"{type(exc).__name__}: {exc}", "lost_after_s":
-                            round(time.time() - started, 1), "summary": None}
-                say(f"prl up: machine {m} lost after {parts[m]['lost_after_s']} s ({parts[m]['lost']}); its UAVs "
-                    f"{uav_spec(list(uavs)) if uavs else 'none'} are missing from the mission")
+            if future.done():
+                try:
+                    parts[m] = future.result()
+                    say(f"prl up: machine {m}'s part exited {parts[m]['exit']}")
+                    continue
+                except Exception as exc:      # noqa: BLE001 - the task failed on its worker: that part is lost
+                    reason = f"{type(exc).__name__}: {exc}"
+            elif addresses[m] not in present:
+                future.cancel()
+                reason = f"its Dask worker {addresses[m]} left the cluster"
+            else:
                 continue
-            say(f"prl up: machine {m}'s part exited {parts[m]['exit']}")
+            parts[m] = _lost(m, reason, started, deployment, say)
     return parts
+
+
+def _lost(machine: str, reason: str, started: float, deployment: Deployment, say: Callable[[str], None]
+          ) -> dict[str, Any]:
+    uavs = deployment.part(machine).uavs
+    after = round(time.time() - started, 1)
+    say(f"prl up: machine {machine} lost after {after} s ({reason}); its UAVs "
+        f"{uav_spec(list(uavs)) if uavs else 'none'} are missing from the mission")
+    return {"exit": None, "lost": reason, "lost_after_s": after, "uavs": uav_spec(list(uavs)) if uavs else "",
+            "summary": None}
 
 
 def _write_summary(deployment: Deployment, parts: dict[str, dict[str, Any]], out: Path,
