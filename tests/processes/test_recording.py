@@ -135,8 +135,9 @@ def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: fl
 
 def test_sigkilled_recorder_loses_at_most_about_two_seconds(tmp_path):
     """What it had not flushed (0.5 s) and what was still queued for it: within 1.5 s alone, 1.9 s once beside the
-    suite's other missions on 2 cores; 2.5 s allowed."""
-    path, published = _recorded_mission(tmp_path, signal.SIGKILL, 4.0)
+    suite's other missions on 2 cores; 2.5 s allowed. The mission runs 6 s before the kill, so that most of it is
+    recorded even at the bound (4 s of it once lost 1.9 s: more than half)."""
+    path, published = _recorded_mission(tmp_path, signal.SIGKILL, 6.0)
     contents = read_mcap(path)
     assert not contents.complete
     states = [m for m in contents.messages if contents.topic(m) == keys.world_state("k1")]
