@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +38,12 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         n = recorded_scenario(recordings[0]).world.n_uavs
         if not 1 <= args.uav <= n:
             raise PrlError(f"--uav {args.uav}: the recorded scenario's UAVs are 1..{n}")
-        for recording in recordings:
-            for line in uav_stream(recording, args.uav):
-                print(json.dumps(line))
+        try:
+            for recording in recordings:
+                for line in uav_stream(recording, args.uav):
+                    print(json.dumps(line))
+        except BrokenPipeError:          # a reader that stopped early (`| head`): what it took is the answer
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     infos = [inspect_dict(r) for r in recordings]
     if args.json:
