@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import numpy as np
 
 from agent.beacons import BeaconBook
@@ -193,14 +192,8 @@ class AgentHost:
             i = self.row_of.get(row.uav)
             if i is None:                            # a UAV this process carries but left out
                 continue
-            if self.impaired and item.to is None:
-                node = self.uavs[i].node
-                delay = node.link_delay(item.key)
-                if delay is None:
-                    continue
-                if delay > 0:
-                    node.delay(Received(item.key, msgspec.structs.replace(item.message, rows=[row]), to=i), delay)
-                    continue
+            if self.impaired and item.to is None and not self.uavs[i].node.passes(item, row, i):
+                continue
             self.clock.on_sensors(i, row)
 
     def _on_beacons(self, item: Received) -> None:
@@ -219,14 +212,7 @@ class AgentHost:
         for row in bundle.rows:
             k = row.uav
             for i, h in enumerate(self.uavs):
-                if h.k == k:
-                    continue
-                delay = h.node.link_delay(item.key)
-                if delay is None:
-                    continue
-                if delay > 0:
-                    h.node.delay(Received(item.key, msgspec.structs.replace(bundle, rows=[row]), to=i), delay)
-                else:
+                if h.k != k and h.node.passes(item, row, i):
                     self.book.hear(i, k, step)
 
     def bundles(self, cls: type[Bundle], rows: Sequence[tuple[int, SensorStruct, Sequence[Any]]]

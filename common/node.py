@@ -6,6 +6,7 @@ process, or `MemoryTransport` with no router.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import json
@@ -150,22 +151,23 @@ class Node:
         self.inbox.ready.append(Received(key, msg))
 
     def through_link(self, item: Received) -> list[Any]:
-        """The rows of a received bundle that this node's link model lets through now: each row (its UAV's message)
-        is lost, delayed (it comes back later as a bundle of that row, `Received.to` its UAV) or passed. A row
-        that comes back is passed as it is."""
+        """The rows of a received bundle that this node's link model lets through now (`passes`, `Received.to`
+        each row's UAV). A row that comes back delayed is passed as it is."""
         rows = item.message.rows
         if self.link is None or item.to is not None:
             return rows
-        now = []
-        for row in rows:
-            delay = self.link_delay(item.key)
-            if delay is None:
-                continue
-            if delay > 0:
-                self.delay(Received(item.key, msgspec.structs.replace(item.message, rows=[row]), to=row.uav), delay)
-            else:
-                now.append(row)
-        return now
+        return [row for row in rows if self.passes(item, row, row.uav)]
+
+    def passes(self, item: Received, row: Any, to: int) -> bool:
+        """Whether one row of the bundle `item` reaches this node now through its link model: False if it is lost,
+        or delayed (it comes back later as a bundle of that row alone, `Received.to` = `to`, not drawn again)."""
+        delay = self.link_delay(item.key)
+        if delay is None:
+            return False
+        if delay > 0:
+            self.delay(Received(item.key, msgspec.structs.replace(item.message, rows=[row]), to=to), delay)
+            return False
+        return True
 
     def subscribe_polled(self, key_expr: str, capacity: int) -> Fifo:
         """Queue every sample on `key_expr`, undecoded, in the transport's FIFO of `capacity` samples (a full FIFO
@@ -293,12 +295,18 @@ class Node:
 
 def check_rows(cls: type[Bundle], key: str, rows: list[Any]) -> None:
     """Every row of a bundle on `key` is about one of the UAVs the key names (its sender's), or MessageError."""
-    parts = keys.parse(key)
-    carried = set(parts.uavs) if parts is not None else set()
+    carried = _carried(key)
     for i, row in enumerate(rows):
         if row.uav not in carried:
             raise MessageError(f"{cls.TYPE}.rows[{i}].uav: UAV {row.uav} is not one of this key's UAVs "
                                f"({keys.uav_spec(sorted(carried))})")
+
+
+@functools.lru_cache(maxsize=keys.KEYS_CACHED)
+def _carried(key: str) -> frozenset[int]:
+    """The UAVs a bundle key names, as a set (made once per key: a host's key names hundreds)."""
+    parts = keys.parse(key)
+    return frozenset(parts.uavs) if parts is not None else frozenset()
 
 
 def put_all(prepared: list[tuple[Publisher, bytes]]) -> None:

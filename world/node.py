@@ -261,9 +261,8 @@ class WorldNode:
         rows: dict[str, list] = {}
         host_of, live, mode, row = self.host_of, self.live, self.mode, SensorsBundle.row
         for k, listed in enumerate(listings(self.world), 1):
-            chunk = host_of.get(k)
-            if chunk is not None and k in live:
-                rows.setdefault(chunk, []).append(row(k, (phase, mode, *listed, absent)))
+            if k in live:                      # a live UAV's process is known (`_look_again`)
+                rows.setdefault(host_of[k], []).append(row(k, (phase, mode, *listed, absent)))
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
         put_all([self.node.prepare_row(keys.key("sensors", run, uavs=chunk), SensorsBundle, t, sim_time, (bundle,),
                                        now) for chunk, bundle in rows.items()])
