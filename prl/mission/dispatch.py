@@ -77,7 +77,8 @@ def run_everywhere(deployment: Deployment, argv_of: Callable[[str], list[str]], 
     except OSError as exc:
         raise RuntimeFailure(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})") from None
     try:
-        workers = {info.get("name"): address for address, info in client.scheduler_info()["workers"].items()}
+        workers = {info.get("name"): address
+                   for address, info in client.scheduler_info(n_workers=-1)["workers"].items()}
         missing = [m for m in deployment.machines if m not in workers]
         if missing:
             raise DeploymentError(f"--scheduler {scheduler}: no Dask worker named {', '.join(missing)} (workers: "
@@ -106,13 +107,20 @@ def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str]
     parts: dict[str, dict[str, Any]] = {}
     stopped = False
     while len(parts) < len(futures):
-        if stop.wait(HEARTBEAT_S) and not stopped:
-            say("prl up: stopping every machine's part")
-            beat.set("stop")
-            stopped = True
-        elif not stopped:
-            beat.set(str(time.time()))
-        present = set(client.scheduler_info()["workers"])
+        asked_to_stop = stop.wait(HEARTBEAT_S)
+        try:
+            if asked_to_stop and not stopped:
+                say("prl up: stopping every machine's part")
+                beat.set("stop")
+                stopped = True
+            elif not stopped:
+                beat.set(str(time.time()))
+            present = set(client.scheduler_info(n_workers=-1)["workers"])
+        except (OSError, TimeoutError) as exc:    # the scheduler is gone: no part can report, each stops alone
+            for m in futures:
+                if m not in parts:
+                    parts[m] = _lost(m, f"the Dask scheduler is gone ({exc})", started, deployment, say)
+            break
         for m, future in futures.items():
             if m in parts:
                 continue
