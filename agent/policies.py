@@ -69,17 +69,25 @@ def cone_shares(own: np.ndarray, obs: Observation, announced: np.ndarray, d_floo
                 half_fov: float, camera_range: float) -> np.ndarray:
     """(..., K) the reward share a UAV at `own` (..., 2) would get aiming at each sensed target slot of `obs`'s
     rows, if peers keep announcing what they did (`announced` (A, K) peer counts); -inf for an empty slot."""
-    seen = obs.target_seen                                                           # (A, K)
-    pts = obs.target_pos                                                             # (A, K, 2)
-    shape = own.shape[:-1]
-    extra = len(shape) - 1                                                           # candidate axes
-    expand = (slice(None),) + (None,) * extra
-    views = fov_sets(own, pts[expand], pts[expand], half_fov, camera_range)          # (..., K aims, K points)
-    d = distances(own, pts[expand])                                                  # (..., K)
+    return cone_totals(cone_views(own, obs, half_fov, camera_range), own, obs, announced, d_floor, exponent)
+
+
+def cone_views(own: np.ndarray, obs: Observation, half_fov: float, camera_range: float) -> np.ndarray:
+    """(..., K aims, K points) which sensed targets a camera at `own` (..., 2) sees aimed at each target slot."""
+    pts = obs.target_pos[(slice(None),) + (None,) * (own.ndim - 2)]
+    return fov_sets(own, pts, pts, half_fov, camera_range)
+
+
+def cone_totals(views: np.ndarray, own: np.ndarray, obs: Observation, announced: np.ndarray, d_floor: float,
+                exponent: float) -> np.ndarray:
+    """`cone_shares` from the cones `views` (`cone_views`), so several announcements share one cone computation."""
+    expand = (slice(None),) + (None,) * (own.ndim - 2)                              # candidate axes
+    seen = obs.target_seen[expand]
+    d = distances(own, obs.target_pos[expand])                                       # (..., K)
     share = obs.target_values[expand] / ((1.0 + announced[expand]) * np.maximum(d, d_floor) ** exponent)
-    share = np.where(seen[expand], share, 0.0)
-    total = ordered_sum(np.where(views & seen[expand][..., None, :], share[..., None, :], 0.0))
-    return np.where(seen[expand], total, -np.inf)
+    share = np.where(seen, share, 0.0)
+    total = ordered_sum(np.where(views & seen[..., None, :], share[..., None, :], 0.0))
+    return np.where(seen, total, -np.inf)
 
 
 class GreedyPolicy:
@@ -101,7 +109,8 @@ class GreedyPolicy:
 
 def make_policy(name: str, scenario: Scenario, state_file: Path | None = None) -> Policy:
     """The policy `name` (random, greedy or module:Class) for `scenario`, with its saved state from `state_file`
-    (an outside class's `load`); PolicyError naming what does not fit."""
+    (an outside class's `load`), checked against the scenario (its `check_scenario`); PolicyError naming what does
+    not fit."""
     if name == "random":
         made: Any = RandomPolicy(scenario.run.seed)
     elif name == "greedy":
@@ -128,6 +137,13 @@ def make_policy(name: str, scenario: Scenario, state_file: Path | None = None) -
         except Exception as exc:    # an outside class's own failure: bad input to this run, named
             raise PolicyError(f"--policy-state {state_file}: policy {name} cannot load it "
                               f"({type(exc).__name__}: {exc})") from None
+    check = getattr(made, "check_scenario", None)
+    if callable(check):
+        try:
+            check(scenario)
+        except Exception as exc:    # the policy refuses this mission: bad input, named
+            raise PolicyError(f"policy {name}" + (f" (--policy-state {state_file})" if state_file else "")
+                              + f" does not fit scenario {scenario.name}: {exc}") from None
     return made
 
 

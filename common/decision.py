@@ -13,7 +13,9 @@ and may have any of these hooks (each called only if the policy has it):
   then "test"), for the UAV ids `uavs` it decides for, with the run's seed (for its own generators);
 - `learn(uavs, rewards)`: after each cycle, each UAV's share of the common reward (B,), as the env's align step
   gives it;
-- `state() -> dict` and `load(state)`: its learned state as JSON-able data (`prl up --policy-state FILE`).
+- `state() -> dict` and `load(state)`: its learned state as JSON-able data (`prl up --policy-state FILE`);
+- `check_scenario(scenario)`: once it is made and its state loaded, with the mission's scenario; raising (naming
+  what does not fit) refuses the mission before it starts.
 
 Actions are `prl.env`'s: 0..7 the moves (action i flies to angle 2 pi i / 8 from +x on the circle of
 `model.move_step`, clamped into the arena; `Decision.candidates` holds the destinations), 8 + j aims at the target

@@ -37,6 +37,9 @@ class Runner(enum.Enum):
     CALIBRATION_STUDY = ("`prl experiment calibration`", LAMBDA_COLUMNS + ("learning.traces", "model.calibration_file"))
     MISSION = ("`prl up`, `prl world`, `prl agent` and `prl record`", CALIBRATION_ONLY)
     ENV = ("prl.env.parallel_env", IN_PROCESS)           # the in-process world, as prl train
+    # the linear policy's search on the vector env: no fuzzy learner, its own seeds and lengths
+    TRAIN_POLICY = ("`prl train-policy`", IN_PROCESS + LEARNING + ("model.calibration_file", "run.seed",
+                                                                   "run.train_steps", "run.test_steps"))
 
     def __init__(self, who: str, ignored: tuple[str, ...]):
         self.who, self.ignored = who, ignored

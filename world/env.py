@@ -63,6 +63,33 @@ class EpisodeSeeds:
         return int(self._stream.integers(2**63 - 1))
 
 
+def beacon_link(scenario: Scenario, seed: int, placement: str) -> np.random.Generator | None:
+    """The generator of an episode's beacon losses, as the in-process runner's (None when every beacon arrives)."""
+    if scenario.link.beacon_heard_probability() >= 1:
+        return None
+    return make_rng(seed, "test-link" if placement == "test" else "link")
+
+
+def beacons_lost(scenario: Scenario, links: list[np.random.Generator | None], n: int) -> np.ndarray | None:
+    """(B, N, N) which beacon of each peer (column) reached each UAV (row) this cycle, drawn as the runner draws
+    them; None when every beacon arrives."""
+    if links[0] is None:
+        return None
+    return np.stack([rng.random((n, n)) for rng in links if rng is not None]) < scenario.link.beacon_heard_probability()
+
+
+def announcement_counts(scenario: Scenario, own_pos: np.ndarray, beacon_pos: np.ndarray, arrived: np.ndarray | None,
+                        tracked: np.ndarray) -> np.ndarray:
+    """(B, N, T) how many peers' last beacons heard by each UAV (at own_pos (B, N, 2)) announce each target: the
+    beacons sent from beacon_pos (B, N, 2) within `link.comm_range` that arrived, each with its tracked set (B, N, T)."""
+    n = own_pos.shape[1]
+    heard = distances(own_pos, beacon_pos[:, None]) <= scenario.link.comm_range                  # (B, N, N)
+    heard[:, np.arange(n), np.arange(n)] = False
+    if arrived is not None:
+        heard &= arrived
+    return np.matmul(heard.astype(np.int64), tracked.astype(np.int64))
+
+
 def global_states(world: World, aims: np.ndarray, phase: str) -> np.ndarray:
     """(B, state_dim) float32, every run's global state: each UAV's x, y and aim (-1: none), each target's x, y and
     value, the phase (0 move, 1 align)."""
@@ -112,6 +139,8 @@ class UavParallelEnv(ParallelEnv):
         self.aims = np.full(self.n, EMPTY, dtype=np.int64)
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
         self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
+        self.arrived: np.ndarray | None = None        # (1, N, N) which of those beacons reached whom (link losses)
+        self._link: np.random.Generator | None = None
         self._sensed: Observation | None = None
         self._masks = np.zeros((self.n, N_MOVES + self.k_slots + 1), dtype=np.int8)
         self._flat = np.zeros((self.n, observation.shape[0]), dtype=np.float32)
@@ -169,6 +198,7 @@ class UavParallelEnv(ParallelEnv):
         self.aims[:] = EMPTY
         self.tracked[:] = False
         self.beacon_pos = None
+        self._link = beacon_link(self.scenario, seed, placement)
         self.world.begin_cycle()
         self._sense()
         return self._observations(), self._infos(rerandomized=False, invalid=set())
@@ -245,15 +275,15 @@ class UavParallelEnv(ParallelEnv):
 
     def announced(self) -> np.ndarray:
         """(N, K) per sensed target slot of each UAV: how many peers announce that target in their last beacons
-        (the tracked sets and positions of the last cycle's align, heard within `link.comm_range`), as an agent
-        node counts them from the beacons it heard; zeros before the first cycle ends."""
+        (the tracked sets and positions of the last cycle's align, heard within `link.comm_range` and not lost to
+        `link.loss` or `link.beacon_loss`, drawn as the in-process runner draws them), as an agent node counts them
+        from the beacons it heard; zeros before the first cycle ends."""
         obs = self.sensed()
         if self.beacon_pos is None:
             return np.zeros(obs.target_ids.shape, dtype=np.int64)
-        heard = distances(obs.own_pos, self.beacon_pos[None]) <= self.scenario.link.comm_range      # (N, N)
-        np.fill_diagonal(heard, False)
-        counts = heard.astype(np.int64) @ self.tracked.astype(np.int64)                             # (N, T)
-        return slot_counts(obs.target_ids, counts)
+        counts = announcement_counts(self.scenario, obs.own_pos[None], self.beacon_pos[None], self.arrived,
+                                     self.tracked[None])
+        return slot_counts(obs.target_ids, counts[0])
 
     def decision(self) -> Decision:
         """The coming decision of every UAV (row k - 1 is UAV k), as the policy interface gives it."""
@@ -305,6 +335,7 @@ class UavParallelEnv(ParallelEnv):
         tracked, rewards = ground_truth(w, self.scenario, self.aims[None])
         self.tracked = tracked[0]
         self.beacon_pos = w.state.uav_pos[0].copy()
+        self.arrived = beacons_lost(self.scenario, [self._link], self.n)
         return rewards[0]
 
     def _sense(self) -> None:

@@ -7,6 +7,8 @@ Arrays, not dicts of agents. Env b, UAV k - 1 is row [b, k - 1] of everything:
 - `infos["action_mask"]` (B, N, 8 + K + 1) int8 marks the valid actions (never a row of zeros);
   `infos["invalid_action"]` (B, N) the actions that were not; `infos["phase"]`, `infos["cycle"]`,
   `infos["rerandomized"]` (B,).
+- `decision()` is the coming decision of all B x N UAVs as the policy interface gives it (common/decision.py; row
+  b N + k - 1 is env b's UAV k), so a policy written for agent nodes is trained here unchanged.
 - `state()` is the batched global state (B, state_dim) for centralised critics.
 
 Spaces, actions, observations and rewards are one `prl.env` UAV's (`single_observation_space`,
@@ -24,19 +26,29 @@ TorchRL's `("agents", "observation")` key holds the same array with batch size (
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
 
 from common.config import Scenario, apply_overrides, load_scenario
-from common.decision import action_masks, aim_nothing, flat_observations
+from common.decision import Decision, action_masks, aim_nothing, flat_observations
 from common.errors import PrlError
 from common.geometry import N_MOVES, candidate_points
-from common.observation import ALIGN, EMPTY, MOVE
+from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 from common.rng import make_rng
 from world.dynamics import World
-from world.env import PLACEMENTS, EpisodeSeeds, InvalidActionError, UavParallelEnv, global_states
+from world.env import (
+    PLACEMENTS,
+    EpisodeSeeds,
+    InvalidActionError,
+    UavParallelEnv,
+    announcement_counts,
+    beacon_link,
+    beacons_lost,
+    global_states,
+)
 from world.sensors import ground_truth, observe
 
 AUTORESET_MODE = "same-step"
@@ -68,6 +80,10 @@ class UavVectorEnv:
         self._seeds = [EpisodeSeeds() for _ in range(num_envs)]
         self.phase, self.cycle = MOVE, 0
         self.aims = np.full((num_envs, self.n), EMPTY, dtype=np.int64)
+        self.tracked = np.zeros((num_envs, self.n, scenario.world.n_targets), dtype=bool)
+        self.beacon_pos: np.ndarray | None = None
+        self.arrived: np.ndarray | None = None
+        self._links: list[np.random.Generator | None] = [None]
         self._sense_rows()
 
     @property
@@ -80,11 +96,19 @@ class UavVectorEnv:
         return 2 * self.cycle + (self.phase == ALIGN)
 
     # -- the API -------------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Fresh worlds: env b seeded S + b (`seed`), or each env's next seed of its own stream."""
-        if seed is not None:
-            self.action_space.seed(int(seed))
-        seeds = [s.next(None if seed is None else int(seed) + b) for b, s in enumerate(self._seeds)]
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Fresh worlds: env b seeded S + b (`seed` S), or seeded seed[b] (a list of num_envs seeds: several envs may
+        share a world, as a trainer comparing policies on the same worlds wants), or each env's next seed of its own
+        stream (None)."""
+        if seed is None or isinstance(seed, (int, np.integer)):
+            given = None if seed is None else [int(seed) + b for b in range(self.num_envs)]
+        else:
+            given = [int(x) for x in seed]
+            if len(given) != self.num_envs:
+                raise PrlError(f"reset(seed=[...]): {len(given)} seeds for {self.num_envs} envs")
+        if given is not None:
+            self.action_space.seed(given[0])
+        seeds = [s.next(None if given is None else given[b]) for b, s in enumerate(self._seeds)]
         self._begin(seeds)
         return self._flat.reshape(self.num_envs, self.n, -1), self._infos(np.zeros(self.num_envs, dtype=bool),
                                                                            np.zeros((self.num_envs, self.n), bool))
@@ -118,12 +142,14 @@ class UavVectorEnv:
             world.move(destinations, valid)
             self.phase = ALIGN
         else:
-            ids = self._sensed_target_ids.reshape(self.num_envs, self.n, -1)
+            ids = self._require_sensed().target_ids.reshape(self.num_envs, self.n, -1)
             slot = chosen - N_MOVES
             aiming = valid & (chosen != aim_nothing(self.k_slots)) & (slot >= 0)
             picked = np.take_along_axis(ids, np.clip(slot, 0, ids.shape[2] - 1)[..., None], axis=2)[..., 0]
             self.aims = np.where(aiming, picked, EMPTY)
-            _, rewards = ground_truth(world, self.scenario, self.aims)
+            self.tracked, rewards = ground_truth(world, self.scenario, self.aims)
+            self.beacon_pos = world.state.uav_pos.copy()
+            self.arrived = beacons_lost(self.scenario, self._links, self.n)
             self.cycle += 1
             if not truncated:
                 rerandomized[:] = world.begin_cycle()
@@ -144,7 +170,31 @@ class UavVectorEnv:
         """(B, state_dim) float32: every env's global state, as `prl.env`'s `state()`."""
         return global_states(self._require_world(), self.aims, self.phase)
 
+    def announced(self) -> np.ndarray:
+        """(B N, K) per sensed target slot of each UAV: how many peers of its env announce that target in their last
+        beacons, heard within `link.comm_range`, as `prl.env`'s `announced()` counts them; zeros before the first
+        cycle ends."""
+        obs = self._require_sensed()
+        if self.beacon_pos is None:
+            return np.zeros(obs.target_ids.shape, dtype=np.int64)
+        counts = announcement_counts(self.scenario, obs.own_pos.reshape(self.num_envs, self.n, 2), self.beacon_pos,
+                                     self.arrived, self.tracked)
+        return slot_counts(obs.target_ids, counts.reshape(self.num_envs * self.n, -1))
+
+    def decision(self) -> Decision:
+        """The coming decision of every UAV of every env (row b N + k - 1 is env b's UAV k)."""
+        obs, world = self._require_sensed(), self._require_world()
+        candidates = candidate_points(world.state.uav_pos, self.scenario.model.move_step,
+                                      self.scenario.world.arena_side, N_MOVES).reshape(-1, N_MOVES, 2)
+        return Decision(np.tile(np.arange(1, self.n + 1), self.num_envs), self.phase, self.cycle, self._flat.copy(),
+                        self._masks.copy(), obs, candidates, self.announced())
+
     # -- internals -----------------------------------------------------------------------------------
+    def _require_sensed(self) -> Observation:
+        if self._sensed is None:
+            raise PrlError("the environment is not reset (call reset())")
+        return self._sensed
+
     def _require_world(self) -> World:
         if self.world is None:
             raise PrlError("the environment is not reset (call reset())")
@@ -155,6 +205,9 @@ class UavVectorEnv:
         self.world = World(self.scenario.world, self.scenario.model.move_step, [make_rng(s, role) for s in seeds])
         self.cycle, self.phase = 0, MOVE
         self.aims[:] = EMPTY
+        self.tracked[:] = False
+        self.beacon_pos = None
+        self._links = [beacon_link(self.scenario, s, self.placement) for s in seeds]
         self.world.begin_cycle()
         self._sense()
 
@@ -162,13 +215,12 @@ class UavVectorEnv:
         rows = self.num_envs * self.n
         self._masks = np.zeros((rows, N_MOVES + self.k_slots + 1), dtype=np.int8)
         self._flat = np.zeros((rows, self.obs_dim), dtype=np.float32)
-        self._sensed_target_ids = np.full((rows, 1), EMPTY, dtype=np.int64)
+        self._sensed: Observation | None = None
 
     def _sense(self) -> None:
-        sensed = observe(self._require_world(), self.phase)
+        sensed = self._sensed = observe(self._require_world(), self.phase)
         self._masks = action_masks(sensed, self.k_slots)
         self._flat = flat_observations(sensed, self.charges, self.k_slots, self.m_slots)
-        self._sensed_target_ids = sensed.target_ids
 
     def _infos(self, rerandomized: np.ndarray, invalid: np.ndarray) -> dict[str, Any]:
         return {"action_mask": self._masks.reshape(self.num_envs, self.n, -1), "invalid_action": invalid,

@@ -1,5 +1,5 @@
-"""The in-process experiments: `prl train`, `prl calibrate`, `prl experiment table1|baselines|calibration` and
-`prl sweep` (Table 1 over a grid, locally or on a Dask cluster)."""
+"""The in-process experiments: `prl train`, `prl train-policy`, `prl calibrate`, `prl experiment
+table1|baselines|calibration` and `prl sweep` (Table 1 over a grid, locally or on a Dask cluster)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from prl.cli.args import at_least_one, load, overrides_of, scenario_args, shortc
 
 
 def add_commands(sub: Any) -> None:
-    for add in (add_train, add_calibrate, add_experiment, add_sweep):
+    for add in (add_train, add_train_policy, add_calibrate, add_experiment, add_sweep):
         add(sub)
 
 
@@ -39,6 +39,53 @@ def cmd_train(args: argparse.Namespace) -> int:
         summary = run_train(scenario, out, advance)
     print(f"average reward: training {summary['avg_reward_train']:.4f}, test {summary['avg_reward_test']:.4f}")
     print(f"wrote {out}/ (summary.json, metrics.csv, checkpoints/, plots)")
+    return 0
+
+
+def add_train_policy(sub: Any) -> None:
+    from prl.experiments.train_policy import TrainingPlan
+
+    tp = sub.add_parser("train-policy", help="train the shared linear policy on the vector env (cross-entropy "
+                        "method); fly it with --policy agent.linear_policy:LinearPolicy --policy-state FILE")
+    scenario_args(tp)
+    default = TrainingPlan()
+    for name, what in (("generations", "search generations"), ("population", "weight vectors per generation"),
+                       ("elite", "best of them the next generation is drawn around"),
+                       ("envs", "worlds each weight vector flies, the same for all"),
+                       ("cycles", "cycles of each world"), ("search-seed", "the search's own seed")):
+        field = name.removeprefix("search-")
+        tp.add_argument(f"--{name}", type=int, default=getattr(default, field),
+                        help=f"{what} (default {getattr(default, field)})")
+    tp.add_argument("--out", help="policy file to write (default logs/train-policy/SCENARIO.policy.json; its "
+                    "training curve beside it, .png)")
+    tp.set_defaults(fn=cmd_train_policy)
+
+
+def cmd_train_policy(args: argparse.Namespace) -> int:
+    import json
+
+    from prl.experiments.plots import plot_training
+    from prl.experiments.train_policy import TrainingPlan, train_linear
+    from prl.runtime.console import progress_bar
+
+    scenario = load(args, Runner.TRAIN_POLICY)
+    plan = TrainingPlan(args.generations, args.population, args.elite, args.envs, args.cycles, args.search_seed)
+    plan.check(scenario)
+    out = Path(args.out or f"logs/train-policy/{scenario.name}.policy.json")
+    with progress_bar(plan.generations, f"train-policy {scenario.name}") as advance:
+        def shown(g: int, record: Any) -> None:
+            advance(1)
+            advance.describe(f"train-policy {scenario.name}: generation {g + 1}, mean {record.mean_reward:.3f}, "
+                             f"best {record.best_reward:.3f}")
+        policy = train_linear(scenario, plan, shown)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(policy.state(), indent=2) + "\n")
+    plot_training(policy.trained["generations"], out.with_suffix(".png"), f"{scenario.name}: shared linear policy")
+    last = policy.trained["generations"][-1]
+    print(f"trained in {policy.trained['elapsed_s']:.1f} s; last generation: mean {last['mean_reward']:.3f}, elite "
+          f"{last['elite_reward']:.3f} reward per UAV-cycle (training worlds)")
+    print(f"wrote {out} and {out.with_suffix('.png')}; test it: prl experiment baselines {scenario.name} --trained "
+          f"{out}; fly it: prl up {scenario.name} --policy agent.linear_policy:LinearPolicy --policy-state {out}")
     return 0
 
 
@@ -92,6 +139,9 @@ def add_experiment(sub: Any) -> None:
                        + (" (not for this study: its workers read the calibration files it writes here)"
                           if name == "calibration" else ""))
         e.add_argument("--out", help=f"output folder (default logs/{name}/SCENARIO)")
+        if name == "baselines":
+            e.add_argument("--trained", action="append", default=[], metavar="FILE", help="a policy file of `prl "
+                           "train-policy`, tested beside the others as the row 'linear (FILE's name)' (repeatable)")
         e.set_defaults(fn=fn)
 
 
@@ -122,13 +172,17 @@ def cmd_table1(args: argparse.Namespace) -> int:
 
 
 def cmd_baselines(args: argparse.Namespace) -> int:
-    from prl.experiments.baselines import run_baselines, total_work
+    from prl.experiments.baselines import load_trained, run_baselines, total_work
 
     scenario = load(args, Runner.BASELINES)
+    trained = {f"linear ({Path(f).name.removesuffix('.json').removesuffix('.policy')})": load_trained(Path(f), scenario)
+               for f in args.trained}
+    if len(trained) < len(args.trained):
+        raise ScenarioError(f"--trained {' '.join(args.trained)}: two files of one name; rename one")
     out = Path(args.out or f"logs/baselines/{scenario.name}")
-    with _on_workers(args, lambda _: total_work(scenario, args.runs), "baselines (run-cycles)") as (
+    with _on_workers(args, lambda _: total_work(scenario, args.runs, len(trained)), "baselines (run-cycles)") as (
             backend, on_progress):
-        data = run_baselines(scenario, args.runs, backend, out, on_progress)
+        data = run_baselines(scenario, args.runs, backend, out, on_progress, trained)
         where = backend.describe()
     print((out / "baselines.md").read_text())
     print(f"{args.runs} runs x {len(data['policies'])} policies in {data['elapsed_s']:.1f} s on {where}; wrote {out}/")

@@ -3,7 +3,9 @@
 Every policy is tested on Table 1's greedy-test placements of seeds run.seed .. run.seed + runs - 1 for
 run.test_steps cycles. `random`, `greedy` and `oracle` go through the PettingZoo environment (prl.env); the learned
 teams (lambda 0, 0.5, 0.9) are trained for run.train_steps cycles and tested in batches by the in-process runner,
-exactly as `prl experiment table1` does (the env reproduces it bit for bit: tests/test_env.py).
+exactly as `prl experiment table1` does (the env reproduces it bit for bit: tests/test_env.py). Trained policy files
+(`--trained FILE`, from `prl train-policy`) are flown through the env as the heuristics are. Every row also gives
+its paired difference to greedy: the mean over seeds of (its reward - greedy's reward on the same seed).
 """
 
 from __future__ import annotations
@@ -18,14 +20,16 @@ from typing import Any
 import numpy as np
 
 from agent.labels import load_labels
+from agent.linear_policy import LinearPolicy
 from common.config import Scenario
+from common.errors import PrlError
 from prl.env import UavParallelEnv
 from prl.experiments import plots
 from prl.experiments.intervals import mean_ci, ratio_ci
 from prl.experiments.metrics import METRIC_DOCS, METRICS, team_metrics
 from prl.experiments.runner import RunBatch, greedy_team
 from prl.experiments.table1 import LAMBDAS, column_key
-from prl.experiments.teams import OracleTeam, Team, greedy_heuristic_team, random_heuristic_team, run_episode
+from prl.experiments.teams import OracleTeam, PolicyTeam, Team, greedy_heuristic_team, random_heuristic_team, run_episode
 from prl.experiments.workers import Backend, call, report, run_pool, seed_chunks
 
 HEURISTICS: dict[str, Callable[[], Team]] = {"random": random_heuristic_team, "greedy": greedy_heuristic_team,
@@ -37,10 +41,36 @@ def policy_names() -> list[str]:
 
 def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """One heuristic team's test on each seed, through the environment."""
+    return _through_env(scenario, HEURISTICS[name], seeds)
+
+
+def run_trained(scenario: Scenario, state: dict[str, Any], seeds: list[int]) -> dict[str, np.ndarray]:
+    """A trained linear policy's test (its policy file's content `state`) on each seed, through the environment."""
+    def team() -> Team:
+        policy = LinearPolicy()
+        policy.load(state)
+        policy.check_scenario(scenario)
+        return PolicyTeam(policy, "linear")
+    return _through_env(scenario, team, seeds)
+
+
+def load_trained(path: Path, scenario: Scenario) -> dict[str, Any]:
+    """A policy file's content, refused (PrlError naming the file) if it does not load or fit the scenario."""
+    try:
+        state = json.loads(Path(path).read_text())
+        policy = LinearPolicy()
+        policy.load(state)
+        policy.check_scenario(scenario)
+    except (OSError, ValueError) as exc:
+        raise PrlError(f"--trained {path}: {exc}") from None
+    return state
+
+
+def _through_env(scenario: Scenario, make_team: Callable[[], Team], seeds: list[int]) -> dict[str, np.ndarray]:
     env = UavParallelEnv(scenario, cycles=scenario.run.test_steps)
     rewards, tracked = [], []
     for seed in seeds:
-        r, t = run_episode(env, HEURISTICS[name](), seed, placement="test")
+        r, t = run_episode(env, make_team(), seed, placement="test")
         rewards.append(r)
         tracked.append(t)
         report(scenario.run.test_steps)
@@ -77,29 +107,38 @@ def heuristic_tasks(scenario: Scenario, chunks: list[list[int]]) -> list[tuple[A
     return [(run_heuristic, scenario, name, c) for name in HEURISTICS for c in chunks]
 
 
-def plan(scenario: Scenario, runs: int, jobs: int) -> list[tuple[Any, ...]]:
-    """Every task, split into about `jobs` batches of seeds per policy."""
+def plan(scenario: Scenario, runs: int, jobs: int, trained: dict[str, dict[str, Any]] | None = None
+         ) -> list[tuple[str, tuple[Any, ...]]]:
+    """Every task with the row it fills, split into about `jobs` batches of seeds per policy; `trained`: the policy
+    files' contents by row name."""
     chunks = seed_chunks(scenario.run.seed, runs, jobs)
-    return learned_tasks(scenario, chunks) + heuristic_tasks(scenario, chunks)
+    rows = [f"learned λ={column_key(lam)}" for lam in LAMBDAS for _ in chunks] + [n for n in HEURISTICS for _ in chunks]
+    tasks = learned_tasks(scenario, chunks) + heuristic_tasks(scenario, chunks)
+    for name, state in (trained or {}).items():
+        rows += [name] * len(chunks)
+        tasks += [(run_trained, scenario, state, c) for c in chunks]
+    return list(zip(rows, tasks))
 
 
-def total_work(scenario: Scenario, runs: int) -> int:
+def total_work(scenario: Scenario, runs: int, trained: int = 0) -> int:
     r = scenario.run
-    return runs * (len(LAMBDAS) * (r.train_steps + r.test_steps) + len(HEURISTICS) * r.test_steps)
+    return runs * (len(LAMBDAS) * (r.train_steps + r.test_steps) + (len(HEURISTICS) + trained) * r.test_steps)
 
 
 def run_baselines(scenario: Scenario, runs: int, backend: Backend, out: Path,
-                  on_progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Run every policy on the same seeds, write baselines.{json,csv,md,png}; returns the json content."""
+                  on_progress: Callable[[int, int], None] | None = None,
+                  trained: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Run every policy on the same seeds, write baselines.{json,csv,md,png}; returns the json content. `trained`:
+    policy files' contents by the row name they are reported under."""
     start = time.perf_counter()
-    tasks = plan(scenario, runs, backend.workers)
-    results = run_pool(call, tasks, backend, total_work(scenario, runs), on_progress)
+    named = plan(scenario, runs, backend.workers, trained)
+    results = run_pool(call, [task for _, task in named], backend, total_work(scenario, runs, len(trained or {})),
+                       on_progress)
     policies: dict[str, dict[str, list[float]]] = {}
-    for (_, _, which, _), result in zip(tasks, results):
-        name = which if isinstance(which, str) else f"learned λ={column_key(which)}"
+    for (name, _), result in zip(named, results):
         for metric in METRICS:
             policies.setdefault(name, {}).setdefault(metric, []).extend(result[metric].tolist())
-    policies = {name: policies[name] for name in policy_names()}
+    policies = {name: policies[name] for name in [*policy_names(), *(trained or {})]}
     data = {"runs": runs, "scenario": scenario.name, "seed": scenario.run.seed,
             "train_steps": scenario.run.train_steps, "test_steps": scenario.run.test_steps, "jobs": backend.workers,
             "elapsed_s": time.perf_counter() - start, "policies": policies}
@@ -114,17 +153,20 @@ def run_baselines(scenario: Scenario, runs: int, backend: Backend, out: Path,
 
 def table_rows(policies: dict[str, dict[str, list[float]]]) -> list[dict[str, Any]]:
     random_reward = np.array(policies["random"]["reward"])
+    greedy_reward = np.array(policies["greedy"]["reward"])
     return [{"policy": name, **{m: mean_ci(np.array(v[m])) for m in METRICS},
-             "ratio": ratio_ci(np.array(v["reward"]), random_reward)} for name, v in policies.items()]
+             "ratio": ratio_ci(np.array(v["reward"]), random_reward),
+             "vs_greedy": mean_ci(np.array(v["reward"]) - greedy_reward)} for name, v in policies.items()]
 
 
 def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    columns = (*METRICS, "ratio", "vs_greedy")
+    names = {"ratio": "ratio_to_random", "vs_greedy": "reward_minus_greedy_paired"}
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["policy", *(f"{m}{s}" for m in (*METRICS, "ratio_to_random")
-                                for s in ("", "_ci95_low", "_ci95_high"))])
+        w.writerow(["policy", *(f"{names.get(m, m)}{s}" for m in columns for s in ("", "_ci95_low", "_ci95_high"))])
         for r in rows:
-            w.writerow([r["policy"], *(x for m in (*METRICS, "ratio") for x in (r[m].mean, r[m].low, r[m].high))])
+            w.writerow([r["policy"], *(x for m in columns for x in (r[m].mean, r[m].low, r[m].high))])
 
 
 def markdown(rows: list[dict[str, Any]], data: dict[str, Any]) -> str:
@@ -132,11 +174,12 @@ def markdown(rows: list[dict[str, Any]], data: dict[str, Any]) -> str:
              f"{data['seed'] + data['runs'] - 1}), {data['test_steps']} test cycles; learned teams trained "
              f"{data['train_steps']} cycles. Mean [95% bootstrap CI]; {data['elapsed_s']:.1f} s on {data['jobs']} "
              "processes.", "",
-             "| policy | " + " | ".join(METRIC_DOCS[m] for m in METRICS) + " | reward / random |",
-             "|---|" + "---|" * (len(METRICS) + 1)]
+             "| policy | " + " | ".join(METRIC_DOCS[m] for m in METRICS)
+             + " | reward / random | reward − greedy (paired) |",
+             "|---|" + "---|" * (len(METRICS) + 2)]
     for r in rows:
         cells = [f"{r[m].mean:.3f} [{r[m].low:.3f}, {r[m].high:.3f}]" for m in METRICS]
-        ratio = r["ratio"]
+        ratio, diff = r["ratio"], r["vs_greedy"]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + f" | {ratio.mean:.2f}× [{ratio.low:.2f}, "
-                     f"{ratio.high:.2f}] |")
+                     f"{ratio.high:.2f}] | {diff.mean:+.3f} [{diff.low:+.3f}, {diff.high:+.3f}] |")
     return "\n".join(lines) + "\n"

@@ -55,6 +55,21 @@ def plot_learning_curves(curves: dict[str, np.ndarray], path: Path, title: str, 
     _save(fig, path)
 
 
+def plot_training(generations: list[dict], path: Path, title: str) -> None:
+    """`prl train-policy`'s curve: each generation's mean, elite and best score on its training worlds."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    x = np.arange(1, len(generations) + 1)
+    for key, label in (("mean_reward", "the mean's weights"), ("elite_reward", "elite (mean of the best)"),
+                       ("best_reward", "best")):
+        ax.plot(x, [g[key] for g in generations], label=label)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("reward per UAV-cycle (training worlds)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
 def _moving_average(x: np.ndarray, window: int) -> np.ndarray:
     window = max(1, min(window, len(x)))
     c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)

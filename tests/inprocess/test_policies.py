@@ -172,3 +172,26 @@ def test_an_outside_class_is_made_by_name_and_loads_its_saved_state(tmp_path):
     state.write_text("{broken")
     with pytest.raises(PolicyError, match="cannot read it"):
         make_policy("tests.inprocess.test_policies:Loads", load_scenario("paper"), state)
+
+
+def test_a_trained_linear_policy_flies_as_hosts_equal_to_its_env_evaluation_bit_for_bit(tmp_path):
+    """The policy file's weights (not greedy's), loaded into each host as `prl up --policy-state` loads it: every
+    cycle's rewards are those of the same file flown through `prl.env`, which `prl experiment baselines` reports."""
+    from agent.linear_policy import GREEDY, LinearPolicy, geometry_of
+
+    steps, test_steps = 60, 20
+    s = load_scenario("team10", {"run.clock": "lockstep", "run.train_steps": steps, "run.test_steps": test_steps,
+                                 "run.policies": "agent.linear_policy:LinearPolicy"})
+    weights = {"align": {**GREEDY["align"], "share": 0.4, "nearer peers": -0.6},
+               "move": {**GREEDY["move"], "crowding": -0.3}}
+    state = tmp_path / "linear.json"
+    state.write_text(json.dumps(LinearPolicy(weights, geometry_of(s)).state()))
+    loaded = [make_policy("agent.linear_policy:LinearPolicy", s, state) for _ in range(2)]
+    groups = [list(range(1, 6)), list(range(6, 11))]
+    result, states, stats = fly(s, list(zip(groups, loaded)), tmp_path)
+    train = env_episode(s, LinearPolicy(weights, geometry_of(s)), "train", steps, "train")
+    test = env_episode(s, LinearPolicy(weights, geometry_of(s)), "test", test_steps, "test")
+    assert not np.array_equal(test, env_episode(s, "greedy", "test", test_steps, "test"))
+    assert np.array_equal(np.array([states[t].rewards for t in range(steps)]), train)
+    assert np.array_equal(np.array([states[steps + t].rewards for t in range(test_steps)]), test)
+    assert result["complete"] and all(stats[f"agent-{k}"].policy_errors == 0 for k in range(1, 11))

@@ -111,3 +111,30 @@ def test_the_outside_example_trains_on_the_env_flies_over_zenoh_recorded_and_pri
     assert sum(summary["policy_errors"].values()) == 0 and list((tmp_path / "policy").glob("*.mcap"))
     state = json.loads((tmp_path / "mine.policy.json").read_text())
     assert set(state["weights"]) == {"move", "align"}
+
+
+def test_a_trained_policy_file_flown_by_prl_up_in_lockstep_scores_its_env_evaluation_bit_for_bit(tmp_path):
+    """`prl up --policy agent.linear_policy:LinearPolicy --policy-state FILE --clock lockstep`, FILE the policy
+    docs/training.md trained: the mission's average rewards are those of the same file flown through `prl.env`."""
+    import subprocess
+    from pathlib import Path
+
+    from agent.linear_policy import LinearPolicy
+    from common.exact_sum import exact_mean
+    from prl.runtime.launch import prl_command
+
+    policy_file = Path(__file__).resolve().parents[2] / "docs" / "training" / "paper.policy.json"
+    steps, test_steps = 40, 20
+    done = subprocess.run([*prl_command(), "up", "--clock", "lockstep", "--steps", str(steps), "--set",
+                           f"run.test_steps={test_steps}", "--policy", "agent.linear_policy:LinearPolicy",
+                           "--policy-state", str(policy_file), "--out", str(tmp_path)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    s = load_scenario("paper", {"run.train_steps": steps, "run.test_steps": test_steps})
+    policy = LinearPolicy()
+    policy.load(json.loads(policy_file.read_text()))
+    train = env_episode(s, policy, "train", steps, "train")
+    test = env_episode(s, policy, "test", test_steps, "test")
+    assert summary["avg_reward_train"] == exact_mean(train.ravel().tolist(), train.size)
+    assert summary["avg_reward_test"] == exact_mean(test.ravel().tolist(), test.size)

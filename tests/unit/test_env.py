@@ -255,15 +255,16 @@ def test_supersuits_autoreset_starts_every_episode_in_a_new_world():
     assert all(not np.array_equal(a, b) for i, a in enumerate(starts) for b in starts[i + 1:])
 
 
-@pytest.mark.parametrize("name", ["paper", "team10"])
-def test_env_b_of_a_vector_equals_a_single_env_seeded_s_plus_b_bit_for_bit_over_episodes(name):
+@pytest.mark.parametrize("name, overrides", [("paper", {}), ("team10", {}), ("paper", {"link.beacon_loss": 0.5})])
+def test_env_b_of_a_vector_equals_a_single_env_seeded_s_plus_b_bit_for_bit_over_episodes(name, overrides):
     """Random valid actions (some invalid ones too), three episodes with autoreset: every observation, mask, reward,
-    truncation and state of env b equals a `parallel_env` reset with seed S + b, then reset with no seed."""
+    truncation, state and decision's peer announcements of env b equal a `parallel_env` reset with seed S + b, then
+    reset with no seed (beacons lost too)."""
     from prl.env import vector_env
 
     envs, seed, cycles = 3, 11, 4
-    vec = vector_env(name, num_envs=envs, seed=None, cycles=cycles)
-    singles = [parallel_env(name, cycles=cycles) for _ in range(envs)]
+    vec = vector_env(name, num_envs=envs, seed=None, cycles=cycles, overrides=overrides)
+    singles = [parallel_env(name, cycles=cycles, overrides=overrides) for _ in range(envs)]
     obs, infos = vec.reset(seed=seed)
     single_obs = [env.reset(seed=seed + b)[0] for b, env in enumerate(singles)]
     rng = np.random.default_rng(0)
@@ -273,6 +274,8 @@ def test_env_b_of_a_vector_equals_a_single_env_seeded_s_plus_b_bit_for_bit_over_
                 assert np.array_equal(obs[b, k], single_obs[b][agent]["observation"]), (step, b, k)
                 assert np.array_equal(infos["action_mask"][b, k], single_obs[b][agent]["action_mask"]), (step, b, k)
             assert np.array_equal(vec.state()[b], env.state()), (step, b)
+            rows = slice(b * env.n, (b + 1) * env.n)
+            assert np.array_equal(vec.decision().announced[rows], env.announced()), (step, b)
         masks = infos["action_mask"]
         actions = np.array([[rng.choice(np.flatnonzero(m)) if rng.random() > 0.1 else 0 for m in row] for row in masks])
         obs, rewards, terminations, truncations, infos = vec.step(actions)
@@ -297,3 +300,17 @@ def test_a_vectors_invalid_action_is_named_with_its_env_and_uav():
         vec.step(actions)
     with pytest.raises(PrlError, match=r"expected integers of shape \(2, 3\)"):
         vec.step(np.zeros((2, 2), dtype=np.int64))
+
+
+def test_lost_beacons_announce_nothing_and_a_lossless_link_announces_every_peers_aim():
+    """Every beacon lost: no peer is ever counted. None lost: a UAV's counts are its peers' tracked sets."""
+    for loss, check in ((1.0, lambda counts, peers: not counts.any()), (0.0, np.array_equal)):
+        env = parallel_env("paper", cycles=5, overrides={"link.beacon_loss": loss})
+        env.reset(seed=1)
+        team = greedy_heuristic_team()
+        team.reset(env, 1)
+        for _ in range(6):
+            env.step(team.act(env))
+        tracked, ids = env.tracked_by_target(), env.sensed().target_ids
+        peers = np.stack([tracked[[j for j in range(env.n) if j != k]].sum(axis=0)[ids[k]] for k in range(env.n)])
+        assert tracked.any() and check(env.announced(), peers)
