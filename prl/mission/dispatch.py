@@ -5,12 +5,15 @@ each machine's part (`prl up ... --deploy FILE --machine NAME`) on the Dask work
 - A machine with no worker of its name is refused before anything starts (exit 2).
 - Every part watches a heartbeat the head keeps in a Dask variable: Ctrl-C at the head, or a head that is gone
   (SIGKILL included), stops every part in order within `HEAD_SILENCE_S` and the part's own stop time.
-- A part whose worker dies is reported lost, with its UAVs and when; the others go on and the mission ends
-  incomplete (exit 3).
+- A part whose worker dies, or whose `prl up` is killed by a signal, is reported lost, with its UAVs and when; the
+  others go on and the mission ends incomplete (exit 3).
+- Every `STATUS_S` the head prints each running part's latest status line (what its `prl up` last printed, which
+  the part hands over in a Dask variable).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -30,15 +33,17 @@ HEARTBEAT_S = 1.0           # how often the head says it is there
 HEAD_SILENCE_S = 5.0        # a part stops when the head has been silent this long
 PART_STOP_S = 60.0          # after SIGTERM, how long a part's `prl up` may take to stop in order before it is killed
 POLL_S = 0.5
+STATUS_S = 5.0              # how often the head prints the parts' status
 LOG_TAIL = 2000
 
 
-def run_part(argv: list[str], heartbeat: str, out: str) -> dict[str, Any]:
+def run_part(argv: list[str], heartbeat: str, out: str, status: str) -> dict[str, Any]:
     """On a machine's worker: its `prl up` part, stopped (SIGTERM) when the head's heartbeat goes stale or says
-    stop; its exit code, its summary.json and the tail of its output."""
+    stop, its latest status line handed to the head in the Dask variable `status`; its exit code, its summary.json
+    and the tail of its output."""
     from distributed import Variable
 
-    beat = Variable(heartbeat)
+    beat, shown = Variable(heartbeat), Variable(status)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     log = folder / "prl-up.log"
@@ -46,6 +51,7 @@ def run_part(argv: list[str], heartbeat: str, out: str) -> dict[str, Any]:
         proc = subprocess.Popen(prl_command("up", *argv), stdout=sink, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env={**os.environ, PARENT_ENV: str(os.getpid())})
         stopping_since: float | None = None
+        last_status = time.monotonic()
         while proc.poll() is None:
             time.sleep(POLL_S)
             if stopping_since is None and not _head_wants_it(beat):
@@ -53,9 +59,20 @@ def run_part(argv: list[str], heartbeat: str, out: str) -> dict[str, Any]:
                 stopping_since = time.monotonic()
             elif stopping_since is not None and time.monotonic() - stopping_since > PART_STOP_S:
                 proc.kill()
+            if time.monotonic() - last_status >= STATUS_S:
+                last_status = time.monotonic()
+                with contextlib.suppress(Exception):      # the head reads it when it can; the part goes on
+                    shown.set(_last_line(log))
     summary = folder / "summary.json"
     return {"exit": proc.returncode, "summary": json.loads(summary.read_text()) if summary.is_file() else None,
             "log": str(log), "tail": log.read_text(errors="replace")[-LOG_TAIL:]}
+
+
+def _last_line(log: Path) -> str:
+    with open(log, "rb") as f:
+        f.seek(max(0, log.stat().st_size - LOG_TAIL))
+        lines = [line.strip() for line in f.read().decode(errors="replace").splitlines() if line.strip()]
+    return lines[-1][:300] if lines else "starting"
 
 
 def _head_wants_it(beat: Any) -> bool:
@@ -87,25 +104,30 @@ def run_everywhere(deployment: Deployment, argv_of: Callable[[str], list[str]], 
         heartbeat = f"prl-{deployment.run}-head"
         beat = Variable(heartbeat, client=client)
         beat.set(str(time.time()))
+        status = {m: Variable(f"{heartbeat}-status-{m}", client=client) for m in deployment.machines}
+        for variable in status.values():
+            variable.set("starting")
         started = time.time()
-        futures = {m: client.submit(run_part, argv_of(m), heartbeat, str(out / m), key=f"prl-{deployment.run}-{m}",
-                                    workers=[workers[m]], allow_other_workers=False, pure=False, retries=0)
+        futures = {m: client.submit(run_part, argv_of(m), heartbeat, str(out / m), status[m].name,
+                                    key=f"prl-{deployment.run}-{m}", workers=[workers[m]], allow_other_workers=False,
+                                    pure=False, retries=0)
                    for m in deployment.machines}
         say(f"prl up: {len(futures)} machines' parts started on their Dask workers ({', '.join(futures)})")
-        parts = _await_parts(client, futures, {m: workers[m] for m in futures}, beat, say, stop, started,
+        parts = _await_parts(client, futures, {m: workers[m] for m in futures}, beat, status, say, stop, started,
                              deployment)
     finally:
         client.close()
     return _write_summary(deployment, parts, out, say)
 
 
-def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str], beat: Any,
+def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str], beat: Any, status: dict[str, Any],
                  say: Callable[[str], None], stop: Any, started: float, deployment: Deployment
                  ) -> dict[str, dict[str, Any]]:
     """Each part's result as it ends. A part whose worker left the cluster is lost at once (its task, bound to that
-    worker, would wait for it forever)."""
+    worker, would wait for it forever); so is one whose `prl up` a signal killed."""
     parts: dict[str, dict[str, Any]] = {}
     stopped = False
+    last_status = time.monotonic()
     while len(parts) < len(futures):
         asked_to_stop = stop.wait(HEARTBEAT_S)
         try:
@@ -121,16 +143,23 @@ def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str]
                 if m not in parts:
                     parts[m] = _lost(m, f"the Dask scheduler is gone ({exc})", started, deployment, say)
             break
+        if time.monotonic() - last_status >= STATUS_S:
+            last_status = time.monotonic()
+            _show_status({m: v for m, v in status.items() if m not in parts}, say)
         for m, future in futures.items():
             if m in parts:
                 continue
             if future.done():
                 try:
-                    parts[m] = future.result()
-                    say(f"prl up: machine {m}'s part exited {parts[m]['exit']}")
-                    continue
+                    result = future.result()
                 except Exception as exc:      # noqa: BLE001 - the task failed on its worker: that part is lost
                     reason = f"{type(exc).__name__}: {exc}"
+                else:
+                    if result["exit"] >= 0:
+                        parts[m] = result
+                        say(f"prl up: machine {m}'s part exited {result['exit']}")
+                        continue
+                    reason = f"its prl up was killed by {signal.Signals(-result['exit']).name}"
             elif addresses[m] not in present:
                 future.cancel()
                 reason = f"its Dask worker {addresses[m]} left the cluster"
@@ -138,6 +167,16 @@ def _await_parts(client: Any, futures: dict[str, Any], addresses: dict[str, str]
                 continue
             parts[m] = _lost(m, reason, started, deployment, say)
     return parts
+
+
+def _show_status(status: dict[str, Any], say: Callable[[str], None]) -> None:
+    """One line per running part: what its `prl up` last printed."""
+    for m, variable in status.items():
+        try:
+            line = variable.get(timeout=1)
+        except Exception:     # noqa: BLE001 - a status not read in time is only not shown; the mission goes on
+            line = "(no status)"
+        say(f"prl up: {m}: {line}")
 
 
 def _lost(machine: str, reason: str, started: float, deployment: Deployment, say: Callable[[str], None]

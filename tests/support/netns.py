@@ -69,6 +69,26 @@ class Hosts:
             check_ip("-n", self.ns(ns), "link", "set", dev, "up")
         return ""
 
+    def lan(self, members: list[tuple[str, str]]) -> str:
+        """One Ethernet segment: a bridge in a namespace of its own (`lan`), each member namespace joined to it by a
+        veth pair (`eth0` in the member, with its address/prefix); every member reaches every other directly."""
+        error = self.add_netns("lan")
+        if error:
+            return error
+        check_ip("-n", self.ns("lan"), "link", "add", "br0", "type", "bridge")
+        check_ip("-n", self.ns("lan"), "link", "set", "br0", "up")
+        for short, cidr in members:
+            port = f"p-{short}"
+            result = ip("-n", self.ns(short), "link", "add", "eth0", "type", "veth", "peer", "name", port, "netns",
+                        self.ns("lan"))
+            if result.returncode != 0:
+                return result.stderr.strip() or f"exit {result.returncode}"
+            check_ip("-n", self.ns(short), "addr", "add", cidr, "dev", "eth0")
+            check_ip("-n", self.ns(short), "link", "set", "eth0", "up")
+            check_ip("-n", self.ns("lan"), "link", "set", port, "master", "br0")
+            check_ip("-n", self.ns("lan"), "link", "set", port, "up")
+        return ""
+
     def start(self, ns: str, name: str, *args: str, argv: tuple[str, ...] = tuple(PRL)) -> subprocess.Popen:
         """`prl <args>` (or `argv + args`) in namespace `ns`, logging to <name>.log."""
         log = open(self.folder / f"{name}.log", "wb")
@@ -122,8 +142,10 @@ class Hosts:
                     pass
 
 
-def make_hosts(tmp_path: Path, namespaces: tuple[str, ...], links: list[tuple[str, ...]]):
-    """A generator for a fixture: the namespaces (the first one's failure skips), joined by `links`."""
+def make_hosts(tmp_path: Path, namespaces: tuple[str, ...], links: list[tuple[str, ...]],
+               lan: list[tuple[str, str]] | None = None):
+    """A generator for a fixture: the namespaces (the first one's failure skips), joined by `links` (veth pairs)
+    or on one `lan` (a bridge: (namespace, address/prefix) of each member)."""
     if os.geteuid() != 0:
         pytest.skip("needs root for ip netns")
     if shutil.which("ip") is None:
@@ -139,6 +161,10 @@ def make_hosts(tmp_path: Path, namespaces: tuple[str, ...], links: list[tuple[st
             error = h.link(*link)
             if error:
                 pytest.skip(f"veth pairs unavailable: {error}")
+        if lan:
+            error = h.lan(lan)
+            if error:
+                pytest.skip(f"a bridge of veth pairs unavailable: {error}")
         yield h
     finally:
         h.close()
