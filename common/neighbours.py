@@ -1,16 +1,17 @@
 """Neighbour queries: what lies within a range of each point, and each point's nearest source.
 
 Small problems are solved by brute force in numpy; large ones (a big team with a finite sensing
-range) with scipy's k-d tree, which returns the same sets in a fraction of the time.
+range) with scipy's k-d tree, which returns the same sets in a fraction of the time. scipy.spatial is imported
+only for those (`_tree`): it costs every process that imports the world 0.24 s here, and a small team never needs it.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from common.geometry import squared_distances
 from common.observation import EMPTY
@@ -30,8 +31,7 @@ def within(centres: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray
         inside = squared_distances(centres, points) <= radius * radius           # (B, Q, P)
         row, index = np.nonzero(inside.reshape(b * q, p))
         return _pack(row, index, b * q)
-    lists = [row for c, pts in zip(centres, points) for row in cKDTree(pts).query_ball_point(c, radius,
-                                                                                              return_sorted=True)]
+    lists = [row for c, pts in zip(centres, points) for row in _tree(pts).query_ball_point(c, radius, return_sorted=True)]
     lengths = np.fromiter(map(len, lists), dtype=np.int64, count=b * q)
     flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(lengths.sum()))
     return _pack(np.repeat(np.arange(b * q), lengths), flat, b * q)
@@ -50,14 +50,19 @@ def within_lists(centres: np.ndarray, points: np.ndarray, radius: float) -> list
         ends = np.cumsum(np.bincount(row, minlength=q)).tolist()
         flat = index.tolist()
         return [flat[a:b] for a, b in zip([0, *ends[:-1]], ends)]
-    return cKDTree(points).query_ball_point(centres, radius, return_sorted=True).tolist()
+    return _tree(points).query_ball_point(centres, radius, return_sorted=True).tolist()
 
 
 def nearest(points: np.ndarray, sources: np.ndarray) -> np.ndarray:
     """Index of the nearest source (B, S, 2) to each point (B, P, 2) of each of B runs: (B, P)."""
     if points.shape[-2] * sources.shape[-2] <= BRUTE_FORCE_PAIRS:
         return squared_distances(points, sources).argmin(axis=-1)
-    return np.stack([cKDTree(src).query(pts, k=1)[1] for pts, src in zip(points, sources)])
+    return np.stack([_tree(src).query(pts, k=1)[1] for pts, src in zip(points, sources)])
+
+
+def _tree(points: np.ndarray) -> Any:
+    from scipy.spatial import cKDTree  # only for large problems (module docstring)
+    return cKDTree(points)
 
 
 def _pack(row: np.ndarray, index: np.ndarray, rows: int) -> np.ndarray:

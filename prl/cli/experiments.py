@@ -43,7 +43,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def add_train_policy(sub: Any) -> None:
-    from prl.experiments.train_policy import TrainingPlan
+    from prl.experiments.training_plan import TrainingPlan
 
     tp = sub.add_parser("train-policy", help="train the shared linear policy on the vector env (cross-entropy "
                         "method); fly it with --policy agent.linear_policy:LinearPolicy --policy-state FILE")
@@ -65,7 +65,8 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
     import json
 
     from prl.experiments.plots import plot_training
-    from prl.experiments.train_policy import TrainingPlan, train_linear
+    from prl.experiments.train_policy import train_linear
+    from prl.experiments.training_plan import TrainingPlan
     from prl.runtime.console import progress_bar
 
     scenario = load(args, Runner.TRAIN_POLICY)

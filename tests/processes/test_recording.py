@@ -136,7 +136,7 @@ def _recorded_mission(tmp_path: Path, stop_signal: signal.Signals, run_for_s: fl
             time.sleep(run_for_s)
             killed_at = time.time()
             rec.send_signal(stop_signal)
-            rec.wait(20)
+            rec.wait(90)              # SIGINT: it writes its backlog first, 20 s and more on a loaded machine
             sub.undeclare()
             stats.undeclare()
     return (next((tmp_path / "rec").glob("*.mcap")), [t for t in published if t <= killed_at],

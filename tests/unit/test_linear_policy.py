@@ -15,7 +15,8 @@ from agent.linear_policy import GREEDY, KIND, LinearPolicy, geometry_of
 from agent.policies import PolicyError, make_policy
 from common.config import load_scenario
 from prl.env import parallel_env
-from prl.experiments.train_policy import TrainingPlan, train_linear
+from prl.experiments.train_policy import train_linear
+from prl.experiments.training_plan import TrainingPlan
 from prl.runtime.launch import prl_command
 
 LINEAR = "agent.linear_policy:LinearPolicy"
