@@ -50,13 +50,14 @@ class Checkpoint:
     pending_sensor: tuple[float, ...] = ()
     episode_motion: int = -1
     episode_sensor: int = -1
+    announced: tuple[int, ...] = ()     # by target: the last beacons heard (model.sensor_peers "announced"), or none
 
     @classmethod
     def of(cls, scenario: Scenario, uav: int, run: str, step: int, epsilon: float, q_motion: tuple[float, ...],
            q_sensor: tuple[float, ...], trace_motion: tuple[float, ...] = (0.0,) * 4,
            trace_sensor: tuple[float, ...] = (0.0,) * 4, **state: Any) -> Checkpoint:
         """UAV `uav`'s checkpoint in `run` of `scenario`, with the identity taken from them; `state`: the
-        fields that carry a cycle on (mode, next_step, rng_state, last_reward, pending_*, episode_*)."""
+        fields that carry a cycle on (mode, next_step, rng_state, last_reward, pending_*, episode_*, announced)."""
         return cls(uav=uav, run=run, scenario=scenario.name, fingerprint=scenario.fingerprint,
                    scenario_toml=scenario.canonical_toml(), seed=scenario.run.seed,
                    td_lambda=scenario.learning.td_lambda, step=step, epsilon=epsilon,
@@ -102,6 +103,8 @@ def load_checkpoint(path: Path) -> Checkpoint:
         for name in VECTORS + PENDING:
             if name in fields:
                 fields[name] = tuple(float(x) for x in fields[name])
+        if "announced" in fields:
+            fields["announced"] = tuple(int(x) for x in fields["announced"])
         ckpt = Checkpoint(**fields)
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: malformed checkpoint: {exc}") from None

@@ -63,6 +63,8 @@ class FuzzyBrain:
         if ckpt.rng_state is not None:
             p.rngs[0].bit_generator.state = ckpt.rng_state
         p.last_reward = np.array([ckpt.last_reward])
+        if len(ckpt.announced) == p.announced.shape[1]:
+            p.announced = np.array([ckpt.announced], dtype=np.int64)
         for learner, phi, episode in ((p.motion, ckpt.pending_motion, ckpt.episode_motion),
                                       (p.sensor, ckpt.pending_sensor, ckpt.episode_sensor)):
             if phi:
@@ -150,9 +152,12 @@ class FuzzyBrain:
         rows = np.array([i for i, _ in batch])
         own_pos = np.array([m.own_pos for _, m in batch])
         learning = []
+        every_target = np.arange(s.world.n_targets)
         for _, sub, where in self._by_mode(batch):
             peers = host.book.announced(rows[where], counted[where], own_pos[where], s.link.comm_range, sub.target_ids)
-            rewards = sub.end_cycle(peers).tolist()
+            by_target = None if s.model.sensor_peers != "announced" else host.book.announced(
+                rows[where], counted[where], own_pos[where], s.link.comm_range, np.tile(every_target, (len(where), 1)))
+            rewards = sub.end_cycle(peers, by_target).tolist()
             learned = zip(rewards, sub.epsilon.tolist(), sub.sensor.q.tolist(), sub.motion.q.tolist(),
                           sub.sensor.last_delta.tolist(), sub.motion.last_delta.tolist())
             for b, values in zip(where, learned):
@@ -178,7 +183,7 @@ class FuzzyBrain:
         pending = {f"pending_{name}": tuple(map(float, learner.last_phi[row])) if learner.pending[row] else ()
                    for name, learner in (("motion", p.motion), ("sensor", p.sensor))}
         state = dict(mode=h.mode, next_step=h.next_step, rng_state=p.rngs[row].bit_generator.state,
-                     last_reward=float(p.last_reward[row]),
+                     last_reward=float(p.last_reward[row]), announced=tuple(p.announced[row].tolist()),
                      episode_motion=int(p.motion.episode[row]), episode_sensor=int(p.sensor.episode[row]), **pending)
         try:
             save_checkpoint(Checkpoint.of(s, h.k, self.host.run_id, h.cycles, epsilon, p.motion.q[row],

@@ -7,11 +7,13 @@ paper's "overall learning procedure":
 1. `decide_move`: score the 8 candidate locations with the motion rule base (x1 target potential,
    x2 UAV potential), finish the previous cycle's TD update of the motion policy, pick a location.
 2. `decide_align`: at the new location, score every target with the sensor rule base (s1 potential
-   of the targets in the camera cone aimed at it, s2 UAV potential near it), finish the previous
-   cycle's TD update of the sensor policy, pick the target to align the camera with.
+   of the targets in the camera cone aimed at it, s2 UAV potential near it; or, with
+   `model.sensor_peers = "announced"`, s2 the peers whose last beacons announce it), finish the
+   previous cycle's TD update of the sensor policy, pick the target to align the camera with.
 3. `end_cycle`: `receive_reward` — from the own tracked set and how many peers announce each of its
    targets (M_n), compute the common reward that both policies learn from in the next cycle's
-   updates — then decay the exploration probability ε (while learning).
+   updates — then decay the exploration probability ε (while learning). The same beacons, counted
+   by target, are the next align's announcements.
 
 Targets and peers come in the observation's slots (what the UAV senses); empty slots are never
 chosen and contribute nothing, so a UAV's decisions do not depend on how its row was padded.
@@ -38,13 +40,13 @@ from common.geometry import (
     reward,
     squared_distances,
 )
-from common.observation import ALIGN, EMPTY, MOVE, Observation, by_index
+from common.observation import ALIGN, EMPTY, MOVE, Observation, by_index, slot_counts
 
 FeatureHook = Callable[[str, np.ndarray, np.ndarray], None]
 """Called with (policy name, first inputs, second inputs) of every valid candidate scored; for calibration."""
 
 NOISE_PER_CYCLE = 6  # 3 per phase (move, align): explore?, random action, tie-break
-ROW_STATE = ("lam", "epsilon", "last_reward", "aim", "_noise", "move_choice")
+ROW_STATE = ("lam", "epsilon", "last_reward", "aim", "_noise", "move_choice", "announced")
 SLOT_STATE = {"target_ids": EMPTY, "tracked": False, "_target_dist": 0.0, "_target_values": 0.0}
 """The per-UAV arrays of a PolicyPair: one value per UAV, and one per target slot of the last align phase (rows
 padded to the widest with slots that contribute nothing)."""
@@ -97,6 +99,7 @@ class PolicyPair:
         self.learning = True
         self.charges = np.asarray(scenario.world.charges, dtype=float)
         self.last_reward = np.zeros(size)
+        self.announced = np.zeros((size, scenario.world.n_targets), dtype=np.int64)   # (A, T) by target, last beacons
         self.aim = np.full(size, EMPTY, dtype=np.int64)        # target index each camera is aligned with
         self.target_ids = np.full((size, 1), EMPTY, dtype=np.int64)  # the align phase's target slots
         self.tracked = np.zeros((size, 1), dtype=bool)         # (A, K) which slots the camera holds
@@ -169,7 +172,10 @@ class PolicyPair:
         d2 = squared_distances(obs.own_pos[:, None, :], obs.target_pos)[:, 0, :]
         closeness = obs.target_values / np.maximum(d2, m.d_floor * m.d_floor)
         s1 = ordered_sum(views * closeness[:, None, :])
-        s2 = potential(obs.target_pos, obs.uav_pos, self._peer_charges(obs), m.d_floor)
+        if m.sensor_peers == "announced":
+            s2 = slot_counts(obs.target_ids, self.announced).astype(np.float64)
+        else:
+            s2 = potential(obs.target_pos, obs.uav_pos, self._peer_charges(obs), m.d_floor)
         if self.on_features:
             self.on_features("sensor", s1[seen], s2[seen])
         phi = np.where(seen[..., None], firing_strengths(s1, s2, self.labels.sensor), 0.0)
@@ -195,8 +201,12 @@ class PolicyPair:
                                   m.reward_exponent)
         return self.last_reward
 
-    def end_cycle(self, peer_counts: np.ndarray) -> np.ndarray:
-        """The end of a cycle: receive the reward (returned), then decay exploration while learning."""
+    def end_cycle(self, peer_counts: np.ndarray, announced: np.ndarray | None = None) -> np.ndarray:
+        """The end of a cycle: receive the reward (returned), then decay exploration while learning. `announced`
+        (A, T): the same beacons counted by target, the next align's announcements (needed with
+        `model.sensor_peers = "announced"` only)."""
+        if announced is not None:
+            self.announced = announced
         r = self.receive_reward(peer_counts)
         if self.learning:
             self.epsilon = self.epsilon * self.scenario.learning.epsilon_decay

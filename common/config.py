@@ -99,6 +99,9 @@ class ModelConfig:
                                  "greedy rollouts, `calibration_rounds` times)", choices=("random", "learned"))
     calibration_rounds: int = _f(0, "on-policy rounds of a learned calibration: train run.train_steps cycles with the "
                                  "last labels, recalibrate on the trained team; 0 for a random one", 0, 10)
+    sensor_peers: str = _f("potential", "the sensor rule base's second input s2: potential (the paper's UAV potential "
+                           "near the target) or announced (our extension: how many peers' last beacons announce the "
+                           "target)", choices=("potential", "announced"))
 
 
 @dataclass(frozen=True)

@@ -80,8 +80,8 @@ class RunBatch:
         destinations = self.agents.decide_move(observe(self.world, MOVE))
         self.world.move(destinations.reshape(b, n, 2))
         aims = self.agents.decide_align(observe(self.world, ALIGN))
-        rewards = self.agents.end_cycle(peer_counts(self.agents, self.scenario, b, n, self.world.state.uav_pos,
-                                                       self.link_rngs))
+        rewards = self.agents.end_cycle(*peer_counts(self.agents, self.scenario, b, n, self.world.state.uav_pos,
+                                                        self.link_rngs))
         self.truth_tracked, self.truth_reward = ground_truth(self.world, self.scenario, aims.reshape(b, n))
         return rewards.reshape(b, n)
 
@@ -133,21 +133,29 @@ class Outcome:
 
 
 def peer_counts(agents: PolicyPair, scenario: Scenario, runs: int, uavs: int, uav_pos: np.ndarray,
-                link_rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+                link_rngs: list[np.random.Generator] | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """How many peers' beacons, of those reaching each UAV of B runs of N (positions (B, N, 2) at reward time),
-    announce each of its target slots (A, K): the tracked sets of every UAV of the same run, less its own."""
+    announce each of its target slots (A, K): the tracked sets of every UAV of the same run, less its own. With
+    `model.sensor_peers = "announced"` also the same beacons counted by target (A, T), the next align's input;
+    None otherwise."""
     b, n, a = runs, uavs, agents
     beacons = a.tracked_targets(scenario.world.n_targets).reshape(b, n, -1)   # (B, N, T)
     ids = np.maximum(a.target_ids, 0)
     run = np.repeat(np.arange(b), n)[:, None]
     arriving = beacons_arriving(scenario, uav_pos, link_rngs)
+    by_target = None
     if arriving is True:     # every peer is heard: the team's count less the UAV's own
-        counts = beacons.sum(axis=1)[run, ids] - a.tracked
+        team = beacons.sum(axis=1)
+        counts = team[run, ids] - a.tracked
+        if scenario.model.sensor_peers == "announced":
+            by_target = np.repeat(team, n, axis=0) - beacons.reshape(b * n, -1)
     else:
         heard = np.tile(~np.eye(n, dtype=bool), (b, 1)) & arriving                  # (A, N)
         announced = beacons.transpose(0, 2, 1)[run, ids]                              # (A, K, N)
         counts = (announced & heard[:, None, :]).sum(axis=-1)
-    return np.where(a.target_ids != EMPTY, counts, 0)
+        if scenario.model.sensor_peers == "announced":
+            by_target = np.matmul(heard.reshape(b, n, n).astype(np.int64), beacons.astype(np.int64)).reshape(b * n, -1)
+    return np.where(a.target_ids != EMPTY, counts, 0), by_target
 
 
 def beacons_arriving(scenario: Scenario, uav_pos: np.ndarray, link_rngs: list[np.random.Generator] | None

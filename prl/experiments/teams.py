@@ -136,7 +136,7 @@ class FuzzyTeam:
             p.decide_move(obs)
             return _actions(env, p.move_choice)
         aims = p.decide_align(obs)
-        self.rewards.append(p.end_cycle(peer_counts(p, env.scenario, 1, env.n, obs.own_pos[None], self.link_rngs)))
+        self.rewards.append(p.end_cycle(*peer_counts(p, env.scenario, 1, env.n, obs.own_pos[None], self.link_rngs)))
         slots = np.argmax(obs.target_ids == aims[:, None], axis=-1)
         return {agent: (int(slots[i]) + N_MOVES if aims[i] != EMPTY else aim_nothing(env.k_slots))
                 for i, agent in enumerate(env.possible_agents) if agent in env.agents}

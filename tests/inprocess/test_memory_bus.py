@@ -214,7 +214,8 @@ def test_the_async_world_never_runs_ahead_of_its_clock(mission):
 
 @pytest.mark.parametrize("team, hosts, steps", [
     ("team10", ["1-5", "6-10"], 40), ("team10", ["1-3", "4-10"], 40), ("team10", ["1,4,7-9", "2-3,5-6,10"], 40),
-    ("team30", ["1-10", "11-20", "21-30"], 40), ("team300", ["1-150", "151-300"], 10)])
+    ("team30", ["1-10", "11-20", "21-30"], 40), ("team300", ["1-150", "151-300"], 10),
+    ("paper-peers", ["1", "2-3"], 60)])
 def test_agent_hosts_equal_the_in_process_runner_bit_for_bit(tmp_path, team, hosts, steps):
     """Hosts of many UAVs (even and uneven splits), their traffic in bundles: positions and world rewards every
     cycle, every UAV's own reward and final q-values, and the mission's averages are those of the in-process runner
@@ -291,3 +292,29 @@ def test_an_async_host_under_a_lossy_delayed_link_decides_for_every_uav(tmp_path
     assert learned == set(range(1, 11))
     assert all(lost.get(f"agent-{k}", 0) > 0 for k in range(1, 11)), lost
     assert len(set(lost.values())) > 1, f"every UAV lost the same count, as if they shared one link: {lost}"
+
+
+def test_the_extended_learner_flies_async_and_learns_from_its_peers_announcements(tmp_path):
+    """paper-peers in the async clock: lone agents decide on whatever beacons arrived, every cycle is played and
+    learned from, and the checkpoints carry the announcements heard by target (0..2 each)."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+
+    scenario = load_scenario("paper-peers", {"run.clock": "async", "run.train_steps": 60, "run.test_steps": 10,
+                                             "run.time_scale": 60.0, "run.checkpoint_every": 20})
+    m = Mission(scenario, load_labels(scenario), tmp_path)
+    try:
+        for k in (1, 2, 3):
+            m.agent(k)
+        m.world()
+        m.join("world", 120)
+        for k in (1, 2, 3):
+            m.join(f"agent-{k}")
+    finally:
+        m.close()
+    result = m.result()
+    assert result["complete"] and result["steps"] == 70
+    for k in (1, 2, 3):
+        ckpt = load_checkpoint(tmp_path / f"uav-{k}.ckpt.json")
+        assert len(ckpt.announced) == scenario.world.n_targets and set(ckpt.announced) <= {0, 1, 2}
+        assert any(q != 0 for q in ckpt.q_sensor)

@@ -104,7 +104,7 @@ def test_each_uav_alone_equals_the_batched_team_with_a_finite_sensing_range():
         padded_rows += int((~obs.target_seen).any(axis=1).sum())
         for k, pair in enumerate(alone):
             assert pair.decide_align(single(ALIGN, obs.step, **received(listings(world)[k])))[0] == aims[k]
-        rewards = team.agents.end_cycle(peer_counts(team.agents, s, 1, n, world.state.uav_pos))
+        rewards = team.agents.end_cycle(*peer_counts(team.agents, s, 1, n, world.state.uav_pos))
         beacons = [p.target_ids[0, p.tracked[0]] for p in alone]
         for k, pair in enumerate(alone):
             heard = [b for j, b in enumerate(beacons) if j != k]

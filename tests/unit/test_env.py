@@ -32,7 +32,7 @@ def test_the_aec_view_passes_pettingzoos_api_test():
         api_test(parallel_to_aec(parallel_env("paper", max_cycles=100)), num_cycles=300)
 
 
-@pytest.mark.parametrize("name", ["paper", "team10"])
+@pytest.mark.parametrize("name", ["paper", "team10", "paper-peers"])
 def test_our_fuzzy_team_through_the_env_is_prl_train_bit_for_bit(name):
     """Per-cycle rewards (the team's own and the world's) and final q-values of training, then the greedy test,
     equal the in-process runner `prl train` uses."""

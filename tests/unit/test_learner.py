@@ -80,3 +80,23 @@ def test_select_never_picks_an_empty_slot():
     assert explored[[0, 4]].sum() == 0 and all(850 < c < 1150 for c in explored[1:4])
     none_valid = select(values, np.zeros_like(valid), np.full(3000, 0.5), u)
     assert (none_valid == 0).all()
+
+
+def test_the_extended_sensor_rule_base_reads_the_peers_announcements_as_s2():
+    """paper-peers (model.sensor_peers = "announced"): every s2 the sensor rule base scores is a count of peers
+    announcing the target in their last beacons, 0..N-1, and peers do announce (some are not 0); the paper's s2 is
+    a potential instead."""
+    from agent.labels import load_labels
+    from common.config import load_scenario
+    from prl.experiments.runner import RunBatch
+
+    seen: dict[str, list[np.ndarray]] = {"paper-peers": [], "paper-tuned": []}
+    for name in seen:
+        scenario = load_scenario(name)
+        team = RunBatch(scenario, load_labels(scenario), [1, 2], [0.0, 0.0])
+        team.agents.on_features = lambda policy, x1, x2, name=name: policy == "sensor" and seen[name].append(x2)
+        for _ in range(60):
+            team.cycle()
+    counts = np.concatenate(seen["paper-peers"])
+    assert set(np.unique(counts)) <= {0.0, 1.0, 2.0} and (counts > 0).mean() > 0.2
+    assert not set(np.unique(np.concatenate(seen["paper-tuned"]))) <= {0.0, 1.0, 2.0}
