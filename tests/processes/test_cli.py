@@ -111,7 +111,7 @@ def test_scenario_listing_and_show():
     shown = prl("scenario", "show", "paper").stdout
     assert "[learning]" in shown and "alpha = 0.75" in shown
     missing = prl("scenario", "show", "nosuch", check=False)
-    assert missing.returncode == 2 and "nosuch" in missing.stderr and "paper, paper-tuned, team10" in missing.stderr
+    assert missing.returncode == 2 and "nosuch" in missing.stderr and "paper, paper-peers, paper-tuned, team10" in missing.stderr
     assert "Traceback" not in missing.stderr
 
 

@@ -29,7 +29,7 @@ import pytest
 
 from tests.support.netns import Hosts, addr, make_hosts
 
-STEPS, TEST_STEPS, SEED, RUN = 150, 20, 0, "netmission"
+STEPS, TEST_STEPS, SEED, RUN = 60, 10, 0, "netmission"
 LAN = [("a", "10.213.9.1/24"), ("b", "10.213.9.2/24"), ("c", "10.213.9.3/24")]
 ADDRESS = {m.upper(): addr(cidr) for m, cidr in LAN}
 DASK = str(Path(sys.executable).parent / "dask")

@@ -235,11 +235,11 @@ def test_recorder_priority_choices_set_the_process_scheduling(priority, expected
     assert out.stdout.strip() == expected, out.stderr
 
 
-@pytest.mark.parametrize("priority", ["low", "idle"])
-def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority):
-    """31 processes of a lockstep team30 mission on 2 cores starve a low-priority recorder, which must still hold
-    everything (a recorder lowered as a whole process was starved past its zenoh lease and lost messages), and
-    count it right (stats that came before the world's start time were once replayed out of order)."""
+def test_a_lowered_recorder_loses_nothing_on_a_saturated_machine(tmp_path, priority="idle"):
+    """31 processes of a lockstep team30 mission on 2 cores starve a recorder at the lowest priority (SCHED_IDLE;
+    nice 10, `--priority low`, is starved less and no longer tested apart), which must still hold everything (a
+    recorder lowered as a whole process was starved past its zenoh lease and lost messages), and count it right
+    (stats that came before the world's start time were once replayed out of order)."""
     with cluster(tmp_path) as c:
         c.router()
         args = ["team30", "--run", "sat", "--connect", c.endpoint]

@@ -102,22 +102,19 @@ def test_two_grid_fields_make_a_heatmap(tmp_path):
     assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
 
 
-def test_table1_and_baselines_on_dask_give_the_numbers_of_local_workers_and_the_calibration_study_refuses(
-        tmp_path, cluster):
+def test_table1_on_dask_gives_the_numbers_of_local_workers_and_the_calibration_study_refuses(tmp_path, cluster):
+    """Table 1 on the Dask cluster equals local workers' (baselines run the same pool of tasks, so only table1 is
+    run both ways)."""
     tiny = ["paper", "--runs", "2", "--steps", "40", "--set", "run.test_steps=20"]
-    for experiment, result in (("table1", "table1.json"), ("baselines", "baselines.json")):
-        runs = {}
-        for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
-            done = subprocess.run([*CLI, "experiment", experiment, *tiny, *flags, "--out", str(tmp_path / where)],
-                                  capture_output=True, text=True, timeout=300)
-            assert done.returncode == 0, done.stderr[-2000:]
-            runs[where] = json.loads((tmp_path / where / result).read_text())
-        assert "Dask cluster" in done.stdout
-        if experiment == "table1":
-            assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
-            assert len(runs["dask"]["before"]) == 2 and "Dask cluster" in runs["dask"]["workers"]
-        else:
-            assert runs["dask"]["policies"] == runs["local"]["policies"]
+    runs = {}
+    for where, flags in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster.scheduler_address])):
+        done = subprocess.run([*CLI, "experiment", "table1", *tiny, *flags, "--out", str(tmp_path / where)],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        runs[where] = json.loads((tmp_path / where / "table1.json").read_text())
+    assert "Dask cluster" in done.stdout
+    assert runs["dask"]["before"] == runs["local"]["before"] and runs["dask"]["after"] == runs["local"]["after"]
+    assert len(runs["dask"]["before"]) == 2 and "Dask cluster" in runs["dask"]["workers"]
     refused = subprocess.run([*CLI, "experiment", "calibration", *tiny, "--scheduler", cluster.scheduler_address],
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "cannot run on Dask" in refused.stderr
