@@ -5,6 +5,7 @@ learning curves. matplotlib with the Agg backend, so they render on a machine wi
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -29,12 +30,7 @@ def plot_q_values(q: np.ndarray, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in range(q.shape[1]):
         ax.plot(np.arange(1, len(q) + 1), q[:, r], label=RULE_LABELS[r])
-    ax.set_xlabel("training cycle")
-    ax.set_ylabel("q-value")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    _save(fig, path)
+    _finish(fig, ax, "training cycle", "q-value", title, path)
 
 
 def plot_learning_curves(curves: dict[str, np.ndarray], path: Path, title: str, window: int = 50) -> None:
@@ -47,12 +43,7 @@ def plot_learning_curves(curves: dict[str, np.ndarray], path: Path, title: str, 
         x = np.arange(window, window + len(mean))
         ax.plot(x, mean, label=label)
         ax.fill_between(x, mean - half, mean + half, alpha=0.2)
-    ax.set_xlabel("cycle")
-    ax.set_ylabel(f"reward per UAV ({window}-cycle moving average)")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    _save(fig, path)
+    _finish(fig, ax, "cycle", f"reward per UAV ({window}-cycle moving average)", title, path)
 
 
 def plot_training(generations: list[dict], path: Path, title: str) -> None:
@@ -62,8 +53,13 @@ def plot_training(generations: list[dict], path: Path, title: str) -> None:
     for key, label in (("mean_reward", "the mean's weights"), ("elite_reward", "elite (mean of the best)"),
                        ("best_reward", "best")):
         ax.plot(x, [g[key] for g in generations], label=label)
-    ax.set_xlabel("generation")
-    ax.set_ylabel("reward per UAV-cycle (training worlds)")
+    _finish(fig, ax, "generation", "reward per UAV-cycle (training worlds)", title, path)
+
+
+def _finish(fig: plt.Figure, ax: Any, xlabel: str, ylabel: str, title: str, path: Path) -> None:
+    """A line plot's labels, legend and grid, saved to `path`."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -78,8 +78,8 @@ def dask_cluster(hosts: Hosts, workers: tuple[str, ...]) -> str:
     """A scheduler in A and a worker named after each of `workers` in its namespace, all on their namespace's
     address; returns the scheduler's address once they are registered."""
     info = hosts.folder / "scheduler.json"
-    hosts.start("a", "scheduler", "scheduler", "--host", ADDRESS["A"], "--port", "0", "--no-dashboard",
-                "--scheduler-file", str(info), argv=(DASK,))
+    hosts.start("a", "scheduler", "scheduler", "--host", ADDRESS["A"], "--port", "0", "--dashboard-address",
+                f"{ADDRESS['A']}:0", "--scheduler-file", str(info), argv=(DASK,))
     wait_for(lambda: info.is_file() and info.stat().st_size > 0, 30, "the scheduler's file")
     address = json.loads(info.read_text())["address"]
     for m in workers:
@@ -89,7 +89,8 @@ def dask_cluster(hosts: Hosts, workers: tuple[str, ...]) -> str:
 
 def add_worker(hosts: Hosts, address: str, machine: str) -> None:
     hosts.start(machine.lower(), f"worker-{machine}", "worker", address, "--name", machine, "--nthreads", "1",
-                "--host", ADDRESS[machine], "--no-dashboard", "--no-nanny", argv=(DASK,))
+                "--host", ADDRESS[machine], "--dashboard-address", f"{ADDRESS[machine]}:0", "--no-nanny",
+                argv=(DASK,))
     hosts.wait_for_log(f"worker-{machine}", "Registered to", 30)
 
 

@@ -63,14 +63,14 @@ def main() -> None:
             assert not hosts.add_netns(short), short
         assert not hosts.lan(LAN)
         info = folder / "scheduler.json"
-        hosts.start("a", "scheduler", "scheduler", "--host", IP["A"], "--port", "0", "--no-dashboard",
-                    "--scheduler-file", str(info), argv=(DASK,))
+        hosts.start("a", "scheduler", "scheduler", "--host", IP["A"], "--port", "0", "--dashboard-address",
+                    f"{IP['A']}:0", "--scheduler-file", str(info), argv=(DASK,))
         while not (info.is_file() and info.stat().st_size):
             time.sleep(0.1)
         scheduler = json.loads(info.read_text())["address"]
         for m in IP:
             hosts.start(m.lower(), f"worker-{m}", "worker", scheduler, "--name", m, "--nthreads", "1", "--host", IP[m],
-                        "--no-dashboard", "--no-nanny", argv=(DASK,))
+                        "--dashboard-address", f"{IP[m]}:0", "--no-nanny", argv=(DASK,))
             hosts.wait_for_log(f"worker-{m}", "Registered to", 30)
         walls: dict[str, list[float]] = {"three commands": [], "one command": []}
         for i in range(args.pairs):
