@@ -61,10 +61,12 @@ class Features:
     population on one decision)."""
 
     def __init__(self, geometry: dict[str, float | None]):
-        camera_range = geometry["world.camera_range"]
-        self.args = (float(geometry["model.d_floor"]), float(geometry["model.reward_exponent"]),  # type: ignore[arg-type]
-                     math.radians(float(geometry["world.camera_fov_deg"])) / 2,               # type: ignore[arg-type]
-                     math.inf if camera_range is None else float(camera_range))
+        def number(field: str) -> float:      # None: unlimited (only the camera range may be)
+            value = geometry[field]
+            return math.inf if value is None else float(value)
+
+        self.args = (number("model.d_floor"), number("model.reward_exponent"),
+                     math.radians(number("world.camera_fov_deg")) / 2, number("world.camera_range"))
 
     def align(self, decision: Decision) -> tuple[np.ndarray, np.ndarray]:
         """(B, K, 5) features and (B, K) validity of aiming at each target slot."""
@@ -151,6 +153,10 @@ class LinearPolicy:
         geometry = state.get("geometry")
         if not isinstance(geometry, dict) or set(geometry) != set(GEOMETRY_FIELDS):
             raise ValueError(f"geometry: expected the fields {', '.join(GEOMETRY_FIELDS)}")
+        for field, value in geometry.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value)) and not (
+                    value is None and field == "world.camera_range"):
+                raise ValueError(f"geometry.{field}: {value!r} is not a finite number")
         weights = {}
         for phase, names in (("align", ALIGN_FEATURES), ("move", MOVE_FEATURES)):
             given = state.get(phase)

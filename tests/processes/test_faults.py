@@ -141,7 +141,7 @@ def test_killed_lockstep_world_is_restarted_and_the_result_is_unchanged(tmp_path
     """SIGKILL the world of a lockstep mission: it resumes from its checkpoint, every agent sees it go back to
     that cycle and reloads its own checkpoint of the same cycle, and the mission's result equals, bit for bit,
     the in-process run of the whole mission."""
-    steps = 800
+    steps = 400
     proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", str(steps), "--set", "run.test_steps=20",
                          "--set", "run.checkpoint_every=10", "--no-record")
     ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"

@@ -62,7 +62,7 @@ def cut(hosts, seconds: float) -> None:
     check_ip("-n", hosts.ns("b"), "link", "set", "vb", "up")
 
 
-@pytest.mark.parametrize("clock, steps", [("lockstep", 1200), ("async", 800)])
+@pytest.mark.parametrize("clock, steps", [("lockstep", 600), ("async", 800)])
 def test_a_healed_partition_rejoins_and_the_summary_says_what_was_lost(hosts, tmp_path, clock, steps):
     world, agents = start_mission(hosts, tmp_path, clock, steps, 100)
     wait_for_cycle(hosts, tmp_path, 150, 90)

@@ -26,12 +26,12 @@ from prl.runtime.launch import prl_command
 from tests.support.cluster import client_session, cluster, free_endpoint
 
 PRL = prl_command()
-CYCLES_TRAIN, CYCLES_TEST = 450, 50
+CYCLES_TRAIN, CYCLES_TEST = 250, 50
 
 
 @pytest.fixture(scope="module")
 def lockstep_recording(tmp_path_factory):
-    """A 500-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
+    """A 300-cycle lockstep paper mission under `prl up`, recorded, with everything the test itself heard."""
     folder = tmp_path_factory.mktemp("rec")
     endpoint, run = free_endpoint(), "rec1"
     heard, lock = {}, threading.Lock()

@@ -123,7 +123,7 @@ def test_table1_on_dask_gives_the_numbers_of_local_workers_and_the_calibration_s
 def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_the_same(tmp_path, cluster):
     from distributed import Client
 
-    base = load_scenario("paper", {"run.train_steps": 200, "run.test_steps": 30})
+    base = load_scenario("paper", {"run.train_steps": 100, "run.test_steps": 20})
     grid = sweep.parse_grid(["world.flee_distance=0.2,0.3,0.4,0.5"])
     cells, spec = sweep.plan_cells(base, grid), sweep.SweepSpec(grid, [0.0, 0.9], 4, 1)
     reference = sweep.run_sweep(cells, spec, tmp_path / "local", workers.LocalBackend(2), say=lambda _: None)

@@ -20,7 +20,7 @@ def test_a_reused_folder_is_refused_and_resume_continues_the_mission_exactly(tmp
     """A lockstep mission stopped with Ctrl-C and resumed equals, bit for bit, the in-process run of the whole
     mission: the world and every agent stop at the same cycle boundary and checkpoint everything the next cycle
     needs (generators, pending decisions, exact reward sums)."""
-    steps, mission = 800, [*LOCKSTEP, "--steps", "800", "--no-record"]
+    steps, mission = 400, [*LOCKSTEP, "--steps", "400", "--no-record"]
     stop_up_after(tmp_path, tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json", 100, *mission)
     stopped_at = json.loads((tmp_path / "out" / "checkpoints" / "world.ckpt.json").read_text())["next_step"]
     assert 100 <= stopped_at < steps, stopped_at

@@ -46,7 +46,9 @@ def test_a_policy_file_round_trips_and_refuses_what_does_not_fit(tmp_path):
     for broken, named in ((dict(policy.state(), kind="other"), "not a prl.shared-linear"),
                           (dict(policy.state(), version=9), "version 9"),
                           (dict(policy.state(), move={"cone share": 1.0}), "move: expected the weights"),
-                          (dict(policy.state(), align={**weights["align"], "share": "x"}), "align.share: 'x'")):
+                          (dict(policy.state(), align={**weights["align"], "share": "x"}), "align.share: 'x'"),
+                          (dict(policy.state(), geometry={**geometry_of(scenario), "model.d_floor": None}),
+                           "geometry.model.d_floor: None")):
         path.write_text(json.dumps(broken))
         with pytest.raises(PolicyError, match=named):
             make_policy(LINEAR, scenario, path)
