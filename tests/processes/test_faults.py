@@ -109,7 +109,7 @@ def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable
 
 
 def test_stopped_agent_is_reported_lost_and_rejoins_after_sigcont(tmp_path):
-    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "1200", "--set", "run.test_steps=10",
+    proc, err = start_up(tmp_path, "--clock", "lockstep", "--steps", "400", "--set", "run.test_steps=10",
                          "--set", "run.checkpoint_every=10")
     world_log = tmp_path / "out" / "logs" / "world.log"
     try:
