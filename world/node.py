@@ -261,8 +261,12 @@ class WorldNode:
         rows: dict[str, list] = {}
         host_of, live, mode, row = self.host_of, self.live, self.mode, SensorsBundle.row
         for k, listed in enumerate(listings(self.world), 1):
-            if k in live:                      # a live UAV's process is known (`_look_again`)
-                rows.setdefault(host_of[k], []).append(row(k, (phase, mode, *listed, absent)))
+            # a live UAV's process is known (`_look_again`), but the liveliness callbacks run on zenoh's threads: a
+            # process that just went may be gone from host_of before its UAVs leave `live` (a killed router once
+            # crashed the world here); its UAVs get no sensors, as they will not once they are marked lost
+            chunk = host_of.get(k) if k in live else None
+            if chunk is not None:
+                rows.setdefault(chunk, []).append(row(k, (phase, mode, *listed, absent)))
         sim_time, run, now = self._sim_time(t), self.node.run, time.time()
         put_all([self.node.prepare_row(keys.key("sensors", run, uavs=chunk), SensorsBundle, t, sim_time, (bundle,),
                                        now) for chunk, bundle in rows.items()])
