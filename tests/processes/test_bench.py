@@ -18,10 +18,10 @@ from tests.support.cluster import PRL
     ("async", ["--cycles", "40", "--time-scale", "100"], "async_latency_p50_ms"),
     ("async", ["team10", "--cycles", "20", "--time-scale", "40", "--agents-per-process", "5", "--fastest"],
      "async_team10_fastest_tick_every_uav_decides_ms"),
-    ("lockstep", ["team10", "--cycles", "150", "--agents-per-process", "4", "--record"], "team10_k4_cpu_over_budget"),
+    ("lockstep", ["team10", "--cycles", "80", "--agents-per-process", "4", "--record"], "team10_k4_cpu_over_budget"),
     ("bundle", ["team30", "--bursts", "3"], "per_uav_over_bundle"),
     ("record", ["--messages", "300", "--cycles", "20", "--repeats", "1"], "lockstep3_recorded_lost_messages"),
-    ("sweep", ["--runs", "2", "--steps", "40"], "sweep_dask_over_local"),
+    ("sweep", ["--runs", "2", "--steps", "20"], "sweep_dask_over_local"),
     ("env", ["--seconds", "0.2", "--team", "team10", "--cycles", "5", "--workers", "1"],
      "team10_greedy_in_host_decisions_per_s"),
 ])

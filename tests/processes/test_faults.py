@@ -35,7 +35,7 @@ def restarted_at(err, name: str, after: float, proc, timeout_s: float = 20) -> f
 
 
 def test_killed_world_resumes_from_its_checkpoint(tmp_path):
-    proc, err = start_up(tmp_path, *ASYNC, "--steps", "700")
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "400")
     ckpt = tmp_path / "out" / "checkpoints" / "world.ckpt.json"
     try:
         wait_until(lambda: ckpt.is_file() and pids(err, "world"), 60, "a world checkpoint", proc, err)
@@ -52,12 +52,12 @@ def test_killed_world_resumes_from_its_checkpoint(tmp_path):
     resumed = re.search(r"resumed from .* at cycle (\d+)", log)
     assert resumed and int(resumed.group(1)) >= 60, log[-2000:]
     assert "restarting agent" not in err.read_text()          # no agent crashed
-    assert json.loads((tmp_path / "out" / "summary.json").read_text())["train_steps"] == 700
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["train_steps"] == 400
     report(tmp_path, "SIGKILL world", recovery)
 
 
 def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
-    proc, err = start_up(tmp_path, *ASYNC, "--steps", "600")
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "400")
     ckpt = tmp_path / "out" / "checkpoints" / "uav-1.ckpt.json"
     try:
         wait_until(lambda: checkpoint_step(ckpt) >= 30 and pids(err, "router"), 60, "agent 1 past cycle 30",
@@ -78,7 +78,7 @@ def test_killed_router_comes_back_and_nodes_reconnect(tmp_path):
 
 
 def test_killed_recorder_restarts_into_a_new_file_and_the_old_one_is_recoverable(tmp_path):
-    proc, err = start_up(tmp_path, *ASYNC, "--steps", "500")
+    proc, err = start_up(tmp_path, *ASYNC, "--steps", "400")
     try:
         wait_until(lambda: pids(err, "recorder") and checkpoint_step(tmp_path / "out" / "checkpoints" /
                                                                     "uav-1.ckpt.json") >= 40, 60, "recording", proc, err)

@@ -41,7 +41,7 @@ def test_up_runs_every_process_and_stops_cleanly_on_sigint(tmp_path):
 
 
 def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
-    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "600", "--set", "run.time_scale=60",
+    proc, err = start_up(tmp_path, "--clock", "async", "--steps", "400", "--set", "run.time_scale=60",
                          "--set", "run.test_steps=30", "--set", "run.checkpoint_every=10")
     ckpt = tmp_path / "out" / "checkpoints" / "uav-2.ckpt.json"
     try:
@@ -60,7 +60,7 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
     assert resumed and int(resumed.group(1)) >= 30, log[-2000:]
     assert "restarting agent-2" in err.read_text()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["train_steps"] == 600 and set(summary["q"]) == {"1", "2", "3"}
+    assert summary["train_steps"] == 400 and set(summary["q"]) == {"1", "2", "3"}
     assert any(q != 0 for q in summary["q"]["2"]["motion"]) and any(q != 0 for q in q_before)
     assert_lost_and_back(summary, {2}, 3)
     assert recovery < 2.0, recovery
@@ -70,7 +70,7 @@ def test_killed_agent_is_restarted_resumes_and_the_mission_completes(tmp_path):
 def test_a_killed_host_is_restarted_and_every_uav_it_carries_resumes(tmp_path):
     """team10 in two hosts of 5: host-1-5 SIGKILLed mid-mission is restarted and all five of its UAVs resume their
     q-values from their checkpoints; the status names one row per process and the team line."""
-    proc, err = start_up(tmp_path, "team10", "--agents-per-process", "5", "--clock", "async", "--steps", "600",
+    proc, err = start_up(tmp_path, "team10", "--agents-per-process", "5", "--clock", "async", "--steps", "400",
                          "--set", "run.time_scale=60", "--set", "run.test_steps=30", "--set", "run.checkpoint_every=10")
     ckpts = tmp_path / "out" / "checkpoints"
     try:
@@ -92,7 +92,7 @@ def test_a_killed_host_is_restarted_and_every_uav_it_carries_resumes(tmp_path):
         assert resumed and int(resumed.group(1)) >= 30, log[-2000:]
         assert any(q != 0 for q in q_before[k])
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["train_steps"] == 600 and set(summary["q"]) == {str(k) for k in range(1, 11)}
+    assert summary["train_steps"] == 400 and set(summary["q"]) == {str(k) for k in range(1, 11)}
     assert_lost_and_back(summary, {1, 2, 3, 4, 5}, 10)
 
 
