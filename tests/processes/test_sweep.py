@@ -33,14 +33,27 @@ def results(records):
     return [(r["values"], r["results"]) for r in records]
 
 
-@pytest.fixture
-def cluster():
+def local_cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  scheduler_port=0, dashboard_address="127.0.0.1:0") as local:
+    return distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                    scheduler_port=0, dashboard_address="127.0.0.1:0")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One cluster for the tests that only use it (they run on one xdist worker, `xdist_group("dask")`)."""
+    with local_cluster() as local:
         yield local
 
 
+@pytest.fixture
+def own_cluster():
+    """A cluster of the test's own, for a test that kills one of its workers."""
+    with local_cluster() as local:
+        yield local
+
+
+@pytest.mark.xdist_group("dask")
 def test_results_are_bit_for_bit_the_same_locally_with_any_worker_count_and_batch_and_on_dask(tmp_path, cluster):
     cells, spec = tiny_sweep()
     one = sweep.run_sweep(cells, spec, tmp_path / "one", workers.LocalBackend(1), say=lambda _: None)
@@ -102,6 +115,7 @@ def test_two_grid_fields_make_a_heatmap(tmp_path):
     assert rows[0].startswith("world.flee_distance,model.move_step,policy,mean") and len(rows) == 1 + 4 * 2
 
 
+@pytest.mark.xdist_group("dask")
 def test_table1_on_dask_gives_the_numbers_of_local_workers_and_the_calibration_study_refuses(tmp_path, cluster):
     """Table 1 on the Dask cluster equals local workers' (baselines run the same pool of tasks, so only table1 is
     run both ways)."""
@@ -120,18 +134,18 @@ def test_table1_on_dask_gives_the_numbers_of_local_workers_and_the_calibration_s
     assert refused.returncode == 2 and "cannot run on Dask" in refused.stderr
 
 
-def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_the_same(tmp_path, cluster):
+def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_the_same(tmp_path, own_cluster):
     from distributed import Client
 
     base = load_scenario("paper", {"run.train_steps": 100, "run.test_steps": 20})
     grid = sweep.parse_grid(["world.flee_distance=0.2,0.3,0.4,0.5"])
     cells, spec = sweep.plan_cells(base, grid), sweep.SweepSpec(grid, [0.0, 0.9], 4, 1)
     reference = sweep.run_sweep(cells, spec, tmp_path / "local", workers.LocalBackend(2), say=lambda _: None)
-    with Client(cluster.scheduler_address) as client:
+    with Client(own_cluster.scheduler_address) as client:
         before = set(client.run(os.getpid).values())
     done: list = []
     worker = threading.Thread(target=lambda: done.append(sweep.run_sweep(
-        cells, spec, tmp_path / "dask", workers.DaskBackend(cluster.scheduler_address), say=lambda _: None)))
+        cells, spec, tmp_path / "dask", workers.DaskBackend(own_cluster.scheduler_address), say=lambda _: None)))
     worker.start()
     cells_dir = tmp_path / "dask" / "cells"
     deadline = time.monotonic() + 120
@@ -142,7 +156,7 @@ def test_a_sigkilled_dask_worker_costs_only_its_batch_and_the_sweep_completes_th
     worker.join(timeout=240)
     assert 1 <= finished_at_kill < len(cells)         # killed mid-sweep
     assert done and results(done[0]) == results(reference)
-    with Client(cluster.scheduler_address) as client:
+    with Client(own_cluster.scheduler_address) as client:
         assert set(client.run(os.getpid).values()) != before      # the nanny replaced the killed worker
 
 
