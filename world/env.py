@@ -33,9 +33,10 @@ from pettingzoo import ParallelEnv
 from common.config import Scenario, apply_overrides, load_scenario
 from common.decision import Decision, action_masks, aim_nothing, flat_observations
 from common.errors import PrlError
-from common.geometry import N_MOVES, candidate_points, distances
+from common.geometry import N_MOVES, candidate_points
 from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 from common.rng import make_rng
+from world.beacon_link import announcement_counts, beacon_links, beacons_arrived
 from world.dynamics import World
 from world.sensors import ground_truth, observe
 
@@ -61,33 +62,6 @@ class EpisodeSeeds:
         if self._stream is None:
             self._stream = np.random.default_rng()
         return int(self._stream.integers(2**63 - 1))
-
-
-def beacon_link(scenario: Scenario, seed: int, placement: str) -> np.random.Generator | None:
-    """The generator of an episode's beacon losses, as the in-process runner's (None when every beacon arrives)."""
-    if scenario.link.beacon_heard_probability() >= 1:
-        return None
-    return make_rng(seed, "test-link" if placement == "test" else "link")
-
-
-def beacons_lost(scenario: Scenario, links: list[np.random.Generator | None], n: int) -> np.ndarray | None:
-    """(B, N, N) which beacon of each peer (column) reached each UAV (row) this cycle, drawn as the runner draws
-    them; None when every beacon arrives."""
-    if links[0] is None:
-        return None
-    return np.stack([rng.random((n, n)) for rng in links if rng is not None]) < scenario.link.beacon_heard_probability()
-
-
-def announcement_counts(scenario: Scenario, own_pos: np.ndarray, beacon_pos: np.ndarray, arrived: np.ndarray | None,
-                        tracked: np.ndarray) -> np.ndarray:
-    """(B, N, T) how many peers' last beacons heard by each UAV (at own_pos (B, N, 2)) announce each target: the
-    beacons sent from beacon_pos (B, N, 2) within `link.comm_range` that arrived, each with its tracked set (B, N, T)."""
-    n = own_pos.shape[1]
-    heard = distances(own_pos, beacon_pos[:, None]) <= scenario.link.comm_range                  # (B, N, N)
-    heard[:, np.arange(n), np.arange(n)] = False
-    if arrived is not None:
-        heard &= arrived
-    return np.matmul(heard.astype(np.int64), tracked.astype(np.int64))
 
 
 def global_states(world: World, aims: np.ndarray, phase: str) -> np.ndarray:
@@ -140,7 +114,7 @@ class UavParallelEnv(ParallelEnv):
         self.tracked = np.zeros((self.n, self.k_slots), dtype=bool)
         self.beacon_pos: np.ndarray | None = None     # (N, 2) where each UAV was at the last align (its beacon's)
         self.arrived: np.ndarray | None = None        # (1, N, N) which of those beacons reached whom (link losses)
-        self._link: np.random.Generator | None = None
+        self._links: list[np.random.Generator] | None = None
         self._sensed: Observation | None = None
         self._masks = np.zeros((self.n, N_MOVES + self.k_slots + 1), dtype=np.int8)
         self._flat = np.zeros((self.n, observation.shape[0]), dtype=np.float32)
@@ -198,7 +172,7 @@ class UavParallelEnv(ParallelEnv):
         self.aims[:] = EMPTY
         self.tracked[:] = False
         self.beacon_pos = None
-        self._link = beacon_link(self.scenario, seed, placement)
+        self._links = beacon_links(self.scenario, [seed], placement)
         self.world.begin_cycle()
         self._sense()
         return self._observations(), self._infos(rerandomized=False, invalid=set())
@@ -335,7 +309,7 @@ class UavParallelEnv(ParallelEnv):
         tracked, rewards = ground_truth(w, self.scenario, self.aims[None])
         self.tracked = tracked[0]
         self.beacon_pos = w.state.uav_pos[0].copy()
-        self.arrived = beacons_lost(self.scenario, [self._link], self.n)
+        self.arrived = None if self._links is None else beacons_arrived(self.scenario, self._links, self.n)
         return rewards[0]
 
     def _sense(self) -> None:

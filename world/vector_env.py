@@ -38,17 +38,9 @@ from common.errors import PrlError
 from common.geometry import N_MOVES, candidate_points
 from common.observation import ALIGN, EMPTY, MOVE, Observation, slot_counts
 from common.rng import make_rng
+from world.beacon_link import announcement_counts, beacon_links, beacons_arrived
 from world.dynamics import World
-from world.env import (
-    PLACEMENTS,
-    EpisodeSeeds,
-    InvalidActionError,
-    UavParallelEnv,
-    announcement_counts,
-    beacon_link,
-    beacons_lost,
-    global_states,
-)
+from world.env import PLACEMENTS, EpisodeSeeds, InvalidActionError, UavParallelEnv, global_states
 from world.sensors import ground_truth, observe
 
 AUTORESET_MODE = "same-step"
@@ -83,7 +75,7 @@ class UavVectorEnv:
         self.tracked = np.zeros((num_envs, self.n, scenario.world.n_targets), dtype=bool)
         self.beacon_pos: np.ndarray | None = None
         self.arrived: np.ndarray | None = None
-        self._links: list[np.random.Generator | None] = [None]
+        self._links: list[np.random.Generator] | None = None
         self._sense_rows()
 
     @property
@@ -149,7 +141,7 @@ class UavVectorEnv:
             self.aims = np.where(aiming, picked, EMPTY)
             self.tracked, rewards = ground_truth(world, self.scenario, self.aims)
             self.beacon_pos = world.state.uav_pos.copy()
-            self.arrived = beacons_lost(self.scenario, self._links, self.n)
+            self.arrived = None if self._links is None else beacons_arrived(self.scenario, self._links, self.n)
             self.cycle += 1
             if not truncated:
                 rerandomized[:] = world.begin_cycle()
@@ -207,7 +199,7 @@ class UavVectorEnv:
         self.aims[:] = EMPTY
         self.tracked[:] = False
         self.beacon_pos = None
-        self._links = [beacon_link(self.scenario, s, self.placement) for s in seeds]
+        self._links = beacon_links(self.scenario, seeds, self.placement)
         self.world.begin_cycle()
         self._sense()
 

@@ -17,6 +17,7 @@ from agent.fuzzy_pair import PolicyLabels, PolicyPair
 from common.config import Scenario
 from common.observation import ALIGN, EMPTY, MOVE
 from common.rng import make_rng
+from world.beacon_link import beacon_links, beacons_arrived
 from world.dynamics import World
 from world.sensors import ground_truth, observe
 
@@ -69,9 +70,7 @@ class RunBatch:
         self.agents.learning = not test
         self.truth_reward = np.zeros((self.runs, self.uavs))
         self.truth_tracked = np.zeros((self.runs, self.uavs, scenario.world.n_targets), dtype=bool)
-        link_role = "test-link" if test else "link"
-        self.link_rngs = [make_rng(s, link_role) for s in seeds] if scenario.link.beacon_heard_probability() < 1 \
-            else None
+        self.link_rngs = beacon_links(scenario, list(seeds), "test" if test else "train")
 
     def cycle(self) -> np.ndarray:
         """One decision cycle of every UAV of every run; returns the rewards (B, N)."""
@@ -164,8 +163,7 @@ def beacons_arriving(scenario: Scenario, uav_pos: np.ndarray, link_rngs: list[np
     link, n = scenario.link, uav_pos.shape[1]
     arriving: np.ndarray | bool = True
     if link_rngs is not None:
-        draws = np.concatenate([rng.random((n, n)) for rng in link_rngs])
-        arriving = draws < link.beacon_heard_probability()
+        arriving = beacons_arrived(scenario, link_rngs, n).reshape(-1, n)
     if np.isfinite(link.comm_range):
         d = np.hypot(uav_pos[:, :, None, 0] - uav_pos[:, None, :, 0], uav_pos[:, :, None, 1] - uav_pos[:, None, :, 1])
         arriving = arriving & (d <= link.comm_range).reshape(-1, n)

@@ -27,6 +27,7 @@ from common.geometry import N_MOVES, distances
 from common.observation import EMPTY, MOVE
 from common.rng import make_rng
 from prl.experiments.runner import peer_counts
+from world.beacon_link import beacon_links
 from world.env import UavParallelEnv, agent_name
 
 
@@ -127,8 +128,7 @@ class FuzzyTeam:
         if self.q is not None:
             self.pair.motion.q, self.pair.sensor.q = (np.array(q, dtype=float) for q in self.q)
         self.rewards: list[np.ndarray] = []      # the team's own reward of every cycle (N,)
-        lossy = env.scenario.link.beacon_heard_probability() < 1      # beacons lost as the runner loses them
-        self.link_rngs = [make_rng(seed, "test-link" if self.test else "link")] if lossy else None
+        self.link_rngs = beacon_links(env.scenario, [seed], "test" if self.test else "train")   # as the runner's
 
     def act(self, env: UavParallelEnv) -> dict[str, int]:
         obs, p = env.sensed(), self.pair
