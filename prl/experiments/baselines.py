@@ -46,24 +46,26 @@ def run_heuristic(scenario: Scenario, name: str, seeds: list[int]) -> dict[str, 
 
 def run_trained(scenario: Scenario, state: dict[str, Any], seeds: list[int]) -> dict[str, np.ndarray]:
     """A trained linear policy's test (its policy file's content `state`) on each seed, through the environment."""
-    def team() -> Team:
-        policy = LinearPolicy()
-        policy.load(state)
-        policy.check_scenario(scenario)
-        return PolicyTeam(policy, "linear")
-    return _through_env(scenario, team, seeds)
+    return _through_env(scenario, lambda: PolicyTeam(_linear(state, scenario), "linear"), seeds)
 
 
 def load_trained(path: Path, scenario: Scenario) -> dict[str, Any]:
     """A policy file's content, refused (PrlError naming the file) if it does not load or fit the scenario."""
     try:
         state = json.loads(Path(path).read_text())
-        policy = LinearPolicy()
-        policy.load(state)
-        policy.check_scenario(scenario)
+        _linear(state, scenario)
     except (OSError, ValueError) as exc:
         raise PrlError(f"--trained {path}: {exc}") from None
     return state
+
+
+def _linear(state: dict[str, Any], scenario: Scenario) -> LinearPolicy:
+    """The linear policy of a policy file's content, checked against the scenario (ValueError naming what does not
+    fit)."""
+    policy = LinearPolicy()
+    policy.load(state)
+    policy.check_scenario(scenario)
+    return policy
 
 
 def _through_env(scenario: Scenario, make_team: Callable[[], Team], seeds: list[int]) -> dict[str, np.ndarray]:
