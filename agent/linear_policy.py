@@ -115,8 +115,8 @@ def _scores(features: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 
 class LinearPolicy:
-    """The policy interface's shared linear policy (common/decision.py); made with no arguments it holds `GREEDY`
-    and takes the mission's geometry."""
+    """The policy interface's shared linear policy (common/decision.py); made with no arguments (as `--policy`
+    makes it) it flies only once a policy file is loaded (`load`)."""
 
     def __init__(self, weights: dict[str, dict[str, float]] | None = None,
                  geometry: dict[str, float | None] | None = None, trained: dict[str, Any] | None = None):
@@ -137,7 +137,7 @@ class LinearPolicy:
 
     def act(self, decision: Decision) -> np.ndarray:
         if self.features is None:
-            raise ValueError("LinearPolicy: no geometry (load a policy file or call check_scenario first)")
+            raise ValueError("LinearPolicy: no geometry (load a policy file first)")
         return self.features.choose(decision, self.align_w, self.move_w)
 
     def state(self) -> dict[str, Any]:
@@ -169,11 +169,11 @@ class LinearPolicy:
         self._set(weights, geometry, state.get("trained") or {})
 
     def check_scenario(self, scenario: Scenario) -> None:
-        """Take the mission's geometry, or refuse (ValueError) a mission whose geometry differs from the file's."""
-        wanted = geometry_of(scenario)
+        """Refuse (ValueError) a mission whose geometry differs from the file's, or a policy with no file loaded
+        (it would fly the greedy weights under a trained policy's name)."""
         if self.geometry is None:
-            self._set(self.weights, wanted, self.trained)
-            return
+            raise ValueError("no policy file loaded: give --policy-state FILE (a `prl train-policy` file)")
+        wanted = geometry_of(scenario)
         differ = [f"{f} {self.geometry[f]} (the mission: {wanted[f]})" for f in GEOMETRY_FIELDS
                   if self.geometry[f] != wanted[f]]
         if differ:

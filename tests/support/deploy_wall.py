@@ -65,7 +65,9 @@ def main() -> None:
         info = folder / "scheduler.json"
         hosts.start("a", "scheduler", "scheduler", "--host", IP["A"], "--port", "0", "--dashboard-address",
                     f"{IP['A']}:0", "--scheduler-file", str(info), argv=(DASK,))
+        deadline = time.monotonic() + 30
         while not (info.is_file() and info.stat().st_size):
+            assert time.monotonic() < deadline, f"the scheduler wrote no {info} in 30 s:\n{hosts.tail('scheduler')}"
             time.sleep(0.1)
         scheduler = json.loads(info.read_text())["address"]
         for m in IP:

@@ -26,7 +26,7 @@ LINEAR = "agent.linear_policy:LinearPolicy"
 def test_at_the_greedy_weights_it_chooses_what_greedy_chooses(name):
     scenario = load_scenario(name)
     env = parallel_env(scenario, cycles=8)
-    greedy, linear = make_policy("greedy", scenario), make_policy(LINEAR, scenario)
+    greedy, linear = make_policy("greedy", scenario), LinearPolicy(GREEDY, geometry_of(scenario))
     env.reset(seed=4)
     while env.agents:
         decision = env.decision()
@@ -55,6 +55,8 @@ def test_a_policy_file_round_trips_and_refuses_what_does_not_fit(tmp_path):
     path.write_text(json.dumps(policy.state()))
     with pytest.raises(PolicyError, match=r"world.camera_fov_deg 60.0 \(the mission: 90.0\)"):
         make_policy(LINEAR, load_scenario("paper", {"world.camera_fov_deg": 90.0}), path)
+    with pytest.raises(PolicyError, match="no policy file loaded: give --policy-state FILE"):
+        make_policy(LINEAR, scenario)
 
 
 def test_the_search_improves_on_the_greedy_start():
